@@ -1,0 +1,3 @@
+"""vlnkit: a toolkit for Vision-and-Language Navigation."""
+
+__version__ = "0.1.0"

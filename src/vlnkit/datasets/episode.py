@@ -1,0 +1,58 @@
+"""The one typed episode record that every dataset format is read into."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ContinuousInfo:
+    """The VLN-CE (R2R-CE) part of an episode: metric start, goal and reference."""
+
+    episode_id: int
+    trajectory_id: int
+    scene_id: str  # e.g. "mp3d/{scan}/{scan}.glb"
+    start_position: tuple[float, float, float]
+    start_rotation: tuple[float, float, float, float]  # quaternion (x, y, z, w)
+    goal_position: tuple[float, float, float]
+    goal_radius: float
+    reference_path: tuple[tuple[float, float, float], ...]
+    geodesic_distance: float | None = None
+    instruction_tokens: tuple[int, ...] = ()
+    # From {split}_gt.json.gz when loaded: the oracle's locations and actions.
+    gt_locations: tuple[tuple[float, float, float], ...] | None = None
+    gt_actions: tuple[int, ...] | None = None
+    gt_forward_steps: int | None = None
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One instruction to follow in one scan.
+
+    ``instr_id`` is unique within a dataset (R2R: ``f"{path_id}_{k}"``). ``path`` is the
+    reference viewpoint path; test splits carry only the start viewpoint there and have
+    ``goal=None``. Format-specific parts are optional fields.
+    """
+
+    instr_id: str
+    scan: str
+    instruction: str
+    heading: float  # start heading, radians, clockwise from the scan's +y axis (MatterSim)
+    path: tuple[str, ...]  # reference viewpoint ids; path[0] is the start viewpoint
+    goal: str | None  # final viewpoint of the reference, None when unknown (test split)
+    path_id: int | None = None
+    instr_index: int = 0  # k in instr_id = f"{path_id}_{k}"
+    distance: float | None = None  # the file's 'distance' field (R2R), metres
+    # Fine-Grained R2R: sub-instructions and their 1-based, inclusive viewpoint spans.
+    sub_instructions: tuple[str, ...] = ()
+    chunk_view: tuple[tuple[int, int], ...] = ()
+    # REVERIE: the target object's id within the goal viewpoint's annotations.
+    object_id: str | None = None
+    continuous: ContinuousInfo | None = None
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def start(self) -> str:
+        """Start viewpoint id."""
+        return self.path[0]

@@ -1,0 +1,113 @@
+"""File helpers shared by every layer: JSON reading with named errors, atomic writes."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+from vlnkit.errors import DataFormatError
+
+
+def read_json(path: str | Path) -> Any:
+    """Load a JSON (or ``.json.gz``) file; unreadable or malformed content is a named error."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise DataFormatError("file not found", path=path) from None
+    except OSError as err:
+        raise DataFormatError(f"cannot read file: {err}", path=path) from None
+    if path.suffix == ".gz":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError) as err:
+            raise DataFormatError(f"not a valid gzip file: {err}", path=path) from None
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise DataFormatError(
+            f"malformed JSON at line {err.lineno} column {err.colno}: {err.msg}", path=path
+        ) from None
+    except UnicodeDecodeError as err:
+        raise DataFormatError(f"not UTF-8 text: {err}", path=path) from None
+
+
+_NAMES = {str: "a string", int: "an integer", float: "a number", bool: "true/false",
+          list: "a list", dict: "an object"}
+
+
+def _matches(value: Any, kind: type) -> bool:
+    if kind is bool:
+        return isinstance(value, bool)
+    if isinstance(value, bool):  # JSON true is not a number here
+        return False
+    if kind is float:
+        return isinstance(value, (int, float))
+    return isinstance(value, kind)
+
+
+def require(record: Any, name: str, kind: type, path: str | Path, index: int | str) -> Any:
+    """Return ``record[name]``, raising a named error when it is missing or not of ``kind``."""
+    if not isinstance(record, dict):
+        raise DataFormatError(
+            f"expected an object, got {type(record).__name__}", path=path, record=index
+        )
+    if name not in record:
+        raise DataFormatError("missing field", path=path, record=index, field=name)
+    value = record[name]
+    if not _matches(value, kind):
+        raise DataFormatError(
+            f"expected {_NAMES.get(kind, kind.__name__)}, got {type(value).__name__} {value!r:.60}",
+            path=path, record=index, field=name,
+        )
+    return value
+
+
+def require_list_of(
+    record: Any, name: str, kind: type, path: str | Path, index: int | str, *, nonempty: bool = True
+) -> list[Any]:
+    """Return ``record[name]`` checked to be a list whose items are all of ``kind``."""
+    value = require(record, name, list, path, index)
+    if nonempty and not value:
+        raise DataFormatError("expected a non-empty list", path=path, record=index, field=name)
+    for k, item in enumerate(value):
+        if not _matches(item, kind):
+            raise DataFormatError(
+                f"item {k}: expected {_NAMES.get(kind, kind.__name__)}, got {type(item).__name__}",
+                path=path, record=index, field=name,
+            )
+    return value
+
+
+@contextmanager
+def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; rename it over ``path`` only when the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: str | Path, data: Any, *, indent: int | None = None) -> None:
+    """Write JSON atomically; ``.json.gz`` paths are gzip-compressed (deterministic bytes)."""
+    text = json.dumps(data, indent=indent)
+    if str(path).endswith(".gz"):
+        with atomic_open(path, "wb") as handle:
+            handle.write(gzip.compress(text.encode(), mtime=0))
+    else:
+        with atomic_open(path, "w") as handle:
+            handle.write(text)
