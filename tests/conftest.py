@@ -1,0 +1,43 @@
+"""Shared fixtures. Real-data tests use ``data_root``: ``$VLNKIT_DATA`` or ``../shared/data``.
+
+Without the data they skip with a message naming the folder, unless ``VLNKIT_REQUIRE_DATA=1``
+(set by ``.ci/run``), where a missing folder is a failure so CI never silently tests nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _data_root() -> Path:
+    env = os.environ.get("VLNKIT_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def data_root() -> Path:
+    """Root laid out like ``../shared/data`` (mp3d/connectivity, r2r, reverie, r2r_ce, ...)."""
+    root = _data_root()
+    if not (root / "mp3d" / "connectivity").is_dir():
+        message = f"real VLN data not found at {root} (set VLNKIT_DATA or provide ../shared/data)"
+        if os.environ.get("VLNKIT_REQUIRE_DATA") == "1":
+            pytest.fail(message)
+        pytest.skip(message)
+    return root
+
+
+@pytest.fixture(scope="session")
+def connectivity_dir(data_root: Path) -> Path:
+    return data_root / "mp3d" / "connectivity"
+
+
+@pytest.fixture(scope="session")
+def real_scenes(connectivity_dir: Path, tmp_path_factory: pytest.TempPathFactory):
+    from vlnkit.scenes import Scenes
+
+    return Scenes(connectivity_dir, cache_dir=tmp_path_factory.mktemp("navgraph-cache"))
