@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from vlnkit.errors import DataFormatError, UnknownScanError
-from vlnkit.io import read_json, require, require_list_of
+from vlnkit.io import atomic_open, read_json, require, require_list_of, write_json
 from vlnkit.scenes.graph import NavGraph, compile_graph
 
 
@@ -67,3 +67,45 @@ def load_connectivity_file(directory: str | Path, scan: str) -> NavGraph:
             f"{path}: scan {scan!r} has no connectivity file in {directory}", path=None
         )
     return parse_connectivity(scan, read_json(path), path)
+
+
+def connectivity_records(
+    viewpoints: list[str],
+    positions: np.ndarray,
+    unobstructed: np.ndarray,
+    *,
+    included: np.ndarray | None = None,
+    visible: np.ndarray | None = None,
+    heights: np.ndarray | None = None,
+) -> list[dict[str, Any]]:
+    """Records in the Matterport connectivity layout (pose is a row-major 4x4, identity rotation)."""
+    n = len(viewpoints)
+    included = np.ones(n, dtype=bool) if included is None else included
+    visible = unobstructed if visible is None else visible
+    heights = np.full(n, 1.5) if heights is None else heights
+    records = []
+    for i, vp in enumerate(viewpoints):
+        x, y, z = (float(c) for c in positions[i])
+        pose = [1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, y, 0.0, 0.0, 1.0, z, 0.0, 0.0, 0.0, 1.0]
+        records.append({
+            "image_id": vp,
+            "pose": pose,
+            "included": bool(included[i]),
+            "visible": [bool(b) for b in visible[i]],
+            "unobstructed": [bool(b) for b in unobstructed[i]],
+            "height": float(heights[i]),
+        })
+    return records
+
+
+def write_connectivity(directory: str | Path, scan: str, records: list[dict[str, Any]]) -> Path:
+    """Write one scan's connectivity file atomically and add the scan to ``scans.txt``."""
+    directory = Path(directory)
+    path = connectivity_path(directory, scan)
+    write_json(path, records)
+    listing = directory / "scans.txt"
+    scans = listing.read_text().split() if listing.exists() else []
+    if scan not in scans:
+        with atomic_open(listing) as handle:
+            handle.write("".join(f"{s}\n" for s in [*scans, scan]))
+    return path
