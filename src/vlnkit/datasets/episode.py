@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from vlnkit.errors import DataFormatError
+
 
 @dataclass(frozen=True)
 class ContinuousInfo:
@@ -32,7 +34,8 @@ class Episode:
 
     ``instr_id`` is unique within a dataset (R2R: ``f"{path_id}_{k}"``). ``path`` is the
     reference viewpoint path; test splits carry only the start viewpoint there and have
-    ``goal=None``. Format-specific parts are optional fields.
+    ``goal=None``. Format-specific parts are optional fields. Continuous (R2R-CE) episodes
+    carry no viewpoint ids: ``path=()``, ``goal=None``, and their start is in ``continuous``.
     """
 
     instr_id: str
@@ -54,5 +57,10 @@ class Episode:
 
     @property
     def start(self) -> str:
-        """Start viewpoint id."""
+        """Start viewpoint id (a named error for continuous episodes, which have none)."""
+        if not self.path:
+            raise DataFormatError(
+                "episode has no viewpoint path (a continuous episode? its start is "
+                "continuous.start_position)", record=self.instr_id, field="path",
+            )
         return self.path[0]

@@ -1,0 +1,87 @@
+"""What each CLI verb does, as plain functions over the library (importable and testable)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+from vlnkit.io import atomic_open, write_json
+from vlnkit.paths import resolve_data_path
+
+
+def _scenes(connectivity: Path | None):  # noqa: ANN202 - Scenes, imported lazily
+    from vlnkit.scenes import Scenes
+
+    return Scenes(resolve_data_path(connectivity, "connectivity", "--connectivity"))
+
+
+def _episodes(path: Path):  # noqa: ANN202
+    from vlnkit.datasets import load_episodes
+
+    return load_episodes(resolve_data_path(path, "r2r", "--episodes"))
+
+
+def score(
+    submission: Path,
+    episodes: Path,
+    connectivity: Path | None,
+    per_episode: Path | None,
+    all_instructions: bool,
+    success_distance: float,
+) -> None:
+    """Score a submission file and print the summary as JSON."""
+    from vlnkit.datasets.submission import read_submission
+    from vlnkit.evaluation import ScoreConfig, score_rows, score_submission
+
+    config = ScoreConfig(
+        success_distance=success_distance, max_instructions_per_path=None if all_instructions else 3
+    )
+    results = read_submission(submission)
+    scores, summary = score_submission(
+        results, _episodes(episodes), _scenes(connectivity), config, source=str(submission)
+    )
+    if per_episode is not None:
+        write_rows(per_episode, score_rows(scores))
+    print(json.dumps(summary, indent=2))
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """Write per-episode rows atomically as CSV (``.csv``) or a JSON list (anything else)."""
+    if path.suffix != ".csv":
+        write_json(path, rows, indent=1)
+        return
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else [])
+    writer.writeheader()
+    writer.writerows(rows)
+    with atomic_open(path) as handle:
+        handle.write(buffer.getvalue())
+
+
+def baseline(agent: str, episodes: Path, out: Path, connectivity: Path | None, seed: int) -> None:
+    """Run a baseline agent over episodes and write the submission."""
+    from vlnkit.agents.baselines import run_baseline
+    from vlnkit.datasets.submission import write_submission
+
+    eps = _episodes(episodes)
+    records = run_baseline(agent, eps, _scenes(connectivity), seed=seed)
+    write_submission(out, records)
+    print(f"wrote {len(records)} trajectories of the {agent} agent to {out}")
+
+
+def bench_env(
+    connectivity: Path | None, batch: int, steps: int, episode_length: int, seed: int, json_out: bool
+) -> None:
+    """Time the batched panoramic env on the random-walk workload and print the figures."""
+    from vlnkit.bench import VAL_UNSEEN_SCANS, bench_random_walk
+
+    result = bench_random_walk(
+        _scenes(connectivity), VAL_UNSEEN_SCANS, batch=batch, steps=steps,
+        episode_length=episode_length, seed=seed,
+    )
+    for key, value in result.items():
+        print(f"{key:>28}: {value}")
+    if json_out:
+        print(json.dumps(result))

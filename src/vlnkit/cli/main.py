@@ -1,0 +1,104 @@
+"""``vlnkit <verb>``: thin command-line wrappers over library calls."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vlnkit.errors import VlnkitError
+
+app = typer.Typer(
+    name="vlnkit",
+    help=(
+        "Vision-and-Language Navigation toolkit. Data paths are explicit options; when "
+        "VLNKIT_DATA names a root laid out like shared/data (mp3d/connectivity, r2r, reverie, "
+        "r2r_ce), it supplies defaults and relative paths are also looked up under it."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+Connectivity = Annotated[
+    Path | None,
+    typer.Option(
+        "--connectivity",
+        help="Folder of Matterport {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).",
+    ),
+]
+Episodes = Annotated[
+    Path,
+    typer.Option(
+        "--episodes",
+        help="Episode file: R2R_*.json, FGR2R_*.json, REVERIE_*.json (relative paths also under $VLNKIT_DATA).",
+    ),
+]
+
+
+@app.command()
+def score(
+    submission: Annotated[Path, typer.Argument(help="Results file [{instr_id, trajectory: [[vp, heading, elevation], ...]}].")],
+    episodes: Episodes,
+    connectivity: Connectivity = None,
+    per_episode: Annotated[
+        Path | None, typer.Option(help="Also write per-episode scores here (.json, or .csv).")
+    ] = None,
+    all_instructions: Annotated[
+        bool,
+        typer.Option(help="Score every episode; by default, like R2R's eval.py, only path_id_0..2."),
+    ] = False,
+    success_distance: Annotated[float, typer.Option(help="Success radius in metres (strict <).")] = 3.0,
+) -> None:
+    """Score a submission with TL, NE, SR, OSR, SPL, nDTW, SDTW, CLS; print a JSON summary."""
+    from vlnkit.cli import commands
+
+    commands.score(submission, episodes, connectivity, per_episode, all_instructions, success_distance)
+
+
+@app.command()
+def baseline(
+    agent: Annotated[str, typer.Argument(help="stop, shortest or random.")],
+    episodes: Episodes,
+    out: Annotated[Path, typer.Option("--out", help="Where to write the submission (official format).")],
+    connectivity: Connectivity = None,
+    seed: Annotated[int, typer.Option(help="Seed of the random agent.")] = 0,
+) -> None:
+    """Run a baseline agent (Anderson et al. 2018) over episodes and write its submission."""
+    from vlnkit.cli import commands
+
+    commands.baseline(agent, episodes, out, connectivity, seed)
+
+
+bench_app = typer.Typer(help="Speed measurements.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("env")
+def bench_env(
+    connectivity: Connectivity = None,
+    batch: Annotated[int, typer.Option(help="Agents stepped together.")] = 64,
+    steps: Annotated[int, typer.Option(help="Batched steps to time.")] = 20000,
+    episode_length: Annotated[int, typer.Option(help="Each agent restarts at random every this many steps.")] = 6,
+    seed: Annotated[int, typer.Option(help="Seed of starts and actions.")] = 0,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object on the last line.")] = False,
+) -> None:
+    """Random-walk workload on the 11 R2R val_unseen scans; prints agent-steps/s."""
+    from vlnkit.cli import commands
+
+    commands.bench_env(connectivity, batch, steps, episode_length, seed, json_out)
+
+
+def main() -> None:
+    """Console entry point: named vlnkit errors print one line and exit 2, no traceback."""
+    try:
+        app()
+    except VlnkitError as err:
+        print(f"vlnkit: error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
