@@ -35,7 +35,7 @@ def val_seen(data_root: Path):
 @pytest.mark.parametrize("agent", sorted(OFFICIAL))
 def test_official_numbers_to_six_decimals(agent, val_seen, data_root: Path, real_scenes) -> None:
     sub = read_submission(data_root / "r2r_baselines" / f"val_seen_{agent}_agent.json")
-    scores, summary = score_submission(sub, val_seen, real_scenes)
+    _scores, summary = score_submission(sub, val_seen, real_scenes)
     assert summary["num_episodes"] == 1020  # eval.py scores path_id_0..2 only
     for key, value in OFFICIAL[agent].items():
         assert round(summary[key], 6) == value, key
@@ -43,7 +43,7 @@ def test_official_numbers_to_six_decimals(agent, val_seen, data_root: Path, real
 
 def test_shortest_agent_is_perfect_on_path_metrics(val_seen, data_root: Path, real_scenes) -> None:
     sub = read_submission(data_root / "r2r_baselines" / "val_seen_shortest_agent.json")
-    scores, summary = score_submission(sub, val_seen, real_scenes)
+    _scores, summary = score_submission(sub, val_seen, real_scenes)
     assert summary["ndtw"] == pytest.approx(1.0) and summary["cls"] == pytest.approx(1.0)
     assert summary["sdtw"] == pytest.approx(1.0)
 

@@ -6,18 +6,23 @@ import csv
 import io
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from vlnkit.io import atomic_open, write_json
 from vlnkit.paths import resolve_data_path
 
+if TYPE_CHECKING:
+    from vlnkit.datasets.episode import Episode
+    from vlnkit.scenes import Scenes
 
-def _scenes(connectivity: Path | None):  # noqa: ANN202 - Scenes, imported lazily
+
+def _scenes(connectivity: Path | None) -> Scenes:
     from vlnkit.scenes import Scenes
 
     return Scenes(resolve_data_path(connectivity, "connectivity", "--connectivity"))
 
 
-def _episodes(path: Path):  # noqa: ANN202
+def _episodes(path: Path) -> list[Episode]:
     from vlnkit.datasets import load_episodes
 
     return load_episodes(resolve_data_path(path, "r2r", "--episodes"))
@@ -47,7 +52,7 @@ def score(
     print(json.dumps(summary, indent=2))
 
 
-def write_rows(path: Path, rows: list[dict]) -> None:
+def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
     """Write per-episode rows atomically as CSV (``.csv``) or a JSON list (anything else)."""
     if path.suffix != ".csv":
         write_json(path, rows, indent=1)

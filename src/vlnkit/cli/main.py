@@ -26,21 +26,25 @@ Connectivity = Annotated[
     Path | None,
     typer.Option(
         "--connectivity",
-        help="Folder of Matterport {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).",
+        help="Folder of Matterport {scan}_connectivity.json files "
+        "(default: $VLNKIT_DATA/mp3d/connectivity).",
     ),
 ]
 Episodes = Annotated[
     Path,
     typer.Option(
         "--episodes",
-        help="Episode file: R2R_*.json, FGR2R_*.json, REVERIE_*.json (relative paths also under $VLNKIT_DATA).",
+        help="Episode file: R2R_*.json, FGR2R_*.json, REVERIE_*.json "
+        "(relative paths are also looked up under $VLNKIT_DATA).",
     ),
 ]
 
 
 @app.command()
 def score(
-    submission: Annotated[Path, typer.Argument(help="Results file [{instr_id, trajectory: [[vp, heading, elevation], ...]}].")],
+    submission: Annotated[
+        Path, typer.Argument(help="Results file [{instr_id, trajectory: [[vp, heading, elevation], ...]}].")
+    ],
     episodes: Episodes,
     connectivity: Connectivity = None,
     per_episode: Annotated[
@@ -81,7 +85,9 @@ def bench_env(
     connectivity: Connectivity = None,
     batch: Annotated[int, typer.Option(help="Agents stepped together.")] = 64,
     steps: Annotated[int, typer.Option(help="Batched steps to time.")] = 20000,
-    episode_length: Annotated[int, typer.Option(help="Each agent restarts at random every this many steps.")] = 6,
+    episode_length: Annotated[
+        int, typer.Option(help="Each agent restarts at random every this many steps.")
+    ] = 6,
     seed: Annotated[int, typer.Option(help="Seed of starts and actions.")] = 0,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object on the last line.")] = False,
 ) -> None:

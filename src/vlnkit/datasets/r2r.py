@@ -40,7 +40,9 @@ def instructions_of(record: Any, path: str | Path, index: int | str) -> list[str
     texts = require_list_of(record, "instructions", str, path, index)
     for k, text in enumerate(texts):
         if not text.strip():
-            raise DataFormatError(f"item {k}: blank instruction", path=path, record=index, field="instructions")
+            raise DataFormatError(
+                f"item {k}: blank instruction", path=path, record=index, field="instructions"
+            )
     return texts
 
 

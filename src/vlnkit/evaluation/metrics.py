@@ -59,15 +59,15 @@ def spl(success: bool, shortest: float, length: float) -> float:
 
 def dtw(prediction: Sequence[int], reference: Sequence[int], distances: np.ndarray) -> float:
     """Dynamic time warping cost between two viewpoint sequences, graph distances as cost."""
-    cost = distances[np.ix_(np.asarray(prediction), np.asarray(reference))]  # (P, R)
-    n, m = cost.shape
-    table = np.full((n + 1, m + 1), np.inf)
-    table[0, 0] = 0.0
-    for i in range(1, n + 1):
-        row, prev = table[i], table[i - 1]
-        for j in range(1, m + 1):
-            row[j] = cost[i - 1, j - 1] + min(prev[j], row[j - 1], prev[j - 1])
-    return float(table[n, m])
+    cost = distances[np.ix_(np.asarray(prediction), np.asarray(reference))].tolist()  # (P, R)
+    inf = float("inf")
+    prev = [0.0] + [inf] * len(reference)  # row i-1 of the (P+1, R+1) table
+    for row_cost in cost:
+        row = [inf]
+        for j, c in enumerate(row_cost):
+            row.append(c + min(prev[j + 1], row[j], prev[j]))
+        prev = row
+    return prev[-1]
 
 
 def ndtw(
@@ -87,8 +87,19 @@ def sdtw(
     threshold: float = SUCCESS_DISTANCE,
 ) -> float:
     """Success weighted by nDTW; success here is final distance <= threshold (r4r)."""
+    return dtw_scores(prediction, reference, distances, threshold)[1]
+
+
+def dtw_scores(
+    prediction: Sequence[int],
+    reference: Sequence[int],
+    distances: np.ndarray,
+    threshold: float = SUCCESS_DISTANCE,
+) -> tuple[float, float]:
+    """(nDTW, SDTW) from one DTW computation."""
+    value = ndtw(prediction, reference, distances, threshold)
     success = distances[prediction[-1], reference[-1]] <= threshold
-    return float(success) * ndtw(prediction, reference, distances, threshold)
+    return value, value if success else 0.0
 
 
 def path_length(path: Sequence[int], distances: np.ndarray) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
@@ -69,7 +70,7 @@ def _indices(graph: NavGraph, trajectory: Sequence[str], instr_id: str, source: 
             why = "is not in" if i is None else "is not an included viewpoint of"
             raise UnknownViewpointError(f"{where}: trajectory entry {k}: {vp!r} {why} scan {graph.scan!r}")
         path.append(i)
-    for a, b in zip(path, path[1:], strict=False):
+    for a, b in itertools.pairwise(path):
         if a != b and not graph.has_edge(a, b):
             raise TrajectoryError(
                 f"{where}: the trajectory moves from {graph.viewpoints[a]} to {graph.viewpoints[b]}, "
@@ -103,11 +104,11 @@ def score_trajectory(
     ne, oe = metrics.navigation_error(path, goal, d), metrics.oracle_error(path, goal, d)
     shortest = float(d[start, goal])
     success = ne < margin
+    ndtw, sdtw = metrics.dtw_scores(walked, reference, d, margin)
     return EpisodeScore(
         instr_id=episode.instr_id, scan=episode.scan, tl=tl, ne=ne, oe=oe,
         sr=float(success), osr=float(oe < margin), spl=metrics.spl(success, shortest, tl),
-        ndtw=metrics.ndtw(walked, reference, d, margin),
-        sdtw=metrics.sdtw(walked, reference, d, margin),
+        ndtw=ndtw, sdtw=sdtw,
         cls=metrics.cls(walked, reference, d, margin),
         steps=len(path) - 1, shortest=shortest,
     )

@@ -1,0 +1,108 @@
+"""REVERIE (``REVERIE_{split}.json``, v2): reader and writer.
+
+Records are ``{id, path, objId, instructions, heading, scan, path_id}`` with ``id`` such as
+``"1357_66"`` (path id and object id). As in REVERIE's own loader, an instruction's id is
+``'%s_%d' % (item['id'], j)``; the target object is ``str(objId)``, the key of the object in
+the goal viewpoint's BBox annotations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from vlnkit.datasets.episode import Episode
+from vlnkit.datasets.r2r import check_unique, group_by, path_fields, records_of
+from vlnkit.errors import DataFormatError
+from vlnkit.io import read_json, require, write_json
+
+
+def reverie_episodes(record: Any, path: str | Path, index: int) -> list[Episode]:
+    """The episodes (one per instruction) of one REVERIE record."""
+    common = path_fields(record, path, index)
+    item_id = require(record, "id", str, path, index)
+    if not item_id:
+        raise DataFormatError("empty id", path=path, record=index, field="id")
+    object_id = require(record, "objId", int, path, index)
+    path_id = require(record, "path_id", int, path, index) if "path_id" in record else None
+    viewpoints = common["path"]
+    return [
+        Episode(
+            instr_id=f"{item_id}_{k}", scan=common["scan"], instruction=text,
+            heading=common["heading"], path=viewpoints, goal=viewpoints[-1],
+            path_id=path_id, instr_index=k, object_id=str(object_id),
+        )
+        for k, text in enumerate(common["instructions"])
+    ]
+
+
+def parse_reverie(data: Any, path: str | Path) -> list[Episode]:
+    """Episodes from the parsed content of a REVERIE file."""
+    episodes: list[Episode] = []
+    seen: set[Any] = set()
+    for index, record in enumerate(records_of(data, path)):
+        found = reverie_episodes(record, path, index)
+        check_unique(record["id"], seen, path, index, "id")
+        episodes.extend(found)
+    return episodes
+
+
+def read_reverie(path: str | Path) -> list[Episode]:
+    """Read a REVERIE file (``REVERIE_{split}.json``) into one episode per instruction."""
+    return parse_reverie(read_json(path), path)
+
+
+def item_id(episode: Episode, path: str | Path) -> str:
+    """The REVERIE record ``id`` of an episode: its ``instr_id`` without the ``_k`` suffix."""
+    head, sep, tail = episode.instr_id.rpartition("_")
+    if not sep or not head or tail != str(episode.instr_index):
+        raise DataFormatError(
+            f"instr_id does not read {{id}}_{episode.instr_index}",
+            path=path, record=episode.instr_id, field="instr_id",
+        )
+    return head
+
+
+def _object_id(episode: Episode, path: str | Path) -> int:
+    text = episode.object_id
+    if text is None or not text.isdigit():
+        raise DataFormatError(
+            f"expected an integer object id, got {text!r}", path=path, record=episode.instr_id,
+            field="object_id",
+        )
+    return int(text)
+
+
+def reverie_record(group: list[Episode], path: str | Path) -> dict[str, Any]:
+    """The REVERIE record of one group of episodes (same id, indices 0..n-1)."""
+    first = group[0]
+    for other in group[1:]:
+        if other.object_id != first.object_id:
+            raise DataFormatError(
+                f"differs from {first.instr_id!r} of the same id", path=path, record=other.instr_id,
+                field="object_id",
+            )
+    record: dict[str, Any] = {
+        "id": item_id(first, path),
+        "path": list(first.path),
+        "objId": _object_id(first, path),
+        "instructions": [e.instruction for e in group],
+        "heading": first.heading,
+        "scan": first.scan,
+    }
+    if first.path_id is not None:
+        record["path_id"] = first.path_id
+    return record
+
+
+def write_reverie(path: str | Path, episodes: Iterable[Episode]) -> None:
+    """Write episodes as a REVERIE file, one record per ``id`` (atomic)."""
+    episodes = list(episodes)
+    for episode in episodes:
+        item_id(episode, path)
+        if not episode.path:
+            raise DataFormatError("episode has no viewpoint path", path=path, record=episode.instr_id,
+                                  field="path")
+    groups = group_by(episodes, lambda e: item_id(e, path), path)
+    write_json(path, [reverie_record(group, path) for group in groups])
