@@ -1,0 +1,1 @@
+"""Procedural houses: seeded multi-room buildings with objects, nav-graphs and renders."""
