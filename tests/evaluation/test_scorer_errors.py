@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,13 @@ import pytest
 
 from vlnkit.datasets.episode import Episode
 from vlnkit.datasets.submission import read_submission
-from vlnkit.errors import DataFormatError, SubmissionError, TrajectoryError, UnknownViewpointError
+from vlnkit.errors import (
+    DataFormatError,
+    SubmissionError,
+    TrajectoryError,
+    UnknownScanError,
+    UnknownViewpointError,
+)
 from vlnkit.evaluation import score_submission
 from vlnkit.scenes import Scenes, connectivity_records, write_connectivity
 
@@ -103,3 +110,14 @@ def test_truncated_json(tmp_path: Path) -> None:
     path.write_text(json.dumps(_sub(["a", "b"]))[:-7])
     with pytest.raises(DataFormatError, match=r"sub.json: malformed JSON at line 1"):
         read_submission(path)
+
+
+def test_episode_in_an_unknown_scan_or_viewpoint(toy, tmp_path: Path) -> None:
+    scenes, eps = toy
+    sub = read_submission(_write(tmp_path, _sub(["a"], ["a"])))
+    moved = [replace(eps[0], scan="elsewhere"), eps[1]]
+    with pytest.raises(UnknownScanError, match="episode '1_0': scan 'elsewhere' has no connectivity"):
+        score_submission(sub, moved, scenes)
+    lost = [replace(eps[0], path=("a", "q"), goal="q"), eps[1]]
+    with pytest.raises(UnknownViewpointError, match="episode '1_0': viewpoint 'q' is not in scan 'toy'"):
+        score_submission(sub, lost, scenes)

@@ -10,7 +10,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from vlnkit.datasets.episode import Episode
-from vlnkit.errors import ConfigError, SubmissionError, TrajectoryError, UnknownViewpointError
+from vlnkit.errors import (
+    ConfigError,
+    SubmissionError,
+    TrajectoryError,
+    UnknownScanError,
+    UnknownViewpointError,
+)
 from vlnkit.evaluation import metrics
 from vlnkit.scenes.graph import NavGraph
 
@@ -91,13 +97,14 @@ def score_trajectory(
     if episode.goal is None:
         raise SubmissionError(f"episode {episode.instr_id!r} has no goal (a test split?): cannot score it")
     path = _indices(graph, trajectory, episode.instr_id, source)
-    start, goal = graph.idx(episode.start), graph.idx(episode.goal)
+    where = f"episode {episode.instr_id!r}"
+    start, goal = graph.idx(episode.start, where=where), graph.idx(episode.goal, where=where)
     if path[0] != start:
         raise TrajectoryError(
             f"{source + ': ' if source else ''}instr_id {episode.instr_id!r}: the trajectory starts at "
             f"{trajectory[0]}, not at the episode's start {episode.start}"
         )
-    reference = metrics.dedup_consecutive([graph.idx(v) for v in episode.path])
+    reference = metrics.dedup_consecutive([graph.idx(v, where=where) for v in episode.path])
     walked = metrics.dedup_consecutive(path)
     d, margin = graph.distances, config.success_distance
     tl = metrics.trajectory_length(path, d)
@@ -151,11 +158,18 @@ def score_submission(
             path=source,
         )
     scores = [
-        score_trajectory(graphs[e.scan], e, [entry[0] for entry in submission[e.instr_id]], config,
+        score_trajectory(_graph(graphs, e), e, [entry[0] for entry in submission[e.instr_id]], config,
                          source=source)
         for e in targets
     ]
     return scores, summarize(scores)
+
+
+def _graph(graphs: GraphSource, episode: Episode) -> NavGraph:
+    try:
+        return graphs[episode.scan]
+    except UnknownScanError as err:
+        raise UnknownScanError(f"episode {episode.instr_id!r}: {err}") from None
 
 
 def _listing(ids: Sequence[str], limit: int = 10) -> str:
