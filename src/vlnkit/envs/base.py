@@ -118,6 +118,8 @@ class BatchedNavEnv:
     STOP: ClassVar[Any]
     target_prefix: ClassVar[str]
     default_max_steps: ClassVar[int] = 30
+    base_keys: ClassVar[tuple[str, ...]] = BASE_KEYS  # in every observation
+    pose_keys: ClassVar[tuple[str, ...]] = ("viewpoint", "heading", "elevation", "view_index", "step")
 
     def __init__(
         self,
@@ -227,6 +229,14 @@ class BatchedNavEnv:
         """n random (global start viewpoint, heading index) pairs from ``np_random``."""
         pool = self.tables.start_viewpoints()
         return pool[self.np_random.integers(0, len(pool), n)], self.np_random.integers(0, NUM_HEADINGS, n)
+
+    def random_start_options(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Reset options starting every agent at a random viewpoint and heading (drawn from ``rng``)."""
+        pool = self.tables.start_viewpoints()
+        if len(pool) == 0:
+            raise ConfigError("the env's scans have no start viewpoint")
+        return {"starts": pool[rng.integers(0, len(pool), self.batch_size)],
+                "heading_indices": rng.integers(0, NUM_HEADINGS, self.batch_size)}
 
     def random_actions(self, rng: np.random.Generator) -> np.ndarray:
         """Uniformly random valid actions for all agents (STOP included)."""

@@ -43,9 +43,9 @@ def _spec(obs: dict[str, Any]) -> dict[str, tuple[str, tuple[int, ...]]]:
             for k, v in obs.items()}
 
 
-def _check_obs(obs: Any, b: int, where: str) -> None:
+def _check_obs(obs: Any, b: int, where: str, keys: tuple[str, ...] = BASE_KEYS) -> None:
     _require(isinstance(obs, dict), f"{where}: observation must be a dict, got {type(obs).__name__}")
-    missing = [k for k in BASE_KEYS if k not in obs]
+    missing = [k for k in keys if k not in obs]
     _require(not missing, f"{where}: observation lacks {missing}")
     for key, value in obs.items():
         if isinstance(value, list):
@@ -57,11 +57,13 @@ def _check_obs(obs: Any, b: int, where: str) -> None:
 
 
 def _random_starts(env: AnyEnv, seed: int) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    pool = env.tables.start_viewpoints()
-    _require(len(pool) > 0, "the env's scans have no start viewpoint")
-    return {"starts": pool[rng.integers(0, len(pool), env.batch_size)],
-            "heading_indices": rng.integers(0, 12, env.batch_size)}
+    """The env's own random-start reset options for every agent, as arrays."""
+    options = env.unwrapped.random_start_options(np.random.default_rng(seed))
+    return {k: np.asarray(v) for k, v in options.items()}
+
+
+def _keys(env: AnyEnv) -> tuple[str, ...]:
+    return tuple(env.unwrapped.base_keys)
 
 
 def check_reset_contract(make_env: EnvFactory) -> None:
@@ -76,7 +78,7 @@ def check_reset_contract(make_env: EnvFactory) -> None:
         raise ConformanceError("step() before reset() must raise a ValueError")
     out = env.reset(seed=0, options=_random_starts(env, 0))
     _require(isinstance(out, tuple) and len(out) == 2, "reset must return (obs, info)")
-    _check_obs(out[0], env.batch_size, "reset")
+    _check_obs(out[0], env.batch_size, "reset", _keys(env))
     _require(isinstance(out[1], dict), "reset's info must be a dict")
 
 
@@ -92,7 +94,7 @@ def check_step_contract(make_env: EnvFactory) -> None:
         _require(isinstance(out, tuple) and len(out) == 5,
                  "step must return (obs, reward, terminated, truncated, info)")
         obs, reward, terminated, truncated, info = out
-        _check_obs(obs, b, f"step {t}")
+        _check_obs(obs, b, f"step {t}", _keys(env))
         _require(_spec(obs) == spec, f"step {t}: observation keys/dtypes/shapes changed: {_spec(obs)}")
         flags = (("reward", reward, "f"), ("terminated", terminated, "b"), ("truncated", truncated, "b"))
         for name, value, kind in flags:
@@ -188,7 +190,7 @@ def check_finished_agents_stay(make_env: EnvFactory) -> None:
         obs, reward, terminated, truncated, _ = env.step(actions)
         _require(bool(terminated[0]) and not bool(truncated[0]), f"step {t}: a stopped agent's flags changed")
         _require(float(reward[0]) == 0.0, f"step {t}: a stopped agent got a non-zero reward")
-        for key in ("viewpoint", "heading", "elevation", "view_index", "step"):
+        for key in env.unwrapped.pose_keys:
             _require(_same(obs[key][0], obs0[key][0]), f"step {t}: a stopped agent's obs[{key!r}] changed")
     _require(len(env.trajectories()[0]["trajectory"]) == length, "a stopped agent's trajectory grew")
 
@@ -232,7 +234,10 @@ def check_masked_reset(make_env: EnvFactory) -> None:
     mask = np.arange(b) % 2 == 0
     starts = _random_starts(env, 9)
     obs, _ = env.reset(options={"mask": mask, **{k: v[mask] for k, v in starts.items()}})
-    _require(bool(np.all(obs["viewpoint"][mask] == starts["starts"][mask])), "masked agents did not restart")
+    fresh = make_env()
+    fresh_obs, _ = fresh.reset(seed=0, options=starts)
+    for key in fresh.unwrapped.pose_keys:
+        _require(_same(obs[key][mask], fresh_obs[key][mask]), f"masked agents did not restart: obs[{key!r}]")
     _require(bool(np.all(obs["step"][mask] == 0)) and not obs["done"][mask].any(),
              "restarted agents kept their counters")
     for key, value in before.items():
