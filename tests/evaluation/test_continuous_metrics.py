@@ -25,8 +25,9 @@ def test_path_length_and_dedup() -> None:
 def test_point_dtw_by_hand() -> None:
     ref = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=float)
     pred = np.array([[0, 0, 0], [2, 1, 0]], dtype=float)
-    # (0,0)=0; then (1,1): |[2,1]-[1,0]| = sqrt2, (1,2): |[2,1]-[2,0]| = 1 -> 0 + sqrt2 + 1
-    assert point_dtw(pred, ref) == pytest.approx(math.sqrt(2) + 1)
+    # best warp: p0-r0 (0), p0-r1 (1), p1-r2 (1) = 2; matching p1 to r1 instead costs sqrt 2 + 1
+    assert point_dtw(pred, ref) == pytest.approx(2.0)
+    assert point_dtw(pred, ref) < math.sqrt(2) + 1
 
 
 def test_score_success_is_strict_and_spl() -> None:
