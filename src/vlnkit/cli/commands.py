@@ -14,6 +14,7 @@ from vlnkit.paths import resolve_data_path
 if TYPE_CHECKING:
     from vlnkit.datasets.episode import Episode
     from vlnkit.scenes import Scenes
+    from vlnkit.scenes.procedural.house import House
 
 
 def _scenes(connectivity: Path | None) -> Scenes:
@@ -90,3 +91,66 @@ def bench_env(
         print(f"{key:>28}: {value}")
     if json_out:
         print(json.dumps(result))
+
+
+def world_build(out: Path, houses: int, seed: int, paths_per_house: int, features: bool) -> None:
+    """Build a procedural world and print where its parts are."""
+    from vlnkit.worlds.build import build_world
+    from vlnkit.worlds.config import WorldConfig
+
+    config = WorldConfig(houses=houses, seed=seed, paths_per_house=paths_per_house, features=features)
+    manifest = build_world(config, out)
+    print(json.dumps(manifest["counts"], indent=1))
+
+
+def _house(world: Path, scan: str) -> House:
+    from vlnkit.errors import UnknownScanError
+    from vlnkit.scenes.procedural.serialize import read_house
+
+    path = world / "houses" / f"{scan}.json"
+    if not path.exists():
+        raise UnknownScanError(f"{world}: no house {scan!r} (expected {path})")
+    return read_house(path)
+
+
+def world_render(world: Path, scan: str, viewpoint: str, out: Path) -> None:
+    """Write a viewpoint's panorama strip (RGB, depth, semantics)."""
+    from vlnkit.worlds.pictures import panorama_strip, save_png
+
+    save_png(out, panorama_strip(_house(world, scan), viewpoint))
+    print(f"wrote {out}")
+
+
+def world_map(world: Path, scan: str, out: Path, trajectory: Path | None, instr_id: str | None,
+              storey: int) -> None:
+    """Write a floor plan, with a submission's trajectory over its reference path when asked."""
+    from vlnkit.datasets.submission import read_submission
+    from vlnkit.errors import ConfigError, SubmissionError
+    from vlnkit.worlds.pictures import floor_plan, save_png
+
+    house = _house(world, scan)
+    reference: list[str] = []
+    walked: list[str] = []
+    if trajectory is not None:
+        if instr_id is None:
+            raise ConfigError("--trajectory needs --instr-id to say which episode to draw")
+        sub = read_submission(trajectory)
+        if instr_id not in sub:
+            raise SubmissionError(f"instr_id {instr_id!r} is not in the submission", path=trajectory)
+        walked = [e[0] for e in sub[instr_id]]
+        reference = _reference_path(world, instr_id)
+    save_png(out, floor_plan(house, storey=storey, reference=reference, trajectory=walked))
+    print(f"wrote {out}")
+
+
+def _reference_path(world: Path, instr_id: str) -> list[str]:
+    """The reference path of an R2R episode of the world, looked up in every split."""
+    from vlnkit.datasets import load_episodes
+
+    for split in ("val_unseen", "val_seen", "train"):
+        path = world / "r2r" / f"R2R_{split}.json"
+        if path.exists():
+            for ep in load_episodes(path):
+                if ep.instr_id == instr_id:
+                    return list(ep.path)
+    return []

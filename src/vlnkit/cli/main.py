@@ -97,6 +97,73 @@ def bench_env(
     commands.bench_env(connectivity, batch, steps, episode_length, seed, json_out)
 
 
+@app.command()
+def demo(
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for the world, submissions, metrics and map.")
+    ] = Path("demo_out"),
+    houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 6,
+    seed: Annotated[int, typer.Option(help="Seed of the world and the agents.")] = 0,
+) -> None:
+    """Build a small world, run and score the baselines, draw a map: the whole loop, no data needed."""
+    from vlnkit.demo import run_demo
+
+    run_demo(out, houses=houses, seed=seed)
+
+
+world_app = typer.Typer(help="Procedural worlds: build them, render views, draw floor plans.",
+                        no_args_is_help=True)
+app.add_typer(world_app, name="world")
+
+
+@world_app.command("build")
+def world_build(
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder to write the world into (resumes if interrupted).")
+    ],
+    houses: Annotated[int, typer.Option(help="Number of houses.")] = 20,
+    seed: Annotated[int, typer.Option(help="Master seed: the same seed gives the same bytes.")] = 0,
+    paths_per_house: Annotated[int, typer.Option(help="R2R-style paths sampled per house.")] = 12,
+    features: Annotated[
+        bool, typer.Option(help="Render the 36 views and encode EfficientNet-Lite0 features.")
+    ] = True,
+) -> None:
+    """Build houses, nav-graphs, datasets (R2R, REVERIE, R2R-CE), object boxes and view features."""
+    from vlnkit.cli import commands
+
+    commands.world_build(out, houses, seed, paths_per_house, features)
+
+
+@world_app.command("render")
+def world_render(
+    world: Annotated[Path, typer.Argument(help="A built world folder.")],
+    scan: Annotated[str, typer.Option(help="Scan id of the house.")],
+    viewpoint: Annotated[str, typer.Option(help="Viewpoint id to render from.")],
+    out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
+) -> None:
+    """Panorama strip of one viewpoint: RGB, depth and semantics of the 12 level views."""
+    from vlnkit.cli import commands
+
+    commands.world_render(world, scan, viewpoint, out)
+
+
+@world_app.command("map")
+def world_map(
+    world: Annotated[Path, typer.Argument(help="A built world folder.")],
+    scan: Annotated[str, typer.Option(help="Scan id of the house.")],
+    out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
+    trajectory: Annotated[
+        Path | None, typer.Option(help="A submission file whose trajectory to draw (needs --instr-id).")
+    ] = None,
+    instr_id: Annotated[str | None, typer.Option(help="Which episode of the submission to draw.")] = None,
+    storey: Annotated[int, typer.Option(help="Storey to draw.")] = 0,
+) -> None:
+    """Top-down floor plan: rooms, objects, viewpoints, edges, and a trajectory over its reference path."""
+    from vlnkit.cli import commands
+
+    commands.world_map(world, scan, out, trajectory, instr_id, storey)
+
+
 def main() -> None:
     """Console entry point: named vlnkit errors print one line and exit 2, no traceback."""
     try:

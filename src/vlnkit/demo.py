@@ -1,0 +1,81 @@
+"""``vlnkit demo``: the whole loop on a fresh CPU machine, no data needed.
+
+Builds a small procedural world, runs the baselines (and trains a follower when asked) on its
+unseen houses, scores everything with the official metrics, and draws one episode's map.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vlnkit.agents import run_baseline
+from vlnkit.datasets import load_episodes
+from vlnkit.datasets.submission import parse_submission, write_submission
+from vlnkit.evaluation import score_submission
+from vlnkit.io import write_json
+from vlnkit.scenes import Scenes
+from vlnkit.scenes.procedural.serialize import read_house
+from vlnkit.worlds.build import build_world
+from vlnkit.worlds.config import WorldConfig
+from vlnkit.worlds.pictures import floor_plan, save_png
+
+TABLE_KEYS = ("sr", "spl", "ndtw", "osr", "ne", "tl")
+Log = Callable[[str], None]
+Trainer = Callable[[Path, Scenes, Log], list[dict[str, Any]]]  # world -> val_unseen submission records
+
+
+def score_records(name: str, records: list[dict[str, Any]], episodes: list, scenes: Scenes,
+                  out: Path) -> dict[str, float]:
+    """Write an agent's submission next to the others and return its summary."""
+    path = out / "submissions" / f"{name}.json"
+    write_submission(path, records)
+    _, summary = score_submission(parse_submission(records, str(path)), episodes, scenes)
+    return summary
+
+
+def metrics_table(metrics: dict[str, dict[str, float]]) -> str:
+    """A plain-text table of the headline metrics, one row per agent."""
+    head = f"{'agent':<10}" + "".join(f"{k.upper():>8}" for k in TABLE_KEYS)
+    rows = [f"{name:<10}" + "".join(f"{m[k]:>8.3f}" for k in TABLE_KEYS) for name, m in metrics.items()]
+    return "\n".join([head, *rows])
+
+
+def run_demo(out: str | Path, *, houses: int = 6, seed: int = 0, trainer: Trainer | None = None,
+             log: Log = print) -> dict[str, dict[str, float]]:
+    """Build, run, score, draw; writes ``metrics.json`` and returns it."""
+    out, t0 = Path(out), time.perf_counter()
+    world = out / "world"
+    log(f"[1/4] building a {houses}-house procedural world in {world} ...")
+    build_world(WorldConfig(houses=houses, seed=seed, features=trainer is not None), world, log=log)
+    scenes = Scenes(world / "connectivity")
+    episodes = load_episodes(world / "r2r" / "R2R_val_unseen.json")
+    log(f"[2/4] running the baselines on {len(episodes)} val_unseen episodes ...")
+    metrics = {name: score_records(name, run_baseline(name, episodes, scenes, seed=seed), episodes,
+                                   scenes, out)
+               for name in ("random", "shortest")}
+    if trainer is not None:
+        log("[3/4] training a follower on the training houses ...")
+        metrics["follower"] = score_records("follower", trainer(world, scenes, log), episodes, scenes, out)
+    else:
+        log("[3/4] no follower trained (pass --train to train one)")
+    write_json(out / "metrics.json", metrics, indent=1)
+    map_path = draw_episode(world, episodes[0].instr_id, out)
+    log(f"[4/4] done in {time.perf_counter() - t0:.0f} s\n\n{metrics_table(metrics)}\n")
+    log(f"metrics: {out / 'metrics.json'}\nsubmissions: {out / 'submissions'}\nmap of episode "
+        f"{episodes[0].instr_id} (random agent in red, reference in green): {map_path}\nworld: {world}")
+    return metrics
+
+
+def draw_episode(world: Path, instr_id: str, out: Path, agent: str = "random") -> Path:
+    """The floor plan of an episode's house with the agent's trajectory over the reference."""
+    episode = next(e for e in load_episodes(world / "r2r" / "R2R_val_unseen.json") if e.instr_id == instr_id)
+    records = json.loads((out / "submissions" / f"{agent}.json").read_text())
+    walked = next(r["trajectory"] for r in records if r["instr_id"] == instr_id)
+    house = read_house(world / "houses" / f"{episode.scan}.json")
+    path = out / f"map_{instr_id}.png"
+    save_png(path, floor_plan(house, reference=episode.path, trajectory=[e[0] for e in walked]))
+    return path

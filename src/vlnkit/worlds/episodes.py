@@ -1,0 +1,124 @@
+"""Episodes of a procedural world: R2R paths with generated instructions, REVERIE goals, R2R-CE."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from vlnkit.datasets.episode import ContinuousInfo, Episode
+from vlnkit.datasets.procedural import InstructionGenerator
+from vlnkit.envs.continuous import matterport_to_habitat
+from vlnkit.errors import DataFormatError
+from vlnkit.scenes.graph import NavGraph
+from vlnkit.scenes.procedural.house import CAMERA_HEIGHT, House
+from vlnkit.scenes.procedural.occupancy import TURN_ANGLE, OccupancyMap
+
+GOAL_RADIUS = 3.0
+WAYPOINT_RADIUS = 0.25  # the ground-truth follower moves on to the next waypoint this close
+MAX_GT_STEPS = 500
+
+
+def r2r_episodes(
+    house: House, graph: NavGraph, paths: Sequence[list[int]], first_path_id: int,
+    rng: np.random.Generator, n: int,
+) -> list[Episode]:
+    """``n`` instructions per path (one Episode each), start headings drawn at random."""
+    gen = InstructionGenerator()
+    out = []
+    for k, path in enumerate(paths):
+        heading = float(rng.random() * 2 * math.pi)
+        texts = gen.describe(house, path, rng, style="r2r", n=n, start_heading=heading)
+        vps = tuple(graph.viewpoints[i] for i in path)
+        dist = round(float(graph.distances[path[0], path[-1]]), 2)  # a shortest path: its length
+        for j, text in enumerate(texts):
+            out.append(Episode(instr_id=f"{first_path_id + k}_{j}", scan=house.scan, instruction=text,
+                               heading=heading, path=vps, goal=vps[-1], path_id=first_path_id + k,
+                               instr_index=j, distance=dist))
+    return out
+
+
+def reverie_episodes(house: House, episodes: Sequence[Episode], rng: np.random.Generator,
+                     paths: dict[int, list[int]], n: int) -> list[Episode]:
+    """REVERIE-style goal instructions (one target object) for the paths whose goal room has objects."""
+    gen = InstructionGenerator()
+    out = []
+    for ep in episodes:
+        if ep.instr_index != 0 or ep.path_id is None:
+            continue
+        try:
+            texts, targets = zip(*(gen.goal_instruction(house, paths[ep.path_id], rng) for _ in range(n)),
+                                 strict=True)
+        except DataFormatError:  # the goal room holds no object to refer to
+            continue
+        target = targets[0]
+        texts = tuple(t for t, o in zip(texts, targets, strict=True) if o == target)
+        for j, text in enumerate(texts):
+            out.append(Episode(instr_id=f"{ep.path_id}_{target}_{j}", scan=ep.scan, instruction=text,
+                               heading=ep.heading, path=ep.path, goal=ep.goal, path_id=ep.path_id,
+                               instr_index=j, object_id=str(target), extra={"id": f"{ep.path_id}_{target}"}))
+    return out
+
+
+def _floor_point(house: House, i: int) -> tuple[float, float, float]:
+    v = house.viewpoints[i]
+    return (v.x, v.y, v.z - CAMERA_HEIGHT)
+
+
+def _rotation(heading: float) -> tuple[float, float, float, float]:
+    """Habitat (x, y, z, w) quaternion of a MatterSim heading (a rotation of -heading about +y)."""
+    return (0.0, -math.sin(heading / 2), 0.0, math.cos(heading / 2))
+
+
+def follow_waypoints(
+    occ: OccupancyMap, start: tuple[float, float], heading: float, waypoints: Sequence[tuple[float, float]]
+) -> tuple[list[tuple[float, float]], list[int]]:
+    """The language-aligned oracle: walk the reference points in order, re-aiming each step.
+
+    Turn 15 deg toward the next waypoint while it is more than half a turn off, else step
+    forward; move on when within WAYPOINT_RADIUS; STOP after the last. Returns the positions
+    after each action (start first) and the Habitat action ids (0 STOP, 1 forward, 2 left, 3 right).
+    """
+    x, y, h = start[0], start[1], heading
+    points: list[tuple[float, float]] = [(x, y)]
+    actions: list[int] = []
+    target = 0
+    while len(actions) < MAX_GT_STEPS - 1:
+        while target < len(waypoints) and math.dist((x, y), waypoints[target]) <= WAYPOINT_RADIUS:
+            target += 1
+        if target == len(waypoints):
+            break
+        tx, ty = waypoints[target]
+        off = (math.atan2(tx - x, ty - y) - h + math.pi) % (2 * math.pi) - math.pi
+        if abs(off) > TURN_ANGLE / 2:
+            actions.append(3 if off > 0 else 2)
+            h = (h + math.copysign(TURN_ANGLE, off)) % (2 * math.pi)
+        else:
+            actions.append(1)
+            x, y, _ = occ.move(x, y, h, 0.25)
+        points.append((x, y))
+    actions.append(0)
+    return points, actions
+
+
+def continuous_episode(house: House, ep: Episode, path: list[int], occ: OccupancyMap,
+                       tokens: tuple[int, ...]) -> Episode:
+    """The VLN-CE version of an R2R episode, with the waypoint follower's ground truth."""
+    pts = [_floor_point(house, i) for i in path]
+    z = pts[0][2]
+    walked, actions = follow_waypoints(occ, pts[0][:2], ep.heading, [p[:2] for p in pts[1:]])
+    geodesic = occ.geodesic_distance(pts[0][:2], pts[-1][:2])
+    info = ContinuousInfo(
+        episode_id=int(ep.path_id or 0) * 10 + ep.instr_index, trajectory_id=int(ep.path_id or 0),
+        scene_id=f"mp3d/{ep.scan}/{ep.scan}.glb",
+        start_position=matterport_to_habitat(pts[0]), start_rotation=_rotation(ep.heading),
+        goal_position=matterport_to_habitat(pts[-1]), goal_radius=GOAL_RADIUS,
+        reference_path=tuple(matterport_to_habitat(p) for p in pts),
+        geodesic_distance=round(geodesic, 4), instruction_tokens=tokens,
+        gt_locations=tuple(matterport_to_habitat((wx, wy, z)) for wx, wy in walked),
+        gt_actions=tuple(actions), gt_forward_steps=sum(a == 1 for a in actions),
+    )
+    return Episode(instr_id=str(info.episode_id), scan=ep.scan, instruction=ep.instruction,
+                   heading=ep.heading, path=(), goal=None, path_id=info.trajectory_id,
+                   instr_index=ep.instr_index, continuous=info)
