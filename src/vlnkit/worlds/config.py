@@ -49,10 +49,11 @@ class WorldConfig:
         if not 0 < self.min_length <= self.max_length:
             raise ConfigError(f"WorldConfig.min_length/max_length: expected 0 < min <= max, got "
                               f"{self.min_length!r}, {self.max_length!r}")
-        for name in ("feature_size", "bbox_size"):
+        for name, (lo_w, lo_h) in (("feature_size", (64, 48)), ("bbox_size", (16, 16))):
             w, h = getattr(self, name)
-            if not (isinstance(w, int) and isinstance(h, int) and w >= 16 and h >= 16):
-                raise ConfigError(f"WorldConfig.{name}: expected (width, height) >= 16 px, got {(w, h)!r}")
+            if not (isinstance(w, int) and isinstance(h, int) and w >= lo_w and h >= lo_h):
+                raise ConfigError(f"WorldConfig.{name}: expected (width, height) of at least "
+                                  f"({lo_w}, {lo_h}) pixels, got {(w, h)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready settings (written into world.json)."""
