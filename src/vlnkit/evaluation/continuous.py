@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vlnkit.evaluation.metrics import SUCCESS_DISTANCE
+from vlnkit.evaluation.metrics import SUCCESS_DISTANCE, dtw_cost
 
 
 @dataclass(frozen=True)
@@ -51,15 +51,7 @@ def dedup_positions(positions: np.ndarray) -> np.ndarray:
 
 def point_dtw(prediction: np.ndarray, reference: np.ndarray) -> float:
     """Exact DTW between two point sequences with Euclidean costs."""
-    cost = np.linalg.norm(prediction[:, None, :] - reference[None, :, :], axis=2).tolist()  # (P, R)
-    inf = float("inf")
-    prev = [0.0] + [inf] * len(reference)
-    for row_cost in cost:
-        row = [inf]
-        for j, c in enumerate(row_cost):
-            row.append(c + min(prev[j + 1], row[j], prev[j]))
-        prev = row
-    return prev[-1]
+    return dtw_cost(np.linalg.norm(prediction[:, None, :] - reference[None, :, :], axis=2))  # (P, R)
 
 
 def continuous_score(

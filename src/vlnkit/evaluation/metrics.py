@@ -57,17 +57,21 @@ def spl(success: bool, shortest: float, length: float) -> float:
     return shortest / max(length, shortest)
 
 
-def dtw(prediction: Sequence[int], reference: Sequence[int], distances: np.ndarray) -> float:
-    """Dynamic time warping cost between two viewpoint sequences, graph distances as cost."""
-    cost = distances[np.ix_(np.asarray(prediction), np.asarray(reference))].tolist()  # (P, R)
+def dtw_cost(cost: np.ndarray) -> float:
+    """DTW over a (P, R) matrix of pairwise costs: the cheapest monotone alignment's total."""
     inf = float("inf")
-    prev = [0.0] + [inf] * len(reference)  # row i-1 of the (P+1, R+1) table
-    for row_cost in cost:
+    prev = [0.0] + [inf] * cost.shape[1]  # row i-1 of the (P+1, R+1) table
+    for row_cost in cost.tolist():
         row = [inf]
         for j, c in enumerate(row_cost):
             row.append(c + min(prev[j + 1], row[j], prev[j]))
         prev = row
     return prev[-1]
+
+
+def dtw(prediction: Sequence[int], reference: Sequence[int], distances: np.ndarray) -> float:
+    """Dynamic time warping cost between two viewpoint sequences, graph distances as cost."""
+    return dtw_cost(distances[np.ix_(np.asarray(prediction), np.asarray(reference))])  # (P, R)
 
 
 def ndtw(
