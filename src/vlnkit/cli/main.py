@@ -164,6 +164,11 @@ def world_map(
     commands.world_map(world, scan, out, trajectory, instr_id, storey)
 
 
+from vlnkit.cli.train import register as register_training  # noqa: E402 - after the app's own verbs
+
+register_training(app)  # "train" (one subcommand per agent) and "eval"
+
+
 def main() -> None:
     """Console entry point: named vlnkit errors print one line and exit 2, no traceback."""
     try:

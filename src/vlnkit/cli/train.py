@@ -1,0 +1,333 @@
+"""``vlnkit train AGENT`` and ``vlnkit eval CHECKPOINT``, with options generated from the config dataclasses.
+
+``vlnkit train`` is a group with one command per registered agent, built on first use, so
+``vlnkit train follower --help`` documents every ``TrainConfig`` field and every field of the
+follower's config (nested configs flattened: ``--text-glove-init``, ``--features-use-objects``),
+each with the comment written where the field is declared. Register both verbs on the main app
+with :func:`register`. Launch data-parallel runs with ``torchrun --nproc_per_node N $(which vlnkit)
+train ...``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import inspect
+import io
+import json
+import re
+import textwrap
+import tokenize
+import typing
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from typer.core import TyperGroup
+
+from vlnkit.errors import UnknownNameError
+
+SKIPPED_FIELDS = frozenset({"vocabulary"})  # built from the training split, never typed on a command line
+_FIELD = re.compile(r"^ {4}(\w+)\s*:")
+
+
+# ----------------------------------------------------------------- dataclass fields -> options
+
+
+@dataclasses.dataclass(frozen=True)
+class OptionSpec:
+    """One command-line option generated from a (possibly nested) dataclass field."""
+
+    path: tuple[str, ...]  # field names from the top config down, e.g. ("text", "glove_init")
+    flag: str  # option name without dashes, e.g. "text-glove-init"
+    kind: Any  # int, float, bool, str, or one of them | None
+    default: Any
+    help: str
+
+    @property
+    def param(self) -> str:
+        """A Python identifier for the generated function's parameter."""
+        return "opt__" + "__".join(self.path)
+
+
+def _trailing_comment(line: str) -> str:
+    """The ``# comment`` of one source line, if any (strings containing '#' are not comments)."""
+    try:
+        for tok in tokenize.generate_tokens(io.StringIO(line.strip() + "\n").readline):
+            if tok.type == tokenize.COMMENT:
+                return tok.string.lstrip("#").strip()
+    except (tokenize.TokenError, IndentationError, SyntaxError):
+        return ""
+    return ""
+
+
+def _class_docs(cls: type) -> dict[str, str]:
+    """Field -> help of one class body: its trailing comment, else the comment lines just above it."""
+    try:
+        source = textwrap.dedent(inspect.getsource(cls))
+    except (OSError, TypeError):
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    docs: dict[str, str] = {}
+    above: list[str] = []
+    for line in source.splitlines()[1:]:
+        stripped = line.strip()
+        if stripped.startswith("#") and line.startswith("    #"):
+            above.append(stripped.lstrip("#").strip())
+            continue
+        match = _FIELD.match(line)
+        if match and match.group(1) in names:
+            docs[match.group(1)] = _trailing_comment(line) or " ".join(above)
+        above = []
+    return docs
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Field -> help for a dataclass, its bases' fields included."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if dataclasses.is_dataclass(klass):
+            docs.update(_class_docs(klass))
+    return docs
+
+
+def dataclass_options(cls: type, default: Any = None, prefix: tuple[str, ...] = ()) -> list[OptionSpec]:
+    """Options for every scalar field of dataclass ``cls`` (nested dataclasses flattened)."""
+    default = cls() if default is None else default
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    out: list[OptionSpec] = []
+    for f in dataclasses.fields(cls):
+        kind, value = hints[f.name], getattr(default, f.name)
+        if f.name in SKIPPED_FIELDS:
+            continue
+        if dataclasses.is_dataclass(kind):
+            out.extend(dataclass_options(kind, value, (*prefix, f.name)))  # type: ignore[arg-type]
+            continue
+        if typing.get_origin(kind) is tuple:
+            continue
+        path = (*prefix, f.name)
+        out.append(OptionSpec(path, "-".join(path).replace("_", "-"), kind, value, docs.get(f.name, "")))
+    return out
+
+
+def nest(values: dict[tuple[str, ...], Any]) -> dict[str, Any]:
+    """``{("text", "glove_init"): v}`` -> ``{"text": {"glove_init": v}}``."""
+    out: dict[str, Any] = {}
+    for path, value in values.items():
+        node = out
+        for key in path[:-1]:
+            node = node.setdefault(key, {})
+        node[path[-1]] = value
+    return out
+
+
+def _parameter(spec: OptionSpec, panel: str) -> inspect.Parameter:
+    decl = f"--{spec.flag}/--no-{spec.flag}" if spec.kind is bool else f"--{spec.flag}"
+    option = typer.Option(decl, help=spec.help, rich_help_panel=panel)
+    return inspect.Parameter(spec.param, inspect.Parameter.KEYWORD_ONLY, default=spec.default,
+                             annotation=Annotated[spec.kind, option])
+
+
+def generated_command(base: Callable[..., None], groups: dict[str, list[OptionSpec]]) -> Callable[..., None]:
+    """``base`` plus one keyword option per spec; ``base`` receives ``generated={group: {path: value}}``."""
+    fixed = [p for p in inspect.signature(base, eval_str=True).parameters.values() if p.name != "generated"]
+    extra = [_parameter(s, f"{group} options") for group, specs in groups.items() for s in specs]
+
+    @functools.wraps(base)
+    def command(**kwargs: Any) -> None:
+        generated = {g: {s.path: kwargs.pop(s.param) for s in specs} for g, specs in groups.items()}
+        base(**kwargs, generated=generated)
+
+    params = [*fixed, *extra]
+    del command.__wrapped__  # typer must read the generated signature, not base's
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    return command
+
+
+# ----------------------------------------------------------------- vlnkit train AGENT
+
+
+def _train_base(
+    ctx: typer.Context,
+    episodes: Annotated[Path, typer.Option("--episodes", "--dataset",
+                                           help="Training episodes (R2R_train.json, REVERIE, FGR2R, ...).")],
+    out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
+    connectivity: Annotated[Path | None, typer.Option(
+        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
+    val_episodes: Annotated[Path | None, typer.Option(
+        help="Validation episodes for --eval-every (e.g. R2R_val_seen.json).")] = None,
+    features: Annotated[Path | None, typer.Option(
+        help="HDF5 view features [36, D] per scan_viewpoint; adds the feature builder, turns on "
+             "--features-use-images and sets --features-image-dim.")] = None,
+    objects: Annotated[Path | None, typer.Option(
+        help="REVERIE BBox folder; adds the object builder and turns on --features-use-objects.")] = None,
+    generated: dict[str, dict[tuple[str, ...], Any]] | None = None,
+) -> None:
+    values = generated or {}
+    run_train(ctx.command.name or "", episodes, out, connectivity, val_episodes, features, objects,
+              train_values=values.get("training", {}), model_values=values.get("model", {}))
+
+
+def agent_command(name: str) -> typer.core.TyperCommand:
+    """The click command ``vlnkit train NAME`` with the TrainConfig and NAME's config options."""
+    from vlnkit.agents import registry
+    from vlnkit.training.config import TrainConfig
+
+    config_cls = registry.config_class(name)
+    model = dataclass_options(config_cls)
+    train_flags = {s.flag for s in dataclass_options(TrainConfig)}
+    model = [dataclasses.replace(s, flag=f"model-{s.flag}") if s.flag in train_flags else s for s in model]
+    fn = generated_command(_train_base, {"training": dataclass_options(TrainConfig), "model": model})
+    summary = (config_cls.__doc__ or "").strip().splitlines()[0].rstrip(".")
+    fn.__doc__ = f"Train the {name} agent: {summary}."
+    single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    single.command(name=name)(fn)
+    command = typer.main.get_command(single)
+    command.name = name
+    return command  # type: ignore[return-value]
+
+
+def trainable_agents() -> list[str]:
+    """Registered agents that are navigation policies (they declare an ``action_space``)."""
+    from vlnkit.agents import registry
+
+    return [n for n in registry.known_agents() if hasattr(registry.agent_classes(n)[1], "action_space")]
+
+
+class AgentGroup(TyperGroup):
+    """``vlnkit train``: one subcommand per registered agent, built when asked for."""
+
+    def list_commands(self, ctx: typer.Context) -> list[str]:  # type: ignore[override]
+        return trainable_agents()
+
+    def get_command(self, ctx: typer.Context, cmd_name: str) -> Any:  # type: ignore[override]
+        if cmd_name not in self.list_commands(ctx):
+            return None
+        return agent_command(cmd_name)
+
+    def resolve_command(self, ctx: typer.Context, args: list[str]) -> Any:  # type: ignore[override]
+        if args and not args[0].startswith("-") and args[0] not in self.list_commands(ctx):
+            known = self.list_commands(ctx)
+            raise typer.BadParameter(str(UnknownNameError("agent", args[0], known)), ctx=ctx,
+                                     param_hint="AGENT")
+        return super().resolve_command(ctx, args)
+
+
+train_app = typer.Typer(cls=AgentGroup, no_args_is_help=True, add_completion=False,
+                        help="Train a learned agent: vlnkit train AGENT --episodes FILE --out RUN_DIR "
+                             "[options]. Run `vlnkit train AGENT --help` for every option of that agent.")
+
+
+# ----------------------------------------------------------------- vlnkit eval CHECKPOINT
+
+
+def eval_command(
+    checkpoint: Annotated[Path, typer.Argument(
+        help="RUN_DIR/checkpoint or a RUN_DIR/checkpoints/ckpt_N folder.")],
+    episodes: Annotated[Path, typer.Option(
+        "--episodes", help="Episodes to run on (e.g. R2R_val_seen.json).")],
+    out: Annotated[Path, typer.Option("--out", help="Submission file to write (official format).")],
+    connectivity: Annotated[Path | None, typer.Option(
+        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
+    features: Annotated[Path | None, typer.Option(
+        help="HDF5 view features (default: the run's, when its config.json names them).")] = None,
+    objects: Annotated[Path | None, typer.Option(
+        help="REVERIE BBox folder (default: the run's, when its config.json names it).")] = None,
+    batch_size: Annotated[int, typer.Option(help="Agents rolled out together.")] = 64,
+    device: Annotated[str, typer.Option(help="auto, cpu or cuda.")] = "auto",
+    score: Annotated[bool, typer.Option(help="Also print the scores (episodes with known goals).")] = False,
+) -> None:
+    """Greedy rollout of a trained checkpoint; writes a submission that `vlnkit score` reads."""
+    summary = run_eval(checkpoint, episodes, out, connectivity, features, objects, batch_size, device, score)
+    if summary is not None:
+        print(json.dumps(summary, indent=2))
+
+
+# ----------------------------------------------------------------- what the verbs do
+
+
+def run_train(
+    agent: str, episodes: Path, out: Path, connectivity: Path | None, val_episodes: Path | None,
+    features: Path | None, objects: Path | None, *, train_values: dict[tuple[str, ...], Any],
+    model_values: dict[tuple[str, ...], Any],
+) -> dict[str, float]:
+    """Validate the configs, load the data, build the agent and train (resuming a run in ``out``)."""
+    from vlnkit.agents import registry
+    from vlnkit.cli.commands import _episodes, _scenes
+    from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
+    from vlnkit.training.checkpoint import seed_everything
+    from vlnkit.training.config import TrainConfig
+    from vlnkit.training.distributed import init_distributed, shutdown
+    from vlnkit.training.trainer import Trainer
+
+    config = TrainConfig.from_dict(nest(train_values))  # bad values fail here, before any loading
+    model_config = registry.config_class(agent).from_dict(nest(model_values))
+    train = _episodes(episodes)
+    val = _episodes(val_episodes) if val_episodes is not None else []
+    scenes = _scenes(connectivity)
+    sources = DataSources(features, objects)
+    model_config = fit_config(model_config, train, sources)
+    info = init_distributed(config.device)
+    try:
+        seed_everything(config.seed)
+        policy = build_policy(agent, model_config)
+        trainer = Trainer(config, policy, scenes, train, out, val_episodes=val,
+                          builders=builders_for(sources), model_config=model_config.to_dict(), dist=info,
+                          run_info={"data": {"episodes": str(episodes), **sources.to_dict()}})
+        try:
+            stats = trainer.fit()
+        finally:
+            trainer.close()
+    finally:
+        shutdown(info)
+    if info.is_main:
+        print(f"trained {agent} for {config.iterations} iterations into {out} "
+              f"(checkpoint: {out / 'checkpoint'})")
+    return stats
+
+
+def run_eval(
+    checkpoint: Path, episodes: Path, out: Path, connectivity: Path | None, features: Path | None,
+    objects: Path | None, batch_size: int, device: str, score: bool,
+) -> dict[str, float] | None:
+    """Roll a checkpoint's policy out greedily over ``episodes`` and write the submission."""
+    from vlnkit.cli.commands import _episodes, _scenes
+    from vlnkit.datasets.submission import write_submission
+    from vlnkit.errors import ConfigError
+    from vlnkit.evaluation import score_submission
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_config_of
+    from vlnkit.training.distributed import pick_device
+    from vlnkit.training.evaluate import greedy_trajectories, submission_of
+    from vlnkit.training.rollouts import make_env, module_of
+
+    if batch_size < 1:
+        raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
+    run = run_config_of(checkpoint)
+    data = run.get("data", {})
+    sources = DataSources(features or _optional_path(data.get("features")),
+                          objects or _optional_path(data.get("objects")))
+    policy, _ = load_policy(checkpoint)
+    torch_device = pick_device(device)
+    module_of(policy).to(torch_device)
+    eps, scenes = _episodes(episodes), _scenes(connectivity)
+    env = make_env(policy, scenes, sorted({e.scan for e in eps}), min(batch_size, len(eps)),
+                   max_steps=int(run.get("train", {}).get("max_steps", 0)), builders=builders_for(sources))
+    records = greedy_trajectories(policy, env, eps, torch_device, progress=True)
+    write_submission(out, records)
+    print(f"wrote {len(records)} trajectories of {checkpoint} to {out}")
+    if not score:
+        return None
+    return score_submission(submission_of(records), eps, scenes, source=str(out))[1]
+
+
+def _optional_path(value: Any) -> Path | None:
+    return Path(value) if isinstance(value, str) and value else None
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``train`` (a group of agents) and ``eval`` to the main ``vlnkit`` app."""
+    app.add_typer(train_app, name="train")
+    app.command("eval")(eval_command)

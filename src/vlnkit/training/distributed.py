@@ -1,0 +1,112 @@
+"""Data parallelism with ``torch.distributed``: gloo on CPU, NCCL on GPU, started by ``torchrun``.
+
+Every rank runs the same loop on a disjoint, contiguous shard of each global batch; DDP
+all-reduces the gradients; only rank 0 writes the run folder. Outside ``torchrun`` (no
+``WORLD_SIZE`` in the environment) everything here is a no-op for a single process.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+
+from vlnkit.errors import ConfigError
+
+CPU = torch.device("cpu")
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    """This process's place among the ranks, and its device."""
+
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    device: torch.device = CPU
+
+    @property
+    def is_main(self) -> bool:
+        """Whether this process writes the run folder."""
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        """Whether more than one process shares the work."""
+        return self.world_size > 1
+
+
+def pick_device(choice: str, local_rank: int = 0) -> torch.device:
+    """``auto``: cuda:local_rank when available, else cpu; ``cuda`` without a GPU is a ConfigError."""
+    if choice == "cpu" or (choice == "auto" and not torch.cuda.is_available()):
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ConfigError("TrainConfig.device: expected cpu or auto, got 'cuda' but no GPU is visible")
+    return torch.device("cuda", local_rank)
+
+
+def init_distributed(device_choice: str = "auto") -> DistInfo:
+    """Join the process group described by torchrun's environment, or stay a single process."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    device = pick_device(device_choice, local)
+    if world > 1 and not dist.is_initialized():
+        backend = "nccl" if device.type == "cuda" else "gloo"
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        dist.init_process_group(backend=backend, rank=rank, world_size=world)
+    return DistInfo(rank=rank, world_size=world, local_rank=local, device=device)
+
+
+def shutdown(info: DistInfo) -> None:
+    """Leave the process group (if this process joined one)."""
+    if info.distributed and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def wrap(module: nn.Module, info: DistInfo) -> nn.Module:
+    """``module`` in DDP when distributed (unused parameters allowed: heads a loss may skip)."""
+    if not info.distributed:
+        return module
+    ids = [info.device.index] if info.device.type == "cuda" else None
+    return DistributedDataParallel(module, device_ids=ids, find_unused_parameters=True)
+
+
+def shard_bounds(global_size: int, info: DistInfo) -> tuple[int, int]:
+    """(offset, size) of this rank's contiguous shard of a global batch."""
+    if global_size % info.world_size:
+        raise ConfigError(f"TrainConfig.batch_size: expected a multiple of the world size "
+                          f"{info.world_size}, got {global_size}")
+    size = global_size // info.world_size
+    return info.rank * size, size
+
+
+def gather_objects(value: Any, info: DistInfo) -> list[Any]:
+    """Every rank's ``value`` (JSON-like data), in rank order."""
+    if not info.distributed:
+        return [value]
+    out: list[Any] = [None] * info.world_size
+    dist.all_gather_object(out, value)
+    return out
+
+
+def sum_stats(stats: dict[str, float], info: DistInfo) -> dict[str, float]:
+    """Sum each statistic over the ranks (every rank must report the same keys)."""
+    if not info.distributed or not stats:
+        return stats
+    keys = sorted(stats)
+    values = torch.tensor([stats[k] for k in keys], dtype=torch.float64, device=info.device)
+    dist.all_reduce(values)
+    return dict(zip(keys, values.tolist(), strict=True))
+
+
+def barrier(info: DistInfo) -> None:
+    """Wait for every rank."""
+    if info.distributed:
+        dist.barrier()
