@@ -1,7 +1,8 @@
 """``vlnkit demo``: the whole loop on a fresh CPU machine, no data needed.
 
-Builds a small procedural world, runs the baselines (and trains a follower when asked) on its
-unseen houses, scores everything with the official metrics, and draws one episode's map.
+Builds a small procedural world, runs the baselines and trains a follower (selected on
+val_seen), runs all of them on the unseen houses, scores everything with the official metrics,
+and draws one episode's map.
 """
 
 from __future__ import annotations
@@ -19,13 +20,14 @@ from vlnkit.evaluation import score_submission
 from vlnkit.io import write_json
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.procedural.serialize import read_house
+from vlnkit.training.recipes import WorldFollowerRecipe, train_world_follower
 from vlnkit.worlds.build import build_world
 from vlnkit.worlds.config import WorldConfig
 from vlnkit.worlds.pictures import floor_plan, save_png
 
 TABLE_KEYS = ("sr", "spl", "ndtw", "osr", "ne", "tl")
+DEMO_PATHS_PER_HOUSE = 60  # many paths per house: more to learn from at no extra rendering cost
 Log = Callable[[str], None]
-Trainer = Callable[[Path, Scenes, Log], list[dict[str, Any]]]  # world -> val_unseen submission records
 
 
 def score_records(name: str, records: list[dict[str, Any]], episodes: list, scenes: Scenes,
@@ -44,24 +46,27 @@ def metrics_table(metrics: dict[str, dict[str, float]]) -> str:
     return "\n".join([head, *rows])
 
 
-def run_demo(out: str | Path, *, houses: int = 6, seed: int = 0, trainer: Trainer | None = None,
-             log: Log = print) -> dict[str, dict[str, float]]:
-    """Build, run, score, draw; writes ``metrics.json`` and returns it."""
+def run_demo(out: str | Path, *, houses: int = 10, seed: int = 0, train: bool = True,
+             recipe: WorldFollowerRecipe | None = None, log: Log = print) -> dict[str, dict[str, float]]:
+    """Build, run, score, train, draw; writes ``metrics.json`` and returns it."""
     out, t0 = Path(out), time.perf_counter()
     world = out / "world"
     log(f"[1/4] building a {houses}-house procedural world in {world} ...")
-    build_world(WorldConfig(houses=houses, seed=seed, features=trainer is not None), world, log=log)
+    config = WorldConfig(houses=houses, seed=seed, paths_per_house=DEMO_PATHS_PER_HOUSE, features=train)
+    build_world(config, world, log=log)
     scenes = Scenes(world / "connectivity")
     episodes = load_episodes(world / "r2r" / "R2R_val_unseen.json")
     log(f"[2/4] running the baselines on {len(episodes)} val_unseen episodes ...")
     metrics = {name: score_records(name, run_baseline(name, episodes, scenes, seed=seed), episodes,
                                    scenes, out)
                for name in ("random", "shortest")}
-    if trainer is not None:
-        log("[3/4] training a follower on the training houses ...")
-        metrics["follower"] = score_records("follower", trainer(world, scenes, log), episodes, scenes, out)
+    if train:
+        log("[3/4] training a follower on the training houses (best on val_seen, run on val_unseen) ...")
+        records, _ = train_world_follower(world, out / "follower_run", recipe or WorldFollowerRecipe(
+            seed=seed), log=log)
+        metrics["follower"] = score_records("follower", records, episodes, scenes, out)
     else:
-        log("[3/4] no follower trained (pass --train to train one)")
+        log("[3/4] no follower trained (--no-train)")
     write_json(out / "metrics.json", metrics, indent=1)
     map_path = draw_episode(world, episodes[0].instr_id, out)
     log(f"[4/4] done in {time.perf_counter() - t0:.0f} s\n\n{metrics_table(metrics)}\n")

@@ -17,7 +17,8 @@ CLI = [sys.executable, "-m", "vlnkit.cli.main"]
 @pytest.fixture(scope="module")
 def demo_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("demo")
-    proc = subprocess.run([*CLI, "demo", "--out", str(out), "--houses", "3"], capture_output=True, text=True)
+    proc = subprocess.run([*CLI, "demo", "--out", str(out), "--houses", "3", "--no-train"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "metrics:" in proc.stdout and "SR" in proc.stdout
     return out

@@ -102,13 +102,17 @@ def demo(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for the world, submissions, metrics and map.")
     ] = Path("demo_out"),
-    houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 6,
+    houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 10,
     seed: Annotated[int, typer.Option(help="Seed of the world and the agents.")] = 0,
+    train: Annotated[bool, typer.Option(help="Train and score a follower next to the baselines.")] = True,
+    iterations: Annotated[int, typer.Option(help="Training iterations of the follower.")] = 600,
 ) -> None:
-    """Build a small world, run and score the baselines, draw a map: the whole loop, no data needed."""
+    """Build a small world, run the baselines, train a follower, score them all, draw a map."""
     from vlnkit.demo import run_demo
+    from vlnkit.training.recipes import WorldFollowerRecipe
 
-    run_demo(out, houses=houses, seed=seed)
+    run_demo(out, houses=houses, seed=seed, train=train,
+             recipe=WorldFollowerRecipe(iterations=iterations, seed=seed))
 
 
 world_app = typer.Typer(help="Procedural worlds: build them, render views, draw floor plans.",

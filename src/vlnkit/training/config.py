@@ -96,6 +96,8 @@ class TrainConfig:
     tensorboard: bool = True
     # Device: auto (cuda when available), cpu or cuda.
     device: str = "auto"
+    # Torch CPU threads per process; small recurrent models train fastest on one (0 keeps torch's default).
+    cpu_threads: int = 1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -111,9 +113,9 @@ class TrainConfig:
     def _check_ranges(self) -> None:
         positive = ("iterations", "batch_size", "dagger_episodes", "dagger_epochs", "eval_batch_size",
                     "checkpoint_every", "keep_checkpoints", "lr", "dagger_map_gib", "success_distance")
-        nonneg = ("max_steps", "eval_every", "eval_episodes", "weight_decay", "grad_clip", "il_weight",
-                  "rl_weight", "entropy_weight", "value_weight", "success_bonus", "progress_weight",
-                  "future_weight", "inflection_coef")
+        nonneg = ("cpu_threads", "max_steps", "eval_every", "eval_episodes", "weight_decay", "grad_clip",
+                  "il_weight", "rl_weight", "entropy_weight", "value_weight", "success_bonus",
+                  "progress_weight", "future_weight", "inflection_coef")
         for name in positive:
             _require(name, getattr(self, name), lambda v: v > 0, "a positive number")
         for name in nonneg:

@@ -95,6 +95,8 @@ class Trainer:
         self.config, self.policy, self.scenes = config, policy, scenes
         self.dist = dist or DistInfo(device=pick_device(config.device))
         self.device = self.dist.device
+        if config.cpu_threads and self.device.type == "cpu":
+            torch.set_num_threads(config.cpu_threads)
         self.run_dir = Path(run_dir)
         self.ckpt_root = self.run_dir / "checkpoints"
         self.model_meta = {"name": policy.name,

@@ -1,0 +1,85 @@
+"""Ready-made training runs: the follower that ``vlnkit demo`` trains on a procedural world."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vlnkit.agents.follower import FollowerConfig
+from vlnkit.datasets import load_episodes
+from vlnkit.scenes import Scenes
+from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config, load_policy
+from vlnkit.training.checkpoint import seed_everything
+from vlnkit.training.config import TrainConfig
+from vlnkit.training.evaluate import greedy_trajectories
+from vlnkit.training.rollouts import make_env, module_of
+from vlnkit.training.trainer import Trainer
+
+
+@dataclass(frozen=True)
+class WorldFollowerRecipe:
+    """A follower trained on a world's R2R_train, selected on val_seen, run on val_unseen."""
+
+    iterations: int = 600  # optimizer updates of student forcing (sampled actions)
+    batch_size: int = 32  # episodes per update
+    lr: float = 5e-4  # AdamW learning rate
+    eval_every: int = 100  # evaluate on val_seen this often and keep the best checkpoint (by SPL)
+    seed: int = 0  # seeds everything: same world and seed, same follower
+    mode: str = "sample"  # imitation feedback: "teacher" forcing or "sample" (student forcing)
+    images: bool = True  # EfficientNet-Lite0 view features from features/efficientnet_lite0.h5
+    objects: bool = False  # objects seen per view (GloVe names, box areas) from reverie/BBox
+
+    def sources(self, world: Path) -> DataSources:
+        """The world's observation files this recipe uses."""
+        return DataSources(features=world / "features" / "efficientnet_lite0.h5" if self.images else None,
+                           objects=world / "reverie" / "BBox" if self.objects else None)
+
+
+def train_world_follower(
+    world: str | Path, run_dir: str | Path, recipe: WorldFollowerRecipe = WorldFollowerRecipe(),
+    *, log: Callable[[str], None] = print, progress: bool = True,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Train (or resume) the follower; its val_unseen submission records and the best evaluation."""
+    world, run_dir = Path(world), Path(run_dir)
+    scenes = Scenes(world / "connectivity")
+    train = load_episodes(world / "r2r" / "R2R_train.json")
+    val_seen = load_episodes(world / "r2r" / "R2R_val_seen.json")
+    sources = recipe.sources(world)
+    model_config = fit_config(build_config(), train, sources)
+    config = TrainConfig(iterations=recipe.iterations, batch_size=recipe.batch_size, lr=recipe.lr,
+                         mode=recipe.mode, seed=recipe.seed, eval_every=recipe.eval_every,
+                         select_metric="spl", checkpoint_every=recipe.eval_every,
+                         progress_bar=progress, tensorboard=False, device="cpu")
+    seed_everything(recipe.seed)
+    trainer = Trainer(config, build_policy("follower", model_config), scenes, train, run_dir,
+                      val_episodes=val_seen, builders=builders_for(sources),
+                      model_config=model_config.to_dict(), run_info={"data": sources.to_dict()})
+    try:
+        trainer.fit()
+        best = trainer.best or {}
+    finally:
+        trainer.close()
+    log(f"follower: best val_seen {best.get('metric', 'spl')} {best.get('value', float('nan')):.3f} "
+        f"at iteration {best.get('iteration')}")
+    return run_on(run_dir / "checkpoint", world / "r2r" / "R2R_val_unseen.json", scenes, sources), best
+
+
+def build_config() -> FollowerConfig:
+    """The follower's settings for procedural worlds (defaults; images are switched on by the data)."""
+    return FollowerConfig()
+
+
+def run_on(
+    checkpoint: Path, episodes_file: Path, scenes: Scenes, sources: DataSources
+) -> list[dict[str, Any]]:
+    """Greedy trajectories of a checkpoint's policy over an episode file."""
+    policy, _ = load_policy(checkpoint)
+    module_of(policy).to(torch.device("cpu"))
+    episodes = load_episodes(episodes_file)
+    env = make_env(policy, scenes, sorted({e.scan for e in episodes}), min(64, len(episodes)),
+                   max_steps=0, builders=builders_for(sources))
+    return greedy_trajectories(policy, env, episodes, torch.device("cpu"))
