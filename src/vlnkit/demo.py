@@ -52,7 +52,9 @@ def run_demo(out: str | Path, *, houses: int = 10, seed: int = 0, train: bool = 
     out, t0 = Path(out), time.perf_counter()
     world = out / "world"
     log(f"[1/4] building a {houses}-house procedural world in {world} ...")
-    config = WorldConfig(houses=houses, seed=seed, paths_per_house=DEMO_PATHS_PER_HOUSE, features=train)
+    recipe = recipe or WorldFollowerRecipe(seed=seed)
+    config = WorldConfig(houses=houses, seed=seed, paths_per_house=DEMO_PATHS_PER_HOUSE,
+                         features=train and recipe.images)
     build_world(config, world, log=log)
     scenes = Scenes(world / "connectivity")
     episodes = load_episodes(world / "r2r" / "R2R_val_unseen.json")
@@ -62,8 +64,7 @@ def run_demo(out: str | Path, *, houses: int = 10, seed: int = 0, train: bool = 
                for name in ("random", "shortest")}
     if train:
         log("[3/4] training a follower on the training houses (best on val_seen, run on val_unseen) ...")
-        records, _ = train_world_follower(world, out / "follower_run", recipe or WorldFollowerRecipe(
-            seed=seed), log=log)
+        records, _ = train_world_follower(world, out / "follower_run", recipe, log=log)
         metrics["follower"] = score_records("follower", records, episodes, scenes, out)
     else:
         log("[3/4] no follower trained (--no-train)")

@@ -105,7 +105,7 @@ def demo(
     houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 10,
     seed: Annotated[int, typer.Option(help="Seed of the world and the agents.")] = 0,
     train: Annotated[bool, typer.Option(help="Train and score a follower next to the baselines.")] = True,
-    iterations: Annotated[int, typer.Option(help="Training iterations of the follower.")] = 600,
+    iterations: Annotated[int, typer.Option(help="Training iterations of the follower.")] = 500,
 ) -> None:
     """Build a small world, run the baselines, train a follower, score them all, draw a map."""
     from vlnkit.demo import run_demo

@@ -22,16 +22,23 @@ from vlnkit.training.trainer import Trainer
 
 @dataclass(frozen=True)
 class WorldFollowerRecipe:
-    """A follower trained on a world's R2R_train, selected on val_seen, run on val_unseen."""
+    """A follower trained on a world's R2R_train, selected on val_seen, run on val_unseen.
 
-    iterations: int = 600  # optimizer updates of student forcing (sampled actions)
+    Defaults were chosen on a 12-house world (seed 1, 60 paths per house); see the issue notes.
+    """
+
+    iterations: int = 500  # optimizer updates
     batch_size: int = 32  # episodes per update
-    lr: float = 5e-4  # AdamW learning rate
+    lr: float = 1e-3  # AdamW learning rate
     eval_every: int = 100  # evaluate on val_seen this often and keep the best checkpoint (by SPL)
     seed: int = 0  # seeds everything: same world and seed, same follower
-    mode: str = "sample"  # imitation feedback: "teacher" forcing or "sample" (student forcing)
-    images: bool = True  # EfficientNet-Lite0 view features from features/efficientnet_lite0.h5
-    objects: bool = False  # objects seen per view (GloVe names, box areas) from reverie/BBox
+    # Imitation feedback: "teacher" forcing, or "sample" (student forcing; on these small worlds it
+    # learned to stop far more slowly).
+    mode: str = "teacher"
+    # EfficientNet-Lite0 view features (features/efficientnet_lite0.h5). Off by default: with a
+    # handful of training houses they were memorized (val_seen up, val_unseen at random's level).
+    images: bool = False
+    objects: bool = True  # objects seen per view (GloVe names, box areas) from reverie/BBox
 
     def sources(self, world: Path) -> DataSources:
         """The world's observation files this recipe uses."""

@@ -102,7 +102,7 @@ def _render_house(config: WorldConfig, house: House, out: Path, encoder: ViewEnc
     camera = Camera(w, h, vfov=60)
     feats = np.zeros((len(house.viewpoints), 36, FEATURE_DIM), np.float32)  # (N, 36, 1280)
     for k, vp in enumerate(house.viewpoints):
-        frames = viewpoint_frames(house, vp, camera)
+        frames = viewpoint_frames(house, vp, camera, shading=encoder is not None)
         write_json(out / "reverie" / "BBox" / f"{house.scan}_{vp.viewpoint_id}.json",
                    bbox_record(frames, house, vp, config.bbox_size))
         if encoder is not None:

@@ -37,10 +37,14 @@ class ViewEncoder:
         return fmap.mean(dim=(2, 3)).numpy().astype(np.float32)  # (N, 1280)
 
 
-def viewpoint_frames(house: House, viewpoint: Viewpoint, camera: Camera) -> list[Frame]:
-    """The 36 discretized views (12 headings x 3 elevations) from a viewpoint's camera."""
+def viewpoint_frames(house: House, viewpoint: Viewpoint, camera: Camera, shading: bool = True) -> list[Frame]:
+    """The 36 discretized views (12 headings x 3 elevations) from a viewpoint's camera.
+
+    ``shading=False`` leaves RGB black (several times faster) when only boxes are wanted.
+    """
     storey = round((viewpoint.z - 1.5) / 3.0)
-    return render_views(house, (viewpoint.x, viewpoint.y, viewpoint.z), camera=camera, storey=storey)
+    return render_views(house, (viewpoint.x, viewpoint.y, viewpoint.z), camera=camera, storey=storey,
+                        shading=shading)
 
 
 def bbox_record(
