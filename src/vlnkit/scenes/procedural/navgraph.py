@@ -42,7 +42,9 @@ class NavGraphConfig:
     """Nav-graph density and reach, and the occupancy grid it is tested on."""
 
     spacing: float = 2.0  # metres between lattice viewpoints in a room
-    max_edge: float = 5.0  # metres, longest edge
+    # Metres, longest edge. 3 m gives a mean degree of about 3.9, like the real Matterport graphs
+    # (4.06: 21,468 edges over 10,567 viewpoints); 5 m gave 5.3, and agents learned far less on it.
+    max_edge: float = 3.0
     visible_range: float = 10.0  # metres, longest line of sight counted as visible
     resolution: float = 0.05  # metres per occupancy cell (at most 0.05)
     agent_radius: float = 0.1  # metres of clearance an edge keeps from obstacles
