@@ -228,3 +228,16 @@ def test_overfits_eight_episodes(name: str, real_scenes: Scenes, real_episodes: 
         optimizer.step()
         losses.append(loss.item())
     assert losses[-1] < 0.3 * losses[0], losses
+
+
+def test_seq2seq_value_head_gives_a_critic() -> None:
+    import torch
+
+    from vlnkit.agents.seq2seq import Seq2Seq, Seq2SeqConfig
+    from vlnkit.agents.text import TextConfig
+
+    torch.manual_seed(0)
+    config = Seq2SeqConfig(text=TextConfig(vocabulary=("go", "left")), value_head=True)
+    model = Seq2Seq(config)
+    assert model.value is not None
+    assert Seq2Seq(Seq2SeqConfig(text=TextConfig(vocabulary=("go",)))).value is None

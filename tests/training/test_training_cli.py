@@ -88,3 +88,17 @@ def test_train_then_eval_writes_a_submission_that_scores(app: typer.Typer, grid:
     assert out.exit_code == 0, out.output
     out = runner.invoke(app, [*args[:-2], "--mode", "teacher"])
     assert "different config" in str(out.exception) and "mode: 'sample' -> 'teacher'" in str(out.exception)
+
+
+def test_rl_without_a_critic_is_refused_at_start(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "vlnkit.cli.main", "train", "seq2seq",
+         "--dataset", str(tmp_path / "none.json"),
+         "--out", str(tmp_path / "run"), "--rl-weight", "1"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 2
+    assert "needs a critic: add --value-head" in proc.stderr

@@ -257,6 +257,7 @@ def run_train(
     """Validate the configs, load the data, build the agent and train (resuming a run in ``out``)."""
     from vlnkit.agents import registry
     from vlnkit.cli.commands import _episodes, _scenes
+    from vlnkit.errors import ConfigError
     from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
     from vlnkit.training.checkpoint import seed_everything
     from vlnkit.training.config import TrainConfig
@@ -265,6 +266,9 @@ def run_train(
 
     config = TrainConfig.from_dict(nest(train_values))  # bad values fail here, before any loading
     model_config = registry.config_class(agent).from_dict(nest(model_values))
+    if config.rl_weight > 0 and not getattr(model_config, "value_head", True):
+        raise ConfigError(f"--rl-weight {config.rl_weight} needs a critic: add --value-head "
+                          f"({agent} has no value head by default)")
     train = _episodes(episodes)
     val = _episodes(val_episodes) if val_episodes is not None else []
     scenes = _scenes(connectivity)

@@ -20,6 +20,7 @@ class Seq2SeqConfig(ConfigBase):
     hidden_size: int = 256  # encoder and decoder LSTM size (Anderson et al.: 512)
     action_embedding_size: int = 32  # size of the previous action's embedding (decoder input)
     dropout: float = 0.5  # dropout on word embeddings, action embedding and the decoder state
+    value_head: bool = False  # a critic (B,) for A2C (IL+RL)
 
     def validate(self) -> None:
         self.check_positive("hidden_size", "action_embedding_size")

@@ -89,6 +89,8 @@ class Seq2Seq(nn.Module):
         self.lstm = nn.LSTMCell(a + config.features.view_dim, h)
         self.attention = SoftDotAttention(h, h)
         self.head = nn.Linear(h, self.num_actions)
+        self.value = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Dropout(config.dropout),
+                                   nn.Linear(h, 1)) if config.value_head else None
         self.drop = nn.Dropout(config.dropout)
 
     def prepare(self, observations: dict[str, Any], device: torch.device) -> Batch:
@@ -143,7 +145,8 @@ class Seq2Seq(nn.Module):
         logits = self.head(h_tilde).masked_fill(~batch["action_mask"], float("-inf"))  # (B, 6)
         new = replace(state, h=h, c=c, viewpoint=batch["viewpoint"], heading_index=batch["heading_index"],
                       elevation_index=batch["elevation_index"])
-        return StepOutput(logits=logits, state=new)
+        value = None if self.value is None else self.value(h_tilde).squeeze(-1)  # (B,)
+        return StepOutput(logits=logits, state=new, value=value)
 
     def to_env(self, actions: torch.Tensor, observations: dict[str, Any]) -> np.ndarray:
         """(B,) policy actions -> (B, 3) int64 ``(navigable index, heading sign, elevation sign)``."""
