@@ -46,7 +46,7 @@ def metrics_table(metrics: dict[str, dict[str, float]]) -> str:
     return "\n".join([head, *rows])
 
 
-def run_demo(out: str | Path, *, houses: int = 10, seed: int = 0, train: bool = True,
+def run_demo(out: str | Path, *, houses: int = 16, seed: int = 0, train: bool = True,
              recipe: WorldFollowerRecipe | None = None, log: Log = print) -> dict[str, dict[str, float]]:
     """Build, run, score, train, draw; writes ``metrics.json`` and returns it."""
     out, t0 = Path(out), time.perf_counter()

@@ -102,10 +102,10 @@ def demo(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for the world, submissions, metrics and map.")
     ] = Path("demo_out"),
-    houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 10,
+    houses: Annotated[int, typer.Option(help="Houses in the demo world.")] = 16,
     seed: Annotated[int, typer.Option(help="Seed of the world and the agents.")] = 0,
     train: Annotated[bool, typer.Option(help="Train and score a follower next to the baselines.")] = True,
-    iterations: Annotated[int, typer.Option(help="Training iterations of the follower.")] = 500,
+    iterations: Annotated[int, typer.Option(help="Training iterations of the follower.")] = 1000,
 ) -> None:
     """Build a small world, run the baselines, train a follower, score them all, draw a map."""
     from vlnkit.demo import run_demo

@@ -27,7 +27,7 @@ class WorldFollowerRecipe:
     Defaults were chosen on a 12-house world (seed 1, 60 paths per house); see the issue notes.
     """
 
-    iterations: int = 500  # optimizer updates
+    iterations: int = 1000  # optimizer updates
     batch_size: int = 32  # episodes per update
     lr: float = 1e-3  # AdamW learning rate
     eval_every: int = 100  # evaluate on val_seen this often and keep the best checkpoint (by SPL)
