@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from vlnkit.datasets.episode import Episode
-from vlnkit.datasets.r2r import check_unique, r2r_episodes, r2r_groups, r2r_record, records_of
+from vlnkit.datasets.r2r import parse_records, r2r_episodes, r2r_groups, r2r_record
 from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, require, require_list_of, write_json
 
@@ -103,13 +103,7 @@ def fgr2r_episodes(record: Any, path: str | Path, index: int) -> list[Episode]:
 
 def parse_fgr2r(data: Any, path: str | Path) -> list[Episode]:
     """Episodes from the parsed content of a Fine-Grained R2R file."""
-    episodes: list[Episode] = []
-    seen: set[Any] = set()
-    for index, record in enumerate(records_of(data, path)):
-        found = fgr2r_episodes(record, path, index)
-        check_unique(found[0].path_id, seen, path, index, "path_id")
-        episodes.extend(found)
-    return episodes
+    return parse_records(data, path, fgr2r_episodes, "path_id")
 
 
 def read_fgr2r(path: str | Path) -> list[Episode]:

@@ -85,15 +85,22 @@ def r2r_episodes(record: Any, path: str | Path, index: int) -> list[Episode]:
     ]
 
 
-def parse_r2r(data: Any, path: str | Path) -> list[Episode]:
-    """Episodes from the parsed content of an R2R file."""
+def parse_records(
+    data: Any, path: str | Path, make: Callable[[Any, str | Path, int], list[Episode]], unique: str
+) -> list[Episode]:
+    """Episodes of every record (``make`` turns one record into its episodes); ``unique`` may not repeat."""
     episodes: list[Episode] = []
     seen: set[Any] = set()
     for index, record in enumerate(records_of(data, path)):
-        found = r2r_episodes(record, path, index)
-        check_unique(found[0].path_id, seen, path, index, "path_id")
+        found = make(record, path, index)
+        check_unique(record[unique], seen, path, index, unique)
         episodes.extend(found)
     return episodes
+
+
+def parse_r2r(data: Any, path: str | Path) -> list[Episode]:
+    """Episodes from the parsed content of an R2R file."""
+    return parse_records(data, path, r2r_episodes, "path_id")
 
 
 def read_r2r(path: str | Path) -> list[Episode]:

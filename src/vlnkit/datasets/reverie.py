@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from vlnkit.datasets.episode import Episode
-from vlnkit.datasets.r2r import check_unique, group_by, path_fields, records_of
+from vlnkit.datasets.r2r import group_by, parse_records, path_fields
 from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, require, write_json
 
@@ -39,13 +39,7 @@ def reverie_episodes(record: Any, path: str | Path, index: int) -> list[Episode]
 
 def parse_reverie(data: Any, path: str | Path) -> list[Episode]:
     """Episodes from the parsed content of a REVERIE file."""
-    episodes: list[Episode] = []
-    seen: set[Any] = set()
-    for index, record in enumerate(records_of(data, path)):
-        found = reverie_episodes(record, path, index)
-        check_unique(record["id"], seen, path, index, "id")
-        episodes.extend(found)
-    return episodes
+    return parse_records(data, path, reverie_episodes, "id")
 
 
 def read_reverie(path: str | Path) -> list[Episode]:
