@@ -163,14 +163,19 @@ def r2r_record(group: list[Episode], path: str | Path) -> dict[str, Any]:
     return record
 
 
+def require_viewpoint_path(episode: Episode, path: str | Path) -> None:
+    """Raise when an episode to be written has no viewpoint path (e.g. a VLN-CE episode)."""
+    if not episode.path:
+        raise DataFormatError("episode has no viewpoint path", path=path, record=episode.instr_id,
+                              field="path")
+
+
 def r2r_groups(episodes: Iterable[Episode], path: str | Path) -> list[list[Episode]]:
     """Episodes grouped into R2R path records, each checked to carry a consistent path_id."""
     episodes = list(episodes)
     for episode in episodes:
         require_path_id(episode, path)
-        if not episode.path:
-            raise DataFormatError("episode has no viewpoint path", path=path, record=episode.instr_id,
-                                  field="path")
+        require_viewpoint_path(episode, path)
     return group_by(episodes, lambda e: e.path_id, path)
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from vlnkit.datasets.episode import Episode
-from vlnkit.datasets.r2r import group_by, parse_records, path_fields
+from vlnkit.datasets.r2r import group_by, parse_records, path_fields, require_viewpoint_path
 from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, require, write_json
 
@@ -95,8 +95,6 @@ def write_reverie(path: str | Path, episodes: Iterable[Episode]) -> None:
     episodes = list(episodes)
     for episode in episodes:
         item_id(episode, path)
-        if not episode.path:
-            raise DataFormatError("episode has no viewpoint path", path=path, record=episode.instr_id,
-                                  field="path")
+        require_viewpoint_path(episode, path)
     groups = group_by(episodes, lambda e: item_id(e, path), path)
     write_json(path, [reverie_record(group, path) for group in groups])

@@ -51,6 +51,14 @@ class FeatureStore(ABC):
             out[i] = self.get(*key)
         return out
 
+    def _set_file(self, path: str | Path, dim: int | None) -> None:
+        """Point a file-backed store at ``path`` (which must exist) with feature size ``dim``."""
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise DataFormatError("feature file not found", path=self.path)
+        self.source = str(self.path)
+        self.dim = dim
+
     def _checked(self, array: np.ndarray, key: str) -> np.ndarray:
         """``array`` as (36, D) float32, or a DataFormatError naming the file and key."""
         wrong_dim = self.dim is not None and array.ndim == 2 and array.shape[1] != self.dim
@@ -95,11 +103,7 @@ class HDF5FeatureStore(FeatureStore):
     """
 
     def __init__(self, path: str | Path, *, dim: int | None = None) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise DataFormatError("feature file not found", path=self.path)
-        self.source = str(self.path)
-        self.dim = dim
+        self._set_file(path, dim)
         self._file: Any = None
         self._pid = -1
 
@@ -126,11 +130,7 @@ class TSVFeatureStore(FeatureStore):
     """Features in the R2R TSV layout, indexed by byte offset on open and decoded on demand."""
 
     def __init__(self, path: str | Path, *, dim: int | None = None) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise DataFormatError("feature file not found", path=self.path)
-        self.source = str(self.path)
-        self.dim = dim
+        self._set_file(path, dim)
         self._offsets: dict[str, tuple[int, int]] = {}  # key -> (byte offset, line number)
         with self.path.open("rb") as handle:
             offset, line_no = 0, 0
