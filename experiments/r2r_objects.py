@@ -9,7 +9,7 @@ through the library's own code path (``vlnkit.cli.train.run_train`` and ``run_ev
 what ``vlnkit train`` / ``vlnkit eval`` run), one run folder per cell under ``--out``, and writes
 ``experiments/results/r2r_objects.json`` plus a markdown table on stdout.
 
-Reproduce (one CPU core, about 35 minutes):
+Reproduce (one CPU core, about 90 minutes: 9 minutes of training per cell plus evaluation):
 
     . .venv/bin/activate
     python experiments/r2r_objects.py --data ../shared/data --out runs/r2r_objects
@@ -24,7 +24,7 @@ Protocol (the same for every cell):
   candidate distance) only; *geometry+objects* adds the pooled GloVe features of the REVERIE
   objects seen in each view (``--objects reverie/BBox``). No image features anywhere.
 * IL = teacher forcing (``--mode teacher``); IL+RL = the same teacher-forced IL loss plus
-  EnvDrop's A2C on a second, sampled rollout (``--rl-weight 1``; the follower gets its critic
+  EnvDrop's A2C on a second, sampled rollout (``--rl-weight 1``; both agents get a critic
   with ``--value-head``). Teacher forcing beat student forcing (``--mode sample``) clearly at
   this budget in a 90 s pilot (follower val_seen[:300] SR 24% vs 10%; Seq2Seq 16% vs 0%).
 * Budget: equal wall-clock training time per cell (``--cell-minutes``). Each cell first times a
@@ -35,7 +35,7 @@ Protocol (the same for every cell):
   7 panoramic moves -> 15; Seq2Seq: 35 low-level actions, p99 22 -> 40).
 * Every ``eval_every`` iterations: greedy rollout on the first ``--eval-episodes`` (300) of
   val_seen, best checkpoint by SPL (``RUN/checkpoint``); that checkpoint is then rolled out on
-  all of val_seen (``vlnkit eval``) and scored with the official scorer.
+  all of val_seen and all of val_unseen (``vlnkit eval``) and scored with the official scorer.
 * seed 0, AdamW lr 5e-4, batch 64, hidden 256, torch on one thread.
 
 A cell whose training fails is recorded with its error and traceback location; the other cells
@@ -97,7 +97,7 @@ def parse_args() -> argparse.Namespace:
                    help="folder with r2r/, mp3d/connectivity/ and reverie/BBox/ (default: %(default)s)")
     p.add_argument("--out", type=Path, default=REPO / "runs" / "r2r_objects", help="root of the run folders")
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "r2r_objects.json")
-    p.add_argument("--cell-minutes", type=float, default=4.2, help="training wall time per cell")
+    p.add_argument("--cell-minutes", type=float, default=9.0, help="training wall time per cell")
     p.add_argument("--evals", type=int, default=12, help="validation evaluations per run")
     p.add_argument("--eval-episodes", type=int, default=300, help="val_seen episodes of those evaluations")
     p.add_argument("--timing-iterations", type=int, default=6, help="timed iterations (after 2 warm-up)")
@@ -129,13 +129,14 @@ def train_values(cell: Cell, args: argparse.Namespace, iterations: int, eval_eve
 
 def model_values(cell: Cell) -> dict[str, Any]:
     """Agent config fields of a cell (objects are switched on by passing --objects)."""
-    return {"value_head": True} if cell.rl and cell.agent == "follower" else {}
+    return {"value_head": True} if cell.rl else {}  # A2C needs the critic
 
 
 def paths(args: argparse.Namespace) -> dict[str, Path]:
     d = args.data
     return {"train": d / "r2r" / "R2R_train.json", "val": d / "r2r" / "R2R_val_seen.json",
-            "connectivity": d / "mp3d" / "connectivity", "objects": d / "reverie" / "BBox"}
+            "val_unseen": d / "r2r" / "R2R_val_unseen.json", "connectivity": d / "mp3d" / "connectivity",
+            "objects": d / "reverie" / "BBox"}
 
 
 def _flag(name: str, value: Any) -> str:
@@ -153,9 +154,10 @@ def cli_commands(cell: Cell, args: argparse.Namespace, run_dir: Path, tv: dict[s
     if cell.objects:
         train.append(f"--objects {p['objects']}")
     train += [_flag(k, v) for k, v in tv.items()] + [_flag(k, v) for k, v in model_values(cell).items()]
-    evaluate = (f"vlnkit eval {run_dir}/checkpoint --episodes {p['val']} --connectivity {p['connectivity']} "
-                f"--out {run_dir}/val_seen_submission.json --device cpu --score")
-    return " ".join(train) + " && " + evaluate
+    evaluate = [f"vlnkit eval {run_dir}/checkpoint --episodes {p[split]} --connectivity {p['connectivity']} "
+                f"--out {run_dir}/{name}_submission.json --device cpu --score"
+                for split, name in (("val", "val_seen"), ("val_unseen", "val_unseen"))]
+    return " && ".join([" ".join(train), *evaluate])
 
 
 # ----------------------------------------------------------------- the budget
@@ -261,6 +263,11 @@ def run_cell(cell: Cell, args: argparse.Namespace, previous: dict[str, dict[str,
         (run_dir / "val_seen_scores.json").write_text(json.dumps(summary, indent=1))
         record.update(status="ok", **{k: round(float(summary[k]), 4)
                                       for k in ("sr", "spl", "ndtw", "ne", "osr", "tl", "num_episodes")})
+        unseen = run_eval(run_dir / "checkpoint", p["val_unseen"], run_dir / "val_unseen_submission.json",
+                          p["connectivity"], None, None, 64, "cpu", True)
+        assert unseen is not None
+        (run_dir / "val_unseen_scores.json").write_text(json.dumps(unseen, indent=1))
+        record["val_unseen"] = {k: round(float(unseen[k]), 4) for k in ("sr", "spl", "ndtw", "num_episodes")}
     except Exception as err:  # a library bug in one cell must not stop the grid
         tb = traceback.extract_tb(err.__traceback__)
         record.update(status="failed", error=f"{type(err).__name__}: {err}",
@@ -279,14 +286,16 @@ def pct(x: Any) -> str:
 
 
 def table(records: list[dict[str, Any]]) -> str:
-    lines = ["| agent | observations | regime | iterations | epochs | train min | val_seen SR | SPL | nDTW |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| agent | observations | regime | iterations | epochs | train min | val_seen SR | SPL | nDTW "
+             "| val_unseen SR | SPL |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in records:
         head = f"| {r['agent']} | {r['observations']} | {r['regime']} | {r.get('iterations', '-')} | "
         if r.get("status") != "ok":
-            lines.append(head + f"{r.get('epochs', '-')} | - | failed: {r['error'][:70]} | | |")
+            lines.append(head + f"{r.get('epochs', '-')} | - | failed: {r['error'][:70]} | | | | |")
             continue
-        scores = " | ".join(pct(r[k]) for k in ("sr", "spl", "ndtw"))
+        unseen = r.get("val_unseen", {})
+        scores = " | ".join([*(pct(r[k]) for k in ("sr", "spl", "ndtw")),
+                             *(pct(unseen.get(k)) for k in ("sr", "spl"))])
         lines.append(head + f"{r['epochs']} | {r['train_wall_s'] / 60:.1f} | {scores} |")
     return "\n".join(lines)
 
@@ -305,12 +314,21 @@ def main() -> None:
     if args.only:
         cells = [c for c in cells if c.name in args.only]
     t0 = time.perf_counter()
-    records = []
+    records: list[dict[str, Any]] = []
     for cell in cells:
         records.append(run_cell(cell, args, previous, n_train))
         brief = {k: v for k, v in records[-1].items() if k not in ("traceback", "command")}
         print(json.dumps(brief), flush=True)
-    grid_s = round(time.perf_counter() - t0, 1)
+        write_results(args, records, round(time.perf_counter() - t0, 1), n_train)  # kept if killed
+    print(f"\nwrote {args.results} (grid wall time {(time.perf_counter() - t0) / 60:.1f} min)\n")
+    print(table(records))
+
+
+def write_results(args: argparse.Namespace, records: list[dict[str, Any]], grid_s: float,
+                  n_train: int) -> None:
+    """The results file (atomically), with the settings and the cells run so far."""
+    from vlnkit.io import write_json
+
     out: dict[str, Any] = {
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "grid_wall_s": grid_s,
@@ -324,10 +342,7 @@ def main() -> None:
         "reference_anderson_2018_resnet": ANDERSON_2018,
         "cells": records,
     }
-    args.results.parent.mkdir(parents=True, exist_ok=True)
-    args.results.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"\nwrote {args.results} (grid wall time {grid_s / 60:.1f} min)\n")
-    print(table(records))
+    write_json(args.results, out, indent=1)
 
 
 if __name__ == "__main__":
