@@ -35,7 +35,8 @@ Protocol (the same for every cell):
   7 panoramic moves -> 15; Seq2Seq: 35 low-level actions, p99 22 -> 40).
 * Every ``eval_every`` iterations: greedy rollout on the first ``--eval-episodes`` (300) of
   val_seen, best checkpoint by SPL (``RUN/checkpoint``); that checkpoint is then rolled out on
-  all of val_seen and all of val_unseen (``vlnkit eval``) and scored with the official scorer.
+  all of val_seen (``vlnkit eval``) and scored with the official scorer. (The shared data has
+  no R2R val_unseen, so Anderson et al.'s val_unseen figure has nothing to compare with here.)
 * seed 0, AdamW lr 5e-4, batch 64, hidden 256, torch on one thread.
 
 A cell whose training fails is recorded with its error and traceback location; the other cells
@@ -107,7 +108,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--only", nargs="*", default=None,
-                   help="run only these cell names (e.g. follower-geometry-il)")
+                   help="run only these cell names (e.g. follower-geometry-il); the results file keeps "
+                        "its other cells")
     return p.parse_args()
 
 
@@ -135,8 +137,7 @@ def model_values(cell: Cell) -> dict[str, Any]:
 def paths(args: argparse.Namespace) -> dict[str, Path]:
     d = args.data
     return {"train": d / "r2r" / "R2R_train.json", "val": d / "r2r" / "R2R_val_seen.json",
-            "val_unseen": d / "r2r" / "R2R_val_unseen.json", "connectivity": d / "mp3d" / "connectivity",
-            "objects": d / "reverie" / "BBox"}
+            "connectivity": d / "mp3d" / "connectivity", "objects": d / "reverie" / "BBox"}
 
 
 def _flag(name: str, value: Any) -> str:
@@ -154,10 +155,9 @@ def cli_commands(cell: Cell, args: argparse.Namespace, run_dir: Path, tv: dict[s
     if cell.objects:
         train.append(f"--objects {p['objects']}")
     train += [_flag(k, v) for k, v in tv.items()] + [_flag(k, v) for k, v in model_values(cell).items()]
-    evaluate = [f"vlnkit eval {run_dir}/checkpoint --episodes {p[split]} --connectivity {p['connectivity']} "
-                f"--out {run_dir}/{name}_submission.json --device cpu --score"
-                for split, name in (("val", "val_seen"), ("val_unseen", "val_unseen"))]
-    return " && ".join([" ".join(train), *evaluate])
+    evaluate = (f"vlnkit eval {run_dir}/checkpoint --episodes {p['val']} --connectivity {p['connectivity']} "
+                f"--out {run_dir}/val_seen_submission.json --device cpu --score")
+    return " ".join(train) + " && " + evaluate
 
 
 # ----------------------------------------------------------------- the budget
@@ -230,6 +230,7 @@ def best_iteration(run_dir: Path) -> int | None:
 def run_cell(cell: Cell, args: argparse.Namespace, previous: dict[str, dict[str, Any]],
              n_train: int) -> dict[str, Any]:
     from vlnkit.cli.train import run_eval, run_train
+    from vlnkit.training.agents import DataSources
 
     p = paths(args)
     run_dir = args.out / cell.name
@@ -246,8 +247,8 @@ def run_cell(cell: Cell, args: argparse.Namespace, previous: dict[str, dict[str,
         print(f"[{cell.name}] {iterations} iterations ({record['epochs']} epochs), eval every {eval_every}"
               + (f", {sec:.2f} s/it timed" if sec else ""), flush=True)
         t0 = time.perf_counter()
-        run_train(cell.agent, p["train"], run_dir, p["connectivity"], p["val"], None,
-                  p["objects"] if cell.objects else None,
+        run_train(cell.agent, p["train"], run_dir, p["connectivity"], p["val"],
+                  DataSources(objects=p["objects"] if cell.objects else None),
                   train_values={(k,): v for k, v in tv.items()},
                   model_values={(k,): v for k, v in model_values(cell).items()})
         record["train_wall_s"] = round(time.perf_counter() - t0, 1)
@@ -257,17 +258,12 @@ def run_cell(cell: Cell, args: argparse.Namespace, previous: dict[str, dict[str,
         record["val300_best"] = {k: round(best[k], 4) for k in ("iteration", "sr", "spl", "ndtw")}
         t0 = time.perf_counter()
         summary = run_eval(run_dir / "checkpoint", p["val"], run_dir / "val_seen_submission.json",
-                           p["connectivity"], None, None, 64, "cpu", True)
+                           p["connectivity"], DataSources(), 64, "cpu", True)
         assert summary is not None  # score=True returns the official scores
         record["eval_wall_s"] = round(time.perf_counter() - t0, 1)
         (run_dir / "val_seen_scores.json").write_text(json.dumps(summary, indent=1))
         record.update(status="ok", **{k: round(float(summary[k]), 4)
                                       for k in ("sr", "spl", "ndtw", "ne", "osr", "tl", "num_episodes")})
-        unseen = run_eval(run_dir / "checkpoint", p["val_unseen"], run_dir / "val_unseen_submission.json",
-                          p["connectivity"], None, None, 64, "cpu", True)
-        assert unseen is not None
-        (run_dir / "val_unseen_scores.json").write_text(json.dumps(unseen, indent=1))
-        record["val_unseen"] = {k: round(float(unseen[k]), 4) for k in ("sr", "spl", "ndtw", "num_episodes")}
     except Exception as err:  # a library bug in one cell must not stop the grid
         tb = traceback.extract_tb(err.__traceback__)
         record.update(status="failed", error=f"{type(err).__name__}: {err}",
@@ -286,16 +282,14 @@ def pct(x: Any) -> str:
 
 
 def table(records: list[dict[str, Any]]) -> str:
-    lines = ["| agent | observations | regime | iterations | epochs | train min | val_seen SR | SPL | nDTW "
-             "| val_unseen SR | SPL |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| agent | observations | regime | iterations | epochs | train min | val_seen SR | SPL | nDTW |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in records:
         head = f"| {r['agent']} | {r['observations']} | {r['regime']} | {r.get('iterations', '-')} | "
         if r.get("status") != "ok":
-            lines.append(head + f"{r.get('epochs', '-')} | - | failed: {r['error'][:70]} | | | | |")
+            lines.append(head + f"{r.get('epochs', '-')} | - | failed: {r['error'][:70]} | | |")
             continue
-        unseen = r.get("val_unseen", {})
-        scores = " | ".join([*(pct(r[k]) for k in ("sr", "spl", "ndtw")),
-                             *(pct(unseen.get(k)) for k in ("sr", "spl"))])
+        scores = " | ".join(pct(r[k]) for k in ("sr", "spl", "ndtw"))
         lines.append(head + f"{r['epochs']} | {r['train_wall_s'] / 60:.1f} | {scores} |")
     return "\n".join(lines)
 
@@ -326,8 +320,17 @@ def main() -> None:
 
 def write_results(args: argparse.Namespace, records: list[dict[str, Any]], grid_s: float,
                   n_train: int) -> None:
-    """The results file (atomically), with the settings and the cells run so far."""
+    """The results file (atomically), with the settings and the cells run so far.
+
+    With ``--only``, the file's other cells are kept (in grid order).
+    """
     from vlnkit.io import write_json
+
+    if args.only and args.results.is_file():
+        ran = {r["cell"] for r in records}
+        kept = [r for r in json.loads(args.results.read_text())["cells"] if r["cell"] not in ran]
+        order = [Cell(a, o, r).name for a in AGENTS for o in OBSERVATIONS for r in REGIMES]
+        records = sorted([*kept, *records], key=lambda r: order.index(r["cell"]))
 
     out: dict[str, Any] = {
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),

@@ -14,7 +14,9 @@ from vlnkit.agents.encoders import (
     IMAGE_AREA,
     OBJECT_DIM,
     FeatureConfig,
+    REGION_DIM,
     ObjectFeatureObservation,
+    RegionFeatureObservation,
     current_view_inputs,
     object_name_vectors,
     pool_objects,
@@ -28,6 +30,7 @@ from vlnkit.envs import FeatureObservation, LowLevelEnv, ObjectObservation, Pano
 from vlnkit.errors import ConfigError
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.objects import ObjectAnnotations
+from vlnkit.scenes.regions import RegionAnnotations
 
 
 def test_feature_config_dims() -> None:
@@ -86,6 +89,29 @@ def test_object_features_by_hand(toy: ToyWorld, tmp_path: Path) -> None:
     np.testing.assert_array_equal(other.reset()[0]["view_object_features"], obs["view_object_features"])
     assert builder.table_for(env.tables) is builder.table_for(env.tables)  # both scan sets stay cached
     assert builder.table_for(other.tables) is not builder.table_for(env.tables)
+
+
+def test_region_features_label_targets_and_the_views_showing_them(toy: ToyWorld, tmp_path: Path) -> None:
+    labels = {"v0": ("kitchen", False), "v1": ("hallway", True), "v2": ("living room", False)}  # v3, v4: none
+    (tmp_path / "toy.json").write_text(json.dumps({vp: {"room": r, "doorway": d} for vp, (r, d) in labels.items()}))
+    env = PanoramicEnv(toy.scenes, toy.episodes[:1], batch_size=1,
+                       builders=[RegionFeatureObservation(RegionAnnotations(tmp_path))])
+    obs, _ = env.reset()  # at v0, heading index 0: candidates v1 (view 12), v2 and v4
+    kitchen, hallway, living = object_name_vectors(["kitchen", "hallway", "living room"])
+    cands = obs["candidate_region_features"][0]  # (K, 51)
+    assert cands.shape[-1] == REGION_DIM
+    expected = {"v1": np.r_[hallway, 1.0], "v2": np.r_[living, 0.0], "v4": np.zeros(REGION_DIM)}
+    for slot in np.flatnonzero(obs["candidate_mask"][0]):
+        vp = env.tables.viewpoint_ids[obs["candidate_viewpoint"][0, slot]]
+        np.testing.assert_allclose(cands[slot], expected[vp], rtol=1e-6)
+        np.testing.assert_array_equal(obs["view_region_features"][0, obs["candidate_view_index"][0, slot]],
+                                      cands[slot])  # the view showing a candidate takes its room
+    shown = set(obs["candidate_view_index"][0, obs["candidate_mask"][0]].tolist())
+    other = next(v for v in range(36) if v not in shown)
+    np.testing.assert_allclose(obs["view_region_features"][0, other], np.r_[kitchen, 0.0], rtol=1e-6)  # own room
+    assert not cands[~obs["candidate_mask"][0]].any()
+    config = FeatureConfig(use_regions=True, angle_repeat=2)
+    assert config.content_dim == REGION_DIM and target_inputs(obs, config).shape[-1] == REGION_DIM + 9
 
 
 def test_composition_order_and_padding(toy: ToyWorld) -> None:

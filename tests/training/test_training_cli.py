@@ -88,6 +88,12 @@ def test_train_then_eval_writes_a_submission_that_scores(app: typer.Typer, grid:
     assert out.exit_code == 0, out.output
     out = runner.invoke(app, [*args[:-2], "--mode", "teacher"])
     assert "different config" in str(out.exception) and "mode: 'sample' -> 'teacher'" in str(out.exception)
+    out = runner.invoke(app, [*args, "--future-steps", "3"])
+    assert "model.future_steps: 2 -> 3" in str(out.exception)
+    stored["model"].pop("future_steps")  # a run written before the field existed: it takes the default
+    (run / "config.json").write_text(json.dumps(stored))
+    out = runner.invoke(app, args)
+    assert out.exit_code == 0, out.output
 
 
 def test_rl_without_a_critic_is_refused_at_start(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -16,6 +16,8 @@ from vlnkit.errors import ConfigError
 from vlnkit.evaluation import score_submission
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.objects import ObjectAnnotations
+from vlnkit.scenes.procedural.house import ROOM_TYPES
+from vlnkit.scenes.regions import RegionAnnotations
 from vlnkit.scenes.procedural.generator import GeneratorConfig
 from vlnkit.worlds import build as build_module
 from vlnkit.worlds.build import build_world
@@ -78,6 +80,15 @@ def test_objects_and_features_in_standard_layouts(world: Path) -> None:
         assert f[f"{scan}_{vp}"].shape == (36, 1280)
         feats = np.asarray(f[f"{scan}_{vp}"])
     assert np.isfinite(feats).all() and feats.std(axis=0).mean() > 0  # the 36 views differ
+
+
+def test_every_viewpoint_has_its_room(world: Path) -> None:
+    scenes = Scenes(world / "connectivity", cache=False)
+    regions = RegionAnnotations(world / "regions")
+    for scan in scenes:
+        labels = regions.for_scan(scan)
+        assert set(labels) == set(scenes[scan].viewpoints)
+        assert {r.room for r in labels.values()} <= set(ROOM_TYPES)
 
 
 def test_other_seed_differs(world: Path, tmp_path: Path) -> None:

@@ -1,20 +1,23 @@
 """Observation -> model inputs, shared by every learned agent.
 
 A view or action target is described by the concatenation, in this order, of
-``[image (D) | objects (OBJECT_DIM) | angles (4 * angle_repeat) | distance (targets only)]``,
-where each part is switched by :class:`FeatureConfig`:
+``[image (D) | objects (OBJECT_DIM) | rooms (REGION_DIM) | angles (4 * angle_repeat) | distance
+(targets only)]``, where each part is switched by :class:`FeatureConfig`:
 
 - *image*: the feature store's (36, D) view features (``FeatureObservation``; the procedural
   world's EfficientNet-Lite0 features are 1280-d, R2R's ResNet-152 2048-d);
 - *objects*: the REVERIE objects seen in the view, pooled by :class:`ObjectFeatureObservation`
   into ``[area-weighted mean GloVe name vector (50) | covered area fraction | log(1 + count)]``;
   a target's objects are those of the view that shows it;
+- *rooms*: the region label of a place (``scenes.regions``), ``[GloVe of the room type (50) |
+  doorway flag]``: a target's is its viewpoint's, a view's is that of the target it shows (the
+  agent's own room where it shows none), by :class:`RegionFeatureObservation`;
 - *angles*: ``[sin h, cos h, sin e, cos e]`` repeated, of the view's heading relative to the
   agent and its elevation (targets: their relative heading and elevation), always computed
   from the env's base keys, so geometry-only agents need no builder at all;
 - *distance*: a target's distance in metres.
 
-The content parts (image, objects) come first, so feature dropout can drop
+The content parts (image, objects, rooms) come first, so feature dropout can drop
 ``[:content_dim]`` and keep the geometry, as EnvDrop keeps its angle features.
 """
 
@@ -36,9 +39,11 @@ from vlnkit.envs.object_obs import ObjectObservation
 from vlnkit.envs.tables import CompiledTables
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.objects import ObjectAnnotations
+from vlnkit.scenes.regions import RegionAnnotations
 
 IMAGE_AREA = 640 * 480  # MatterSim's default camera, the frame of REVERIE's boxes
 OBJECT_DIM = GLOVE_DIM + 2  # mean name vector, covered area fraction, log(1 + count)
+REGION_DIM = GLOVE_DIM + 1  # room type vector, doorway flag
 _TABLE_CACHE = 4  # pooled tables kept per builder (one per env's compiled scan set)
 
 
@@ -49,6 +54,7 @@ class FeatureConfig(ConfigBase):
     use_images: bool = False  # concatenate feature-store image features (needs FeatureObservation)
     image_dim: int = 1280  # D of those features; 1280 = EfficientNet-Lite0, 2048 = ResNet-152
     use_objects: bool = False  # concatenate pooled GloVe object features (needs ObjectFeatureObservation)
+    use_regions: bool = False  # concatenate room-type features (needs RegionFeatureObservation)
     angle_repeat: int = 32  # the 4 angle values are repeated this many times (EnvDrop: 32)
 
     def validate(self) -> None:
@@ -56,8 +62,9 @@ class FeatureConfig(ConfigBase):
 
     @property
     def content_dim(self) -> int:
-        """Channels of image and object features (the droppable prefix)."""
-        return self.image_dim * self.use_images + OBJECT_DIM * self.use_objects
+        """Channels of image, object and room features (the droppable prefix)."""
+        return (self.image_dim * self.use_images + OBJECT_DIM * self.use_objects
+                + REGION_DIM * self.use_regions)
 
     @property
     def view_dim(self) -> int:
@@ -135,6 +142,52 @@ class ObjectFeatureObservation:
         }
 
 
+# ----------------------------------------------------------------------------- rooms
+
+
+class RegionFeatureObservation:
+    """Observation builder: the room-type feature of each action target and of every view.
+
+    Adds ``view_region_features`` (B, 36, REGION_DIM) and ``{prefix}_region_features``
+    (B, T, REGION_DIM) (zeros on padding). A view takes the room of a target it shows (of
+    several, the last listed), or the agent's own room. Viewpoints without a label get zeros.
+    """
+
+    def __init__(self, regions: RegionAnnotations, source: WordVectors | None = None) -> None:
+        self.regions = regions
+        self.source = source
+        self._tables: list[tuple[CompiledTables, np.ndarray]] = []
+
+    def table_for(self, tables: CompiledTables) -> np.ndarray:
+        """(V, REGION_DIM) room feature of every compiled viewpoint."""
+        for known, table in self._tables:
+            if known is tables:
+                return table
+        table = np.zeros((len(tables.viewpoint_ids), REGION_DIM), dtype=np.float32)  # (V, R)
+        vectors: dict[str, np.ndarray] = {}
+        for g, (vp, s) in enumerate(zip(tables.viewpoint_ids, tables.vp_scan, strict=True)):
+            region = self.regions.for_scan(tables.scans[s]).get(vp)
+            if region is None:
+                continue
+            if region.room not in vectors:
+                vectors[region.room] = object_name_vectors([region.room], self.source)[0]
+            table[g, :GLOVE_DIM] = vectors[region.room]
+            table[g, GLOVE_DIM] = float(region.doorway)
+        self._tables = [*self._tables[-(_TABLE_CACHE - 1):], (tables, table)]
+        return table
+
+    def build(self, state: EnvState) -> dict[str, np.ndarray]:
+        """The room arrays of the batch in ``state``."""
+        table = self.table_for(state.tables)  # (V, R)
+        real = state.target_mask  # (B, T)
+        targets = table[np.maximum(state.target_viewpoint, 0)] * real[:, :, None]  # (B, T, R)
+        views = np.repeat(table[state.viewpoint][:, None, :], 36, axis=1)  # (B, 36, R) own room
+        rows, cols = np.nonzero(real & (state.target_view >= 0))  # each target shown in a view
+        views[rows, state.target_view[rows, cols]] = targets[rows, cols]
+        return {"view_region_features": views,
+                f"{state.target_prefix}_region_features": targets.astype(np.float32, copy=False)}
+
+
 # ----------------------------------------------------------------------------- composition
 
 
@@ -162,6 +215,8 @@ def _content(obs: Mapping[str, Any], config: FeatureConfig, prefix: str) -> list
         parts.append(_image(obs, f"{prefix}_features", config))
     if config.use_objects:
         parts.append(_need(obs, f"{prefix}_object_features", "ObjectFeatureObservation(annotations)"))
+    if config.use_regions:
+        parts.append(_need(obs, f"{prefix}_region_features", "RegionFeatureObservation(regions)"))
     return parts
 
 

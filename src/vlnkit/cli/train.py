@@ -21,12 +21,15 @@ import tokenize
 import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from typer.core import TyperGroup
 
 from vlnkit.errors import UnknownNameError
+
+if TYPE_CHECKING:
+    from vlnkit.training.agents import DataSources
 
 SKIPPED_FIELDS = frozenset({"vocabulary"})  # built from the training split, never typed on a command line
 _FIELD = re.compile(r"^ {4}(\w+)\s*:")
@@ -164,10 +167,16 @@ def _train_base(
              "--features-use-images and sets --features-image-dim.")] = None,
     objects: Annotated[Path | None, typer.Option(
         help="REVERIE BBox folder; adds the object builder and turns on --features-use-objects.")] = None,
+    regions: Annotated[Path | None, typer.Option(
+        help="Folder of {scan}.json room labels (a procedural world's regions/); adds the room builder "
+             "and turns on --features-use-regions.")] = None,
     generated: dict[str, dict[tuple[str, ...], Any]] | None = None,
 ) -> None:
+    from vlnkit.training.agents import DataSources
+
     values = generated or {}
-    run_train(ctx.command.name or "", episodes, out, connectivity, val_episodes, features, objects,
+    run_train(ctx.command.name or "", episodes, out, connectivity, val_episodes,
+              DataSources(features, objects, regions),
               train_values=values.get("training", {}), model_values=values.get("model", {}))
 
 
@@ -236,12 +245,17 @@ def eval_command(
         help="HDF5 view features (default: the run's, when its config.json names them).")] = None,
     objects: Annotated[Path | None, typer.Option(
         help="REVERIE BBox folder (default: the run's, when its config.json names it).")] = None,
+    regions: Annotated[Path | None, typer.Option(
+        help="Room-label folder (default: the run's, when its config.json names it).")] = None,
     batch_size: Annotated[int, typer.Option(help="Agents rolled out together.")] = 64,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda.")] = "auto",
     score: Annotated[bool, typer.Option(help="Also print the scores (episodes with known goals).")] = False,
 ) -> None:
     """Greedy rollout of a trained checkpoint; writes a submission that `vlnkit score` reads."""
-    summary = run_eval(checkpoint, episodes, out, connectivity, features, objects, batch_size, device, score)
+    from vlnkit.training.agents import DataSources
+
+    summary = run_eval(checkpoint, episodes, out, connectivity, DataSources(features, objects, regions),
+                       batch_size, device, score)
     if summary is not None:
         print(json.dumps(summary, indent=2))
 
@@ -251,14 +265,14 @@ def eval_command(
 
 def run_train(
     agent: str, episodes: Path, out: Path, connectivity: Path | None, val_episodes: Path | None,
-    features: Path | None, objects: Path | None, *, train_values: dict[tuple[str, ...], Any],
+    sources: DataSources, *, train_values: dict[tuple[str, ...], Any],
     model_values: dict[tuple[str, ...], Any],
 ) -> dict[str, float]:
     """Validate the configs, load the data, build the agent and train (resuming a run in ``out``)."""
     from vlnkit.agents import registry
     from vlnkit.cli.commands import _episodes, _scenes
     from vlnkit.errors import ConfigError
-    from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
+    from vlnkit.training.agents import build_policy, builders_for, fit_config
     from vlnkit.training.checkpoint import seed_everything
     from vlnkit.training.config import TrainConfig
     from vlnkit.training.distributed import init_distributed, shutdown
@@ -272,7 +286,6 @@ def run_train(
     train = _episodes(episodes)
     val = _episodes(val_episodes) if val_episodes is not None else []
     scenes = _scenes(connectivity)
-    sources = DataSources(features, objects)
     model_config = fit_config(model_config, train, sources)
     info = init_distributed(config.device)
     try:
@@ -294,15 +307,21 @@ def run_train(
 
 
 def run_eval(
-    checkpoint: Path, episodes: Path, out: Path, connectivity: Path | None, features: Path | None,
-    objects: Path | None, batch_size: int, device: str, score: bool,
+    checkpoint: Path, episodes: Path, out: Path, connectivity: Path | None, sources: DataSources,
+    batch_size: int, device: str, score: bool,
 ) -> dict[str, float] | None:
-    """Roll a checkpoint's policy out greedily over ``episodes`` and write the submission."""
+    """Roll a checkpoint's policy out greedily over ``episodes`` and write the submission.
+
+    Observation sources not given in ``sources`` are the run's (its config.json), and torch
+    runs on the run's ``cpu_threads``.
+    """
+    import torch
+
     from vlnkit.cli.commands import _episodes, _scenes
     from vlnkit.datasets.submission import write_submission
     from vlnkit.errors import ConfigError
     from vlnkit.evaluation import score_submission
-    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_config_of
+    from vlnkit.training.agents import builders_for, load_policy, run_config_of
     from vlnkit.training.distributed import pick_device
     from vlnkit.training.evaluate import greedy_trajectories, submission_of
     from vlnkit.training.rollouts import make_env, module_of
@@ -311,8 +330,12 @@ def run_eval(
         raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
     run = run_config_of(checkpoint)
     data = run.get("data", {})
-    sources = DataSources(features or _optional_path(data.get("features")),
-                          objects or _optional_path(data.get("objects")))
+    sources = dataclasses.replace(sources, **{
+        name: _optional_path(data.get(name)) for name, value in dataclasses.asdict(sources).items()
+        if value is None and _optional_path(data.get(name)) is not None})
+    threads = run.get("train", {}).get("cpu_threads")
+    if isinstance(threads, int) and threads > 0:
+        torch.set_num_threads(threads)
     policy, _ = load_policy(checkpoint)
     torch_device = pick_device(device)
     module_of(policy).to(torch_device)

@@ -27,10 +27,11 @@ VOCAB_MIN_COUNT = 5  # R2R's (EnvDrop's) minimum word count for the training voc
 
 @dataclasses.dataclass(frozen=True)
 class DataSources:
-    """Optional observation sources of a run: an HDF5 feature store and a REVERIE BBox folder."""
+    """Optional observation sources of a run: an HDF5 feature store, REVERIE BBox and room labels."""
 
     features: Path | None = None  # HDF5 file, one (36, D) dataset per f"{scan}_{viewpoint}"
     objects: Path | None = None  # REVERIE BBox folder ({scan}_{viewpoint}.json files)
+    regions: Path | None = None  # room-label folder ({scan}.json files, see vlnkit.scenes.regions)
 
     def to_dict(self) -> dict[str, str | None]:
         """JSON-ready paths."""
@@ -38,7 +39,7 @@ class DataSources:
 
 
 def builders_for(sources: DataSources) -> list[ObservationBuilder]:
-    """The observation builders that provide image and object features for ``sources``."""
+    """The observation builders that provide image, object and room features for ``sources``."""
     out: list[ObservationBuilder] = []
     if sources.features is not None:
         out.append(FeatureObservation(HDF5FeatureStore(sources.features)))
@@ -47,6 +48,11 @@ def builders_for(sources: DataSources) -> list[ObservationBuilder]:
         from vlnkit.scenes.objects import ObjectAnnotations
 
         out.append(ObjectFeatureObservation(ObjectAnnotations(sources.objects)))
+    if sources.regions is not None:
+        from vlnkit.agents.encoders import RegionFeatureObservation
+        from vlnkit.scenes.regions import RegionAnnotations
+
+        out.append(RegionFeatureObservation(RegionAnnotations(sources.regions)))
     return out
 
 
@@ -70,6 +76,8 @@ def fit_config(config: ConfigBase, episodes: Sequence[Episode], sources: DataSou
         switch: dict[str, Any] = {}
         if sources.objects is not None:
             switch["use_objects"] = True
+        if sources.regions is not None:
+            switch["use_regions"] = True
         if sources.features is not None and episodes:
             switch.update(use_images=True, image_dim=_feature_dim(sources.features, episodes[0]))
         if switch:

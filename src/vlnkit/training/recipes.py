@@ -39,11 +39,13 @@ class WorldFollowerRecipe:
     # handful of training houses they were memorized (val_seen up, val_unseen at random's level).
     images: bool = False
     objects: bool = True  # objects seen per view (GloVe names, box areas) from reverie/BBox
+    regions: bool = False  # room type of each place (GloVe of the room, doorway flag) from regions/
 
     def sources(self, world: Path) -> DataSources:
         """The world's observation files this recipe uses."""
         return DataSources(features=world / "features" / "efficientnet_lite0.h5" if self.images else None,
-                           objects=world / "reverie" / "BBox" if self.objects else None)
+                           objects=world / "reverie" / "BBox" if self.objects else None,
+                           regions=world / "regions" if self.regions else None)
 
 
 def train_world_follower(

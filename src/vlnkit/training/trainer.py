@@ -296,11 +296,22 @@ class Trainer:
         diffs = config_differences(TrainConfig.from_dict(stored.get("train", {})), self.config)
         if stored.get("agent") != self.policy.name:
             diffs.append(f"agent: {stored.get('agent')!r} -> {self.policy.name!r}")
-        if stored.get("model") != self.model_meta["config"]:
-            diffs.append("model config")
+        diffs += self._model_differences(stored.get("model"))
         if diffs:
             raise ConfigError(f"{self.run_dir} holds a run with a different config ({'; '.join(diffs)}); "
                               "use the same options to resume it, or another --out folder")
+
+    def _model_differences(self, stored: Any) -> list[str]:
+        """Model config fields that differ from the stored ones (fields added since take their defaults)."""
+        from vlnkit.agents import registry
+
+        given = self.model_meta["config"]
+        try:
+            stored = registry.config_class(self.policy.name).from_dict(stored).to_dict()
+        except (ValueError, KeyError):  # another agent's or an unreadable config
+            return [] if stored == given else ["model config"]
+        return [f"model.{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}" for k in sorted(set(stored) | set(given))
+                if stored.get(k) != given.get(k)]
 
     def _open_dagger(self) -> DaggerDataset | None:
         if self.config.mode != "dagger":

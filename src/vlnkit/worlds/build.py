@@ -8,6 +8,7 @@ Layout of ``DIR``::
     r2r/R2R_{train,val_seen,val_unseen,test}.json        R2R episodes (test: start only)
     reverie/REVERIE_{train,val_seen,val_unseen}.json     goal-only episodes with a target object
     reverie/BBox/{scan}_{viewpoint}.json                 objects seen in each of the 36 views
+    regions/{scan}.json                 the room type of every viewpoint (scenes.regions)
     r2r_ce/{split}/{split}.json.gz, {split}_gt.json.gz   VLN-CE episodes and oracle actions
     features/efficientnet_lite0.h5      {scan}_{viewpoint} -> (36, 1280) float32
 
@@ -43,6 +44,7 @@ from vlnkit.scenes.procedural.navgraph import house_connectivity_records
 from vlnkit.scenes.procedural.occupancy import OccupancyMap
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.serialize import house_digest, write_house
+from vlnkit.scenes.regions import write_regions
 from vlnkit.worlds.config import WORLD_VERSION, WorldConfig
 from vlnkit.worlds.episodes import continuous_episode, r2r_episodes, reverie_episodes
 from vlnkit.worlds.paths import sample_paths
@@ -240,6 +242,8 @@ def build_world(
               for i in tqdm(range(config.houses), desc="houses", unit="house", disable=not progress)]
     with atomic_open(out / "connectivity" / "scans.txt") as handle:
         handle.write("".join(f"{h.scan}\n" for h in houses))
+    for house in houses:
+        write_regions(out / "regions", house)
     t_houses = time.perf_counter() - t0
     splits, paths, by_scan = make_datasets(config, houses, out, roles)
     counts = write_datasets(config, out, splits, paths, by_scan)

@@ -1,0 +1,46 @@
+"""Room labels per viewpoint: the region file format, its errors, and a procedural house's labels."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vlnkit.errors import DataFormatError
+from vlnkit.scenes.procedural.generator import GeneratorConfig, generate_house
+from vlnkit.scenes.regions import Region, RegionAnnotations, house_regions, write_regions
+
+
+def test_house_regions_label_every_viewpoint_with_its_room() -> None:
+    house = generate_house(5, GeneratorConfig(num_rooms=(3, 4)))
+    regions = house_regions(house)
+    kinds = {r.room_id: r.kind for r in house.rooms}
+    assert set(regions) == {vp.viewpoint_id for vp in house.viewpoints}
+    for vp in house.viewpoints:
+        assert regions[vp.viewpoint_id] == Region(kinds[vp.room_id], vp.at_door is not None)
+    assert any(r.doorway for r in regions.values()) and not all(r.doorway for r in regions.values())
+
+
+def test_written_files_read_back(tmp_path: Path) -> None:
+    house = generate_house(6, GeneratorConfig(num_rooms=(3, 4)))
+    path = write_regions(tmp_path, house)
+    assert path == tmp_path / f"{house.scan}.json"
+    assert RegionAnnotations(tmp_path).for_scan(house.scan) == house_regions(house)
+
+
+def test_bad_region_files_name_file_record_and_field(tmp_path: Path) -> None:
+    (tmp_path / "s1.json").write_text(json.dumps({"vpA": {"room": "kitchen"}}))
+    (tmp_path / "s2.json").write_text(json.dumps({"vpB": {"room": 3, "doorway": False}}))
+    (tmp_path / "s3.json").write_text(json.dumps(["kitchen"]))
+    regions = RegionAnnotations(tmp_path)
+    with pytest.raises(DataFormatError, match=r"s1\.json: record vpA: field 'doorway'"):
+        regions.for_scan("s1")
+    with pytest.raises(DataFormatError, match=r"s2\.json: record vpB: field 'room'"):
+        regions.for_scan("s2")
+    with pytest.raises(DataFormatError, match=r"s3\.json: expected an object keyed by viewpoint"):
+        regions.for_scan("s3")
+    with pytest.raises(DataFormatError, match=r"missing\.json: file not found"):
+        regions.for_scan("missing")
+    with pytest.raises(DataFormatError, match="region folder not found"):
+        RegionAnnotations(tmp_path / "nowhere")
