@@ -13,8 +13,8 @@ from conftest import REAL_SCANS, ToyWorld
 from vlnkit.agents.encoders import (
     IMAGE_AREA,
     OBJECT_DIM,
-    FeatureConfig,
     REGION_DIM,
+    FeatureConfig,
     ObjectFeatureObservation,
     RegionFeatureObservation,
     current_view_inputs,
@@ -93,7 +93,8 @@ def test_object_features_by_hand(toy: ToyWorld, tmp_path: Path) -> None:
 
 def test_region_features_label_targets_and_the_views_showing_them(toy: ToyWorld, tmp_path: Path) -> None:
     labels = {"v0": ("kitchen", False), "v1": ("hallway", True), "v2": ("living room", False)}  # v3, v4: none
-    (tmp_path / "toy.json").write_text(json.dumps({vp: {"room": r, "doorway": d} for vp, (r, d) in labels.items()}))
+    records = {vp: {"room": room, "doorway": door} for vp, (room, door) in labels.items()}
+    (tmp_path / "toy.json").write_text(json.dumps(records))
     env = PanoramicEnv(toy.scenes, toy.episodes[:1], batch_size=1,
                        builders=[RegionFeatureObservation(RegionAnnotations(tmp_path))])
     obs, _ = env.reset()  # at v0, heading index 0: candidates v1 (view 12), v2 and v4
@@ -108,7 +109,8 @@ def test_region_features_label_targets_and_the_views_showing_them(toy: ToyWorld,
                                       cands[slot])  # the view showing a candidate takes its room
     shown = set(obs["candidate_view_index"][0, obs["candidate_mask"][0]].tolist())
     other = next(v for v in range(36) if v not in shown)
-    np.testing.assert_allclose(obs["view_region_features"][0, other], np.r_[kitchen, 0.0], rtol=1e-6)  # own room
+    own = obs["view_region_features"][0, other]  # a view showing no candidate: the agent's own room
+    np.testing.assert_allclose(own, np.r_[kitchen, 0.0], rtol=1e-6)
     assert not cands[~obs["candidate_mask"][0]].any()
     config = FeatureConfig(use_regions=True, angle_repeat=2)
     assert config.content_dim == REGION_DIM and target_inputs(obs, config).shape[-1] == REGION_DIM + 9

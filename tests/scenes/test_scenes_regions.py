@@ -9,7 +9,7 @@ import pytest
 
 from vlnkit.errors import DataFormatError
 from vlnkit.scenes.procedural.generator import GeneratorConfig, generate_house
-from vlnkit.scenes.regions import Region, RegionAnnotations, house_regions, write_regions
+from vlnkit.scenes.regions import Region, RegionAnnotations, house_regions, matterport_regions, write_regions
 
 
 def test_house_regions_label_every_viewpoint_with_its_room() -> None:
@@ -24,7 +24,7 @@ def test_house_regions_label_every_viewpoint_with_its_room() -> None:
 
 def test_written_files_read_back(tmp_path: Path) -> None:
     house = generate_house(6, GeneratorConfig(num_rooms=(3, 4)))
-    path = write_regions(tmp_path, house)
+    path = write_regions(tmp_path, house.scan, house_regions(house))
     assert path == tmp_path / f"{house.scan}.json"
     assert RegionAnnotations(tmp_path).for_scan(house.scan) == house_regions(house)
 
@@ -44,3 +44,32 @@ def test_bad_region_files_name_file_record_and_field(tmp_path: Path) -> None:
         regions.for_scan("missing")
     with pytest.raises(DataFormatError, match="region folder not found"):
         RegionAnnotations(tmp_path / "nowhere")
+
+
+HOUSE = """ASCII 1.1
+H scanA house 10 3 0 0 0 0 0 3 1 1  0 0 0 0 0  0 0 0 5 5 3  0 0 0 0 0
+L 0 3 floor  0 0 0  0 0 0 5 5 3  0 0 0 0 0
+R 0 0 0 0 k  1 1 0  0 0 0 2 2 3  0 0 0 0 0
+R 1 0 0 0 j  3 1 0  2 0 0 4 2 3  0 0 0 0 0
+R 2 0 0 0 Z  3 3 0  2 2 0 4 4 3  0 0 0 0 0
+P 0 0 1 door  2 0 0 2 1 2  0 0 0 0
+P 0b22fa63d0f54a529c525afbf2e8bb25  0 0 0  1 1 1.5  0 0 0 0 0
+P 5e0c7f0ad0ac4b0b9c8bd9d8b2c0e0f1  1 1 0  3 1 1.5  0 0 0 0 0
+P 9a1c2f0ad0ac4b0b9c8bd9d8b2c0e0f2  2 2 0  3 3 1.5  0 0 0 0 0
+"""
+
+
+def test_matterport_house_files_give_plain_word_rooms(tmp_path: Path) -> None:
+    path = tmp_path / "scanA.house"
+    path.write_text(HOUSE)
+    regions = matterport_regions(path)  # the portal line is skipped; junk region Z gives no label
+    assert regions == {"0b22fa63d0f54a529c525afbf2e8bb25": Region("kitchen", False),
+                       "5e0c7f0ad0ac4b0b9c8bd9d8b2c0e0f1": Region("laundry room", False)}
+    write_regions(tmp_path / "regions", "scanA", regions)
+    assert RegionAnnotations(tmp_path / "regions").for_scan("scanA") == regions
+    path.write_text(HOUSE.replace("R 1 0 0 0 j", "R 7 0 0 0 j"))
+    with pytest.raises(DataFormatError, match=r"scanA\.house: record line 9: field 'region_index'"):
+        matterport_regions(path)
+    path.write_text(HOUSE.replace("R 1 0 0 0 j  3 1 0  2 0 0 4 2 3  0 0 0 0 0", "R x"))
+    with pytest.raises(DataFormatError, match=r"record line 5: malformed R line"):
+        matterport_regions(path)

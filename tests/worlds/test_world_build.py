@@ -16,9 +16,9 @@ from vlnkit.errors import ConfigError
 from vlnkit.evaluation import score_submission
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.objects import ObjectAnnotations
+from vlnkit.scenes.procedural.generator import GeneratorConfig
 from vlnkit.scenes.procedural.house import ROOM_TYPES
 from vlnkit.scenes.regions import RegionAnnotations
-from vlnkit.scenes.procedural.generator import GeneratorConfig
 from vlnkit.worlds import build as build_module
 from vlnkit.worlds.build import build_world
 from vlnkit.worlds.config import WorldConfig

@@ -6,9 +6,12 @@ holds one scan's labels::
 
     {"<viewpoint id>": {"room": "laundry room", "doorway": false}, ...}
 
-``room`` is a room type in plain words (the procedural world's ``ROOM_TYPES`` keys) and
-``doorway`` says the viewpoint stands in a doorway between two rooms. ``vlnkit world build``
-writes these files for procedural worlds; :func:`house_regions` makes one from a house.
+``room`` is a room type in plain words (the procedural world's ``ROOM_TYPES`` keys, and
+:data:`MATTERPORT_REGION_WORDS` for Matterport's region codes) and ``doorway`` says the
+viewpoint stands in a doorway between two rooms (always false for Matterport, which does not
+mark it). ``vlnkit world build`` writes these files for procedural worlds
+(:func:`house_regions`); :func:`matterport_regions` reads a Matterport3D
+``house_segmentations/{scan}.house`` file, whose panorama names are the viewpoint ids.
 """
 
 from __future__ import annotations
@@ -60,15 +63,60 @@ class RegionAnnotations:
         return self._scans[scan]
 
 
+# Matterport3D region label codes (its data_organization.md) in plain words; "Z" (junk) and "-"
+# (no label) are left out, so their panoramas get no region.
+MATTERPORT_REGION_WORDS = {
+    "a": "bathroom", "b": "bedroom", "c": "closet", "d": "dining room", "e": "entryway",
+    "f": "family room", "g": "garage", "h": "hallway", "i": "library", "j": "laundry room",
+    "k": "kitchen", "l": "living room", "m": "meeting room", "n": "lounge", "o": "office",
+    "p": "porch", "r": "game room", "s": "stairs", "t": "toilet", "u": "utility room", "v": "tv room",
+    "w": "gym", "x": "outdoor", "y": "balcony", "z": "room", "B": "bar", "C": "classroom",
+    "D": "dining booth", "S": "spa",
+}
+
+
+def matterport_regions(path: str | Path) -> dict[str, Region]:
+    """Viewpoint -> region from a Matterport3D ``.house`` file (``R`` region and ``P`` panorama lines).
+
+    ``R region_index level_index 0 0 label ...`` gives each region's code; ``P name
+    panorama_index region_index 0 ...`` puts a panorama (a viewpoint) in a region. Portal lines
+    also start with ``P`` but with an integer second field; they are skipped.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (FileNotFoundError, UnicodeDecodeError) as err:
+        raise DataFormatError(f"cannot read: {type(err).__name__}", path=path) from None
+    labels: dict[int, str] = {}
+    panoramas: list[tuple[int, str, int]] = []  # (line number, name, region index)
+    for number, line in enumerate(lines, start=1):
+        fields = line.split()
+        try:
+            if fields[:1] == ["R"]:
+                labels[int(fields[1])] = fields[5]
+            elif fields[:1] == ["P"] and not fields[1].lstrip("-").isdigit():
+                panoramas.append((number, fields[1], int(fields[3])))
+        except (IndexError, ValueError):
+            raise DataFormatError(f"malformed {fields[0]} line", path=path, record=f"line {number}") from None
+    out = {}
+    for number, name, region in panoramas:
+        if region >= 0 and region not in labels:
+            raise DataFormatError(f"panorama {name} is in region {region}, which no R line defines",
+                                  path=path, record=f"line {number}", field="region_index")
+        word = MATTERPORT_REGION_WORDS.get(labels.get(region, "-"))
+        if word is not None:
+            out[name] = Region(word, False)
+    return out
+
+
 def house_regions(house: House) -> dict[str, Region]:
     """Viewpoint -> region of a procedural house (a doorway viewpoint keeps the room it was filed under)."""
     kinds = {room.room_id: room.kind for room in house.rooms}
     return {vp.viewpoint_id: Region(kinds[vp.room_id], vp.at_door is not None) for vp in house.viewpoints}
 
 
-def write_regions(directory: str | Path, house: House) -> Path:
-    """Write a house's region file (atomically); its path."""
-    path = regions_path(directory, house.scan)
-    write_json(path, {vp: {"room": r.room, "doorway": r.doorway} for vp, r in house_regions(house).items()},
-               indent=None)
+def write_regions(directory: str | Path, scan: str, regions: dict[str, Region]) -> Path:
+    """Write one scan's region file (atomically); its path."""
+    path = regions_path(directory, scan)
+    write_json(path, {vp: {"room": r.room, "doorway": r.doorway} for vp, r in regions.items()})
     return path

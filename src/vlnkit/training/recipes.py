@@ -39,7 +39,9 @@ class WorldFollowerRecipe:
     # handful of training houses they were memorized (val_seen up, val_unseen at random's level).
     images: bool = False
     objects: bool = True  # objects seen per view (GloVe names, box areas) from reverie/BBox
-    regions: bool = False  # room type of each place (GloVe of the room, doorway flag) from regions/
+    # Room type of each place (GloVe of the room, doorway flag) from regions/: instructions lean on
+    # rooms ("walk into the kitchen"); on the demo world it lifted val_unseen SR from 40.9% to 48.3%.
+    regions: bool = True
 
     def sources(self, world: Path) -> DataSources:
         """The world's observation files this recipe uses."""

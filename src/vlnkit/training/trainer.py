@@ -22,6 +22,7 @@ optimizer, RNG and episode-order states are restored, so the run continues bit f
 from __future__ import annotations
 
 import dataclasses
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -305,13 +306,13 @@ class Trainer:
         """Model config fields that differ from the stored ones (fields added since take their defaults)."""
         from vlnkit.agents import registry
 
-        given = self.model_meta["config"]
+        given = typing.cast(dict[str, Any], self.model_meta["config"])
         try:
             stored = registry.config_class(self.policy.name).from_dict(stored).to_dict()
         except (ValueError, KeyError):  # another agent's or an unreadable config
             return [] if stored == given else ["model config"]
-        return [f"model.{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}" for k in sorted(set(stored) | set(given))
-                if stored.get(k) != given.get(k)]
+        return [f"model.{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}"
+                for k in sorted(set(stored) | set(given)) if stored.get(k) != given.get(k)]
 
     def _open_dagger(self) -> DaggerDataset | None:
         if self.config.mode != "dagger":

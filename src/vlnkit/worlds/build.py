@@ -44,7 +44,7 @@ from vlnkit.scenes.procedural.navgraph import house_connectivity_records
 from vlnkit.scenes.procedural.occupancy import OccupancyMap
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.serialize import house_digest, write_house
-from vlnkit.scenes.regions import write_regions
+from vlnkit.scenes.regions import house_regions, write_regions
 from vlnkit.worlds.config import WORLD_VERSION, WorldConfig
 from vlnkit.worlds.episodes import continuous_episode, r2r_episodes, reverie_episodes
 from vlnkit.worlds.paths import sample_paths
@@ -243,7 +243,7 @@ def build_world(
     with atomic_open(out / "connectivity" / "scans.txt") as handle:
         handle.write("".join(f"{h.scan}\n" for h in houses))
     for house in houses:
-        write_regions(out / "regions", house)
+        write_regions(out / "regions", house.scan, house_regions(house))
     t_houses = time.perf_counter() - t0
     splits, paths, by_scan = make_datasets(config, houses, out, roles)
     counts = write_datasets(config, out, splits, paths, by_scan)
