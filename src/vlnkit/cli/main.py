@@ -168,9 +168,11 @@ def world_map(
     commands.world_map(world, scan, out, trajectory, instr_id, storey)
 
 
+from vlnkit.cli.speaker import register as register_speaker  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.train import register as register_training  # noqa: E402 - after the app's own verbs
 
 register_training(app)  # "train" (one subcommand per agent) and "eval"
+register_speaker(app)  # "speaker train" and "speaker augment"
 
 
 def main() -> None:

@@ -19,7 +19,7 @@ import re
 import textwrap
 import tokenize
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -29,6 +29,7 @@ from typer.core import TyperGroup
 from vlnkit.errors import UnknownNameError
 
 if TYPE_CHECKING:
+    from vlnkit.datasets.episode import Episode
     from vlnkit.training.agents import DataSources
 
 SKIPPED_FIELDS = frozenset({"vocabulary"})  # built from the training split, never typed on a command line
@@ -155,8 +156,9 @@ def generated_command(base: Callable[..., None], groups: dict[str, list[OptionSp
 
 def _train_base(
     ctx: typer.Context,
-    episodes: Annotated[Path, typer.Option("--episodes", "--dataset",
-                                           help="Training episodes (R2R_train.json, REVERIE, FGR2R, ...).")],
+    episodes: Annotated[list[Path], typer.Option(
+        "--episodes", "--dataset", help="Training episodes (R2R_train.json, REVERIE, FGR2R, ...); repeat it "
+        "to train on several files together (e.g. R2R_train.json and a speaker's augmentation).")],
     out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
     connectivity: Annotated[Path | None, typer.Option(
         help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
@@ -263,12 +265,37 @@ def eval_command(
 # ----------------------------------------------------------------- what the verbs do
 
 
+def training_episodes(files: Sequence[Path]) -> list[Episode]:
+    """The episodes of every file, concatenated; an instr_id in two files is an error naming both."""
+    from vlnkit.cli.commands import _episodes
+    from vlnkit.errors import ConfigError, DataFormatError
+
+    if not files:
+        raise ConfigError("--episodes: expected at least one training episode file, got none")
+    out: list[Episode] = []
+    first: dict[str, int] = {}  # instr_id -> index of the file it came from
+    for k, file in enumerate(files):
+        found = _episodes(file)
+        for episode in found:
+            j = first.setdefault(episode.instr_id, k)
+            if j != k:
+                raise DataFormatError(f"duplicate instr_id: {files[j]} has it too (ids must be unique "
+                                      "across --episodes files)", path=file, record=episode.instr_id,
+                                      field="instr_id")
+        out.extend(found)
+    return out
+
+
 def run_train(
-    agent: str, episodes: Path, out: Path, connectivity: Path | None, val_episodes: Path | None,
+    agent: str, episodes: Path | Sequence[Path], out: Path, connectivity: Path | None,
+    val_episodes: Path | None,
     sources: DataSources, *, train_values: dict[tuple[str, ...], Any],
     model_values: dict[tuple[str, ...], Any],
 ) -> dict[str, float]:
-    """Validate the configs, load the data, build the agent and train (resuming a run in ``out``)."""
+    """Validate the configs, load the data, build the agent and train (resuming a run in ``out``).
+
+    ``episodes`` is one training file or several, whose episodes are trained on together.
+    """
     from vlnkit.agents import registry
     from vlnkit.cli.commands import _episodes, _scenes
     from vlnkit.errors import ConfigError
@@ -283,7 +310,8 @@ def run_train(
     if config.rl_weight > 0 and not getattr(model_config, "value_head", True):
         raise ConfigError(f"--rl-weight {config.rl_weight} needs a critic: add --value-head "
                           f"({agent} has no value head by default)")
-    train = _episodes(episodes)
+    files = [episodes] if isinstance(episodes, (str, Path)) else list(episodes)
+    train = training_episodes(files)
     val = _episodes(val_episodes) if val_episodes is not None else []
     scenes = _scenes(connectivity)
     model_config = fit_config(model_config, train, sources)
@@ -293,7 +321,7 @@ def run_train(
         policy = build_policy(agent, model_config)
         trainer = Trainer(config, policy, scenes, train, out, val_episodes=val,
                           builders=builders_for(sources), model_config=model_config.to_dict(), dist=info,
-                          run_info={"data": {"episodes": str(episodes), **sources.to_dict()}})
+                          run_info={"data": {"episodes": [str(f) for f in files], **sources.to_dict()}})
         try:
             stats = trainer.fit()
         finally:
@@ -321,7 +349,7 @@ def run_eval(
     from vlnkit.datasets.submission import write_submission
     from vlnkit.errors import ConfigError
     from vlnkit.evaluation import score_submission
-    from vlnkit.training.agents import builders_for, load_policy, run_config_of
+    from vlnkit.training.agents import builders_for, load_policy, run_config_of, run_sources
     from vlnkit.training.distributed import pick_device
     from vlnkit.training.evaluate import greedy_trajectories, submission_of
     from vlnkit.training.rollouts import make_env, module_of
@@ -329,10 +357,7 @@ def run_eval(
     if batch_size < 1:
         raise ConfigError(f"--batch-size: expected a positive integer, got {batch_size}")
     run = run_config_of(checkpoint)
-    data = run.get("data", {})
-    sources = dataclasses.replace(sources, **{
-        name: _optional_path(data.get(name)) for name, value in dataclasses.asdict(sources).items()
-        if value is None and _optional_path(data.get(name)) is not None})
+    sources = run_sources(checkpoint, sources)
     threads = run.get("train", {}).get("cpu_threads")
     if isinstance(threads, int) and threads > 0:
         torch.set_num_threads(threads)
@@ -348,10 +373,6 @@ def run_eval(
     if not score:
         return None
     return score_submission(submission_of(records), eps, scenes, source=str(out))[1]
-
-
-def _optional_path(value: Any) -> Path | None:
-    return Path(value) if isinstance(value, str) and value else None
 
 
 def register(app: typer.Typer) -> None:

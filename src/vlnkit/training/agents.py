@@ -112,3 +112,11 @@ def run_config_of(checkpoint: str | Path) -> dict[str, Any]:
     run_dir = Path(checkpoint).resolve().parent.parent
     path = run_dir / "config.json"
     return ckpt.read_json_object(path) if path.is_file() else {}
+
+
+def run_sources(checkpoint: str | Path, given: DataSources) -> DataSources:
+    """``given``, its unset sources taken from the run's config.json next to ``checkpoint``."""
+    data = run_config_of(checkpoint).get("data", {})
+    found = {name: Path(data[name]) for name, value in dataclasses.asdict(given).items()
+             if value is None and isinstance(data.get(name), str) and data[name]}
+    return dataclasses.replace(given, **found)

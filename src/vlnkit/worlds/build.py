@@ -38,6 +38,7 @@ from vlnkit.errors import ConfigError
 from vlnkit.io import atomic_open, read_json, write_json
 from vlnkit.scenes.connectivity import connectivity_path, parse_connectivity
 from vlnkit.scenes.graph import NavGraph
+from vlnkit.scenes.paths import sample_paths
 from vlnkit.scenes.procedural.generator import generate_house
 from vlnkit.scenes.procedural.house import House
 from vlnkit.scenes.procedural.navgraph import house_connectivity_records
@@ -47,7 +48,6 @@ from vlnkit.scenes.procedural.serialize import house_digest, write_house
 from vlnkit.scenes.regions import house_regions, write_regions
 from vlnkit.worlds.config import WORLD_VERSION, WorldConfig
 from vlnkit.worlds.episodes import continuous_episode, r2r_episodes, reverie_episodes
-from vlnkit.worlds.paths import sample_paths
 from vlnkit.worlds.views import FEATURE_DIM, FEATURE_NAME, ViewEncoder, bbox_record, viewpoint_frames
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
