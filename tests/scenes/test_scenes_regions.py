@@ -73,3 +73,15 @@ def test_matterport_house_files_give_plain_word_rooms(tmp_path: Path) -> None:
     path.write_text(HOUSE.replace("R 1 0 0 0 j  3 1 0  2 0 0 4 2 3  0 0 0 0 0", "R x"))
     with pytest.raises(DataFormatError, match=r"record line 5: malformed R line"):
         matterport_regions(path)
+
+
+def test_regions_command_converts_house_files(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from vlnkit.cli.main import app
+
+    (tmp_path / "scanA.house").write_text(HOUSE)
+    result = CliRunner().invoke(app, ["regions", str(tmp_path / "scanA.house"), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
+    assert "scanA: 2 viewpoints labelled" in result.output
+    assert RegionAnnotations(tmp_path / "r").for_scan("scanA") == matterport_regions(tmp_path / "scanA.house")

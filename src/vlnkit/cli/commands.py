@@ -93,6 +93,15 @@ def bench_env(
         print(json.dumps(result))
 
 
+def regions(house_files: list[Path], out: Path) -> None:
+    from vlnkit.scenes.regions import matterport_regions, write_regions
+
+    for path in house_files:
+        labels = matterport_regions(path)
+        write_regions(out, path.stem, labels)
+        print(f"{path.stem}: {len(labels)} viewpoints labelled -> {out / (path.stem + '.json')}")
+
+
 def world_build(out: Path, houses: int, seed: int, paths_per_house: int, features: bool) -> None:
     """Build a procedural world and print where its parts are."""
     from vlnkit.worlds.build import build_world

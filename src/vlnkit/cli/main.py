@@ -115,6 +115,18 @@ def demo(
              recipe=WorldFollowerRecipe(iterations=iterations, seed=seed))
 
 
+@app.command()
+def regions(
+    house_files: Annotated[list[Path], typer.Argument(
+        help="Matterport3D house_segmentations/{scan}.house files (the scan is the file's stem).")],
+    out: Annotated[Path, typer.Option("--out", help="Region folder to write {scan}.json files into.")],
+) -> None:
+    """Room labels per viewpoint from Matterport .house files, for `vlnkit train --regions`."""
+    from vlnkit.cli import commands
+
+    commands.regions(house_files, out)
+
+
 world_app = typer.Typer(help="Procedural worlds: build them, render views, draw floor plans.",
                         no_args_is_help=True)
 app.add_typer(world_app, name="world")
