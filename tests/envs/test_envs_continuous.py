@@ -101,3 +101,23 @@ def test_bad_input(house_map) -> None:
     env.reset(options=env.random_start_options(np.random.default_rng(0)))
     with pytest.raises(ConfigError, match="agent 1 chose 7"):
         env.step(np.array([1, 7]))
+
+
+def test_a_batch_over_two_houses_moves_each_agent_as_alone(house_map) -> None:
+    other = generate_house(12)
+    maps = {(house_map[0], 0): house_map[1], (other.scan, 0): OccupancyMap(other, 0)}
+    houses = [*maps.items()] * 3  # the two houses alternate along the batch
+    eps = [_episode(key[0], occ, np.random.default_rng(200 + k), k) for k, (key, occ) in enumerate(houses)]
+    actions = np.random.default_rng(5).integers(1, 4, (60, len(eps)))  # forward, left, right
+    together = ContinuousEnv(maps, eps, batch_size=len(eps), max_steps=100)
+    together.reset()
+    for a in actions:
+        obs, *_ = together.step(a)
+    assert obs["collisions"].sum() > 0 and len(set(obs["scan"].tolist())) == 2
+    for b, ep in enumerate(eps):
+        alone = ContinuousEnv(maps, [ep], batch_size=1, max_steps=100)
+        alone.reset()
+        for a in actions[:, b]:
+            alone_obs, *_ = alone.step(np.array([a]))
+        assert alone.trajectories()[0] == together.trajectories()[b]
+        assert alone_obs["collisions"][0] == obs["collisions"][b]

@@ -123,6 +123,19 @@ def test_move_stops_at_the_wall() -> None:
     assert occ.move(0.16, 2.0, -math.pi / 2, FORWARD_STEP)[2]  # already against the wall
 
 
+def test_move_many_walks_each_agent_as_move_does() -> None:
+    occ = OccupancyMap(box_room())
+    x = np.array([1.0, 1.0, 1.0, 0.16, 5.9])
+    y = np.array([2.0, 2.0, 2.0, 2.0, 3.9])
+    heading = np.array([-math.pi / 2, 0.0, math.pi / 2, -math.pi / 2, math.pi / 4])
+    px, py, hit = occ.move_many(x, y, heading, 1.0)  # blocked, free, free, at the wall, into a corner
+    assert hit.tolist() == [True, False, False, True, True]
+    for k in range(len(x)):
+        assert (px[k], py[k], hit[k]) == occ.move(float(x[k]), float(y[k]), float(heading[k]), 1.0)
+    assert (px[3], py[3]) == (0.16, 2.0)  # stopped before its first sub-step
+    assert occ.move_many(x, y, heading, 0.0)[2].tolist() == [False] * 5
+
+
 def _follow(occ: OccupancyMap, start: tuple[float, float], heading: float,
             goal: tuple[float, float], limit: int = 800) -> tuple[float, float, int]:
     x, y = start

@@ -310,20 +310,24 @@ class ContinuousEnv:
 
     def _forward(self, go: np.ndarray) -> None:
         """Walk the agents in ``go`` forward, stopping each before its first blocked sub-step."""
-        for b in np.flatnonzero(go).tolist():
-            occ = self.maps[self.keys[self._map[b]]]
-            x0, y0 = self._xy[b].tolist()
-            x, y, hit = occ.move(x0, y0, float(self._heading[b]), self.config.forward_step)
-            self._xy[b] = (x, y)
-            self._collisions[b] += hit
+        rows = np.flatnonzero(go)
+        for m in np.unique(self._map[rows]).tolist():  # one vectorized walk per occupancy map
+            sel = rows[self._map[rows] == m]
+            x, y, hit = self.maps[self.keys[m]].move_many(self._xy[sel, 0], self._xy[sel, 1],
+                                                          self._heading[sel], self.config.forward_step)
+            self._xy[sel] = np.column_stack([x, y])
+            self._collisions[sel] += hit
 
     def _distances(self) -> np.ndarray:
+        """(B,) geodesic distance to the goal of each agent that has one (0 otherwise)."""
         out = np.zeros(self.batch_size)
-        for b, field in enumerate(self._fields):
-            if field is not None:
-                occ = self.maps[self.keys[self._map[b]]]
-                i, j = occ._nearest_cell(*self._xy[b])
-                out[b] = field[i, j]
+        for m in np.unique(self._map).tolist():
+            rows = np.flatnonzero(self._map == m)
+            i, j = self.maps[self.keys[m]].nearest_cells(self._xy[rows, 0], self._xy[rows, 1])
+            for r, ii, jj in zip(rows.tolist(), i.tolist(), j.tolist(), strict=True):
+                field = self._fields[r]
+                if field is not None:
+                    out[r] = field[ii, jj]
         return out
 
     def _record(self, moved: np.ndarray) -> None:

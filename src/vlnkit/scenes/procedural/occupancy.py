@@ -163,12 +163,16 @@ class OccupancyMap:
 
     def nearest_cell(self, x: float, y: float) -> tuple[int, int]:
         """Row and column of the navigable cell nearest to a point (its own cell when navigable)."""
+        i, j = self.nearest_cells(np.array([x]), np.array([y]))
+        return int(i[0]), int(j[0])
+
+    def nearest_cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`nearest_cell` of many points: (N,) rows and (N,) columns."""
         gi, gj = self.to_grid(x, y)
-        i = int(np.clip(gi, 0, self.shape[0] - 1))
-        j = int(np.clip(gj, 0, self.shape[1] - 1))
+        i, j = np.clip(gi, 0, self.shape[0] - 1), np.clip(gj, 0, self.shape[1] - 1)
         if self._nearest is None:
             _, self._nearest = ndimage.distance_transform_edt(~self.navigable, return_indices=True)
-        return int(self._nearest[0, i, j]), int(self._nearest[1, i, j])
+        return self._nearest[0, i, j], self._nearest[1, i, j]
 
     _nearest_cell = nearest_cell  # older spelling, kept for callers
 
@@ -232,19 +236,24 @@ class OccupancyMap:
         Sub-steps are half a cell long. Returns the new position and whether a collision stopped
         the walk short of ``distance``.
         """
+        px, py, hit = self.move_many(np.array([x]), np.array([y]), np.array([heading]), distance)
+        return float(px[0]), float(py[0]), bool(hit[0])
+
+    def move_many(self, x: np.ndarray, y: np.ndarray, heading: np.ndarray, distance: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`move` for N agents at once: (N,) starts and headings -> (N,) x, y and collided."""
+        x, y, heading = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, heading))
         if distance <= 0:
-            return x, y, False
+            return x.copy(), y.copy(), np.zeros(len(x), dtype=bool)
         n = int(np.ceil(distance / (self.resolution / 2)))
         t = np.linspace(distance / n, distance, n)  # (n,)
-        px = x + math.sin(heading) * t  # (n,)
-        py = y + math.cos(heading) * t  # (n,)
-        ok = self._lookup(self.navigable, px, py)  # (n,)
-        if ok.all():
-            return float(px[-1]), float(py[-1]), False
-        k = int(np.argmin(ok))  # first blocked sub-step
-        if k == 0:
-            return x, y, True
-        return float(px[k - 1]), float(py[k - 1]), True
+        px = np.concatenate([x[:, None], x[:, None] + np.sin(heading)[:, None] * t], axis=1)  # (N, n+1)
+        py = np.concatenate([y[:, None], y[:, None] + np.cos(heading)[:, None] * t], axis=1)  # (N, n+1)
+        ok = self._lookup(self.navigable, px[:, 1:], py[:, 1:])  # (N, n)
+        hit = np.asarray(~ok.all(axis=1))  # (N,)
+        last = np.where(hit, np.argmin(ok, axis=1), n)  # (N,) sub-steps taken before the first blocked
+        rows = np.arange(len(x))
+        return px[rows, last], py[rows, last], hit
 
     def shortest_path_follower_action(
         self, x: float, y: float, heading: float, goal: tuple[float, float]
