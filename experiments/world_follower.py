@@ -60,6 +60,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--world-seed", type=int, default=0)
     p.add_argument("--paths-per-house", type=int, default=60)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--iterations", type=int, default=WorldFollowerRecipe.iterations,
+                   help="training updates per run (default: the demo's)")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "world_follower.json")
     return p.parse_args()
@@ -87,7 +89,7 @@ def main() -> None:
     runs = []
     for variant in args.variants:
         for seed in args.seeds:
-            recipe = WorldFollowerRecipe(seed=seed, **VARIANTS[variant])
+            recipe = WorldFollowerRecipe(seed=seed, iterations=args.iterations, **VARIANTS[variant])
             run_dir = args.out / f"{variant.replace('+', '-')}-seed{seed}"
             t0 = time.perf_counter()
             records, best = train_world_follower(world, run_dir, recipe, progress=False)
@@ -106,7 +108,7 @@ def main() -> None:
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "world": {"path": str(world), "houses": args.houses, "seed": args.world_seed,
                   "paths_per_house": args.paths_per_house, "val_unseen_episodes": len(unseen)},
-        "recipe": {k: v for k, v in vars(WorldFollowerRecipe()).items()
+        "recipe": {k: v for k, v in vars(WorldFollowerRecipe(iterations=args.iterations)).items()
                    if k not in ("seed", "objects", "regions")},
         "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1},
         "random": random, "runs": runs, "summary": summary,
