@@ -6,6 +6,7 @@ these comments into ``--help`` text, so keep each one a sentence that stands alo
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -164,5 +165,21 @@ def _require(name: str, value: float, test: Any, expected: str) -> None:
 
 def config_differences(stored: TrainConfig, given: TrainConfig) -> list[str]:
     """Fields (other than RESUMABLE ones) whose values differ, as ``name: stored -> given``."""
-    a, b = stored.to_dict(), given.to_dict()
-    return [f"{k}: {a[k]!r} -> {b[k]!r}" for k in a if k not in RESUMABLE and a[k] != b[k]]
+    return stored_differences(TrainConfig, stored.to_dict(), given.to_dict(), ignore=RESUMABLE)
+
+
+def stored_differences(cls: Any, stored: Any, given: dict[str, Any], *, prefix: str = "",
+                       ignore: frozenset[str] = frozenset()) -> list[str]:
+    """Fields of a config stored in a run folder that differ from ``given`` (a ``to_dict()``).
+
+    ``stored`` is read back through ``cls.from_dict`` first (when ``cls`` is given), so fields
+    added since the run was written take their defaults; one that does not parse is compared as
+    it is.
+    Each difference reads ``{prefix}name: stored -> given`` (values cut to 60 characters).
+    """
+    with contextlib.suppress(ValueError, KeyError):  # ConfigError, or another model's config
+        stored = cls.from_dict(stored).to_dict() if cls is not None else stored
+    stored = stored if isinstance(stored, dict) else {}
+    keys = sorted((set(stored) | set(given)) - ignore)
+    return [f"{prefix}{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}" for k in keys
+            if stored.get(k) != given.get(k)]

@@ -44,6 +44,7 @@ from vlnkit.scenes import Scenes
 from vlnkit.scenes.paths import sample_paths
 from vlnkit.training import checkpoint as ckpt
 from vlnkit.training.agents import DataSources, builders_for, fit_config, load_policy
+from vlnkit.training.config import stored_differences
 from vlnkit.training.distributed import pick_device
 from vlnkit.training.runlog import RunLog
 from vlnkit.training.sampler import EpisodeOrder
@@ -223,9 +224,10 @@ class SpeakerTrainer:
     def _check_stored_config(self) -> None:
         """Refuse to resume a run folder whose stored configs differ (other than RESUMABLE fields)."""
         stored = ckpt.read_json_object(self.run_dir / "config.json")
-        diffs = _differences("", _normalized(SpeakerTrainConfig, stored.get("train")), self.config.to_dict())
-        diffs += _differences("model.", _normalized(SpeakerConfig, stored.get("model")),
-                              self.speaker.config.to_dict())
+        diffs = stored_differences(SpeakerTrainConfig, stored.get("train"), self.config.to_dict(),
+                                   ignore=RESUMABLE)
+        diffs += stored_differences(SpeakerConfig, stored.get("model"), self.speaker.config.to_dict(),
+                                    prefix="model.")
         if stored.get("agent") != Speaker.name:
             diffs.append(f"agent: {stored.get('agent')!r} -> {Speaker.name!r}")
         if diffs:
@@ -235,20 +237,6 @@ class SpeakerTrainer:
     def close(self) -> None:
         """Flush the logs."""
         self.log.close()
-
-
-def _normalized(cls: type[ConfigBase], stored: Any) -> dict[str, Any]:
-    """A stored config with the defaults of fields added since; as stored when it does not parse."""
-    try:
-        return cls.from_dict(stored).to_dict()
-    except ConfigError:
-        return stored if isinstance(stored, dict) else {}
-
-
-def _differences(prefix: str, stored: dict[str, Any], given: dict[str, Any]) -> list[str]:
-    keys = sorted((set(stored) | set(given)) - RESUMABLE)
-    return [f"{prefix}{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}" for k in keys
-            if stored.get(k) != given.get(k)]
 
 
 def train_speaker(config: SpeakerTrainConfig, model_config: SpeakerConfig, scenes: Scenes,

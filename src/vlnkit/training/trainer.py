@@ -22,7 +22,6 @@ optimizer, RNG and episode-order states are restored, so the run continues bit f
 from __future__ import annotations
 
 import dataclasses
-import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from vlnkit.agents import registry
 from vlnkit.agents.policy import NavPolicy
 from vlnkit.datasets.episode import Episode
 from vlnkit.envs import BatchedNavEnv, ObservationBuilder
@@ -38,7 +38,7 @@ from vlnkit.errors import ConfigError
 from vlnkit.io import write_json
 from vlnkit.scenes import Scenes
 from vlnkit.training import checkpoint as ckpt
-from vlnkit.training.config import TrainConfig, config_differences
+from vlnkit.training.config import RESUMABLE, TrainConfig, stored_differences
 from vlnkit.training.dagger import DaggerDataset, dagger_beta, split_records
 from vlnkit.training.distributed import (
     DistInfo,
@@ -100,8 +100,8 @@ class Trainer:
             torch.set_num_threads(config.cpu_threads)
         self.run_dir = Path(run_dir)
         self.ckpt_root = self.run_dir / "checkpoints"
-        self.model_meta = {"name": policy.name,
-                           "config": model_config if model_config is not None else model_config_of(policy)}
+        config_dict = model_config if model_config is not None else model_config_of(policy)
+        self.model_meta: dict[str, Any] = {"name": policy.name, "config": config_dict}
         self.train_episodes = list(train_episodes)
         self.val_episodes = list(val_episodes)[: config.eval_episodes or None]
         self.builders = list(builders)
@@ -294,25 +294,16 @@ class Trainer:
         """Refuse to resume a run folder whose stored config differs (other than RESUMABLE fields)."""
         path = self.run_dir / "config.json"
         stored = ckpt.read_json_object(path)
-        diffs = config_differences(TrainConfig.from_dict(stored.get("train", {})), self.config)
+        diffs = stored_differences(TrainConfig, stored.get("train"), self.config.to_dict(), ignore=RESUMABLE)
         if stored.get("agent") != self.policy.name:
             diffs.append(f"agent: {stored.get('agent')!r} -> {self.policy.name!r}")
-        diffs += self._model_differences(stored.get("model"))
+        else:
+            known = self.policy.name in registry.known_agents()  # test policies may be unregistered
+            diffs += stored_differences(registry.config_class(self.policy.name) if known else None,
+                                        stored.get("model"), self.model_meta["config"], prefix="model.")
         if diffs:
             raise ConfigError(f"{self.run_dir} holds a run with a different config ({'; '.join(diffs)}); "
                               "use the same options to resume it, or another --out folder")
-
-    def _model_differences(self, stored: Any) -> list[str]:
-        """Model config fields that differ from the stored ones (fields added since take their defaults)."""
-        from vlnkit.agents import registry
-
-        given = typing.cast(dict[str, Any], self.model_meta["config"])
-        try:
-            stored = registry.config_class(self.policy.name).from_dict(stored).to_dict()
-        except (ValueError, KeyError):  # another agent's or an unreadable config
-            return [] if stored == given else ["model config"]
-        return [f"model.{k}: {stored.get(k)!r:.60} -> {given.get(k)!r:.60}"
-                for k in sorted(set(stored) | set(given)) if stored.get(k) != given.get(k)]
 
     def _open_dagger(self) -> DaggerDataset | None:
         if self.config.mode != "dagger":
