@@ -24,7 +24,7 @@ The content parts (image, objects, rooms) come first, so feature dropout can dro
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,6 +106,22 @@ def pool_objects(names: np.ndarray, areas: np.ndarray, counts: np.ndarray, vecto
     return np.concatenate([mean, extra], axis=-1).astype(np.float32)  # (..., OBJECT_DIM)
 
 
+class _PerScanSet:
+    """A few tables kept by compiled scan set (one builder serves a training and a validation env)."""
+
+    def __init__(self) -> None:
+        self._tables: list[tuple[CompiledTables, np.ndarray]] = []
+
+    def get(self, tables: CompiledTables, make: Callable[[CompiledTables], np.ndarray]) -> np.ndarray:
+        """The table kept for ``tables``, made (and kept, dropping the oldest) when there is none."""
+        for known, table in self._tables:
+            if known is tables:
+                return table
+        table = make(tables)
+        self._tables = [*self._tables[-(_TABLE_CACHE - 1):], (tables, table)]
+        return table
+
+
 class ObjectFeatureObservation:
     """Observation builder: the pooled object feature of every view and of each action target's view.
 
@@ -118,18 +134,16 @@ class ObjectFeatureObservation:
 
     def __init__(self, objects: ObjectObservation | ObjectAnnotations) -> None:
         self.objects = objects if isinstance(objects, ObjectObservation) else ObjectObservation(objects)
-        self._tables: list[tuple[CompiledTables, np.ndarray]] = []  # a few scan sets (train, val, ...)
+        self._kept = _PerScanSet()
 
     def table_for(self, tables: CompiledTables) -> np.ndarray:
         """(V, 36, OBJECT_DIM) pooled features of every compiled viewpoint's views."""
-        for known, table in self._tables:
-            if known is tables:
-                return table
+        return self._kept.get(tables, self._pool)
+
+    def _pool(self, tables: CompiledTables) -> np.ndarray:
         obj = self.objects.tables_for(tables)
         vectors = object_name_vectors(self.objects.vocabulary)  # (N, 50)
-        table = pool_objects(obj.names, obj.areas, obj.counts, vectors)  # (V, 36, O)
-        self._tables = [*self._tables[-(_TABLE_CACHE - 1):], (tables, table)]
-        return table
+        return pool_objects(obj.names, obj.areas, obj.counts, vectors)  # (V, 36, O)
 
     def build(self, state: EnvState) -> dict[str, np.ndarray]:
         """The pooled object arrays of the batch in ``state``."""
@@ -156,13 +170,13 @@ class RegionFeatureObservation:
     def __init__(self, regions: RegionAnnotations, source: WordVectors | None = None) -> None:
         self.regions = regions
         self.source = source
-        self._tables: list[tuple[CompiledTables, np.ndarray]] = []
+        self._kept = _PerScanSet()
 
     def table_for(self, tables: CompiledTables) -> np.ndarray:
         """(V, REGION_DIM) room feature of every compiled viewpoint."""
-        for known, table in self._tables:
-            if known is tables:
-                return table
+        return self._kept.get(tables, self._label)
+
+    def _label(self, tables: CompiledTables) -> np.ndarray:
         table = np.zeros((len(tables.viewpoint_ids), REGION_DIM), dtype=np.float32)  # (V, R)
         vectors: dict[str, np.ndarray] = {}
         for g, (vp, s) in enumerate(zip(tables.viewpoint_ids, tables.vp_scan, strict=True)):
@@ -173,7 +187,6 @@ class RegionFeatureObservation:
                 vectors[region.room] = object_name_vectors([region.room], self.source)[0]
             table[g, :GLOVE_DIM] = vectors[region.room]
             table[g, GLOVE_DIM] = float(region.doorway)
-        self._tables = [*self._tables[-(_TABLE_CACHE - 1):], (tables, table)]
         return table
 
     def build(self, state: EnvState) -> dict[str, np.ndarray]:
