@@ -16,7 +16,18 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from typer.core import TyperGroup
 
-from vlnkit.cli.train import dataclass_options, generated_command, nest
+from vlnkit.cli.train import (
+    ConnectivityDir,
+    RunFeatures,
+    RunObjects,
+    RunRegions,
+    TrainFeatures,
+    TrainObjects,
+    TrainRegions,
+    dataclass_options,
+    generated_command,
+    nest,
+)
 
 if TYPE_CHECKING:
     from vlnkit.training.agents import DataSources
@@ -42,16 +53,12 @@ def _train_base(
     episodes: Annotated[Path, typer.Option(
         "--episodes", "--dataset", help="Training episodes whose paths and instructions it learns.")],
     out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
-    connectivity: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
+    connectivity: ConnectivityDir = None,
     val_episodes: Annotated[Path | None, typer.Option(
         help="Validation episodes for --eval-every (token cross-entropy; e.g. R2R_val_seen.json).")] = None,
-    features: Annotated[Path | None, typer.Option(
-        help="HDF5 view features [36, D] per scan_viewpoint; turns on --features-use-images.")] = None,
-    objects: Annotated[Path | None, typer.Option(
-        help="REVERIE BBox folder; turns on --features-use-objects.")] = None,
-    regions: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}.json room labels; turns on --features-use-regions.")] = None,
+    features: TrainFeatures = None,
+    objects: TrainObjects = None,
+    regions: TrainRegions = None,
     generated: dict[str, dict[tuple[str, ...], Any]] | None = None,
 ) -> None:
     """Train the speaker by teacher forcing on the training episodes' paths (AdamW)."""
@@ -69,17 +76,13 @@ def augment_command(
         "--scans-from", help="Episode file whose scans to sample new paths on (e.g. R2R_train.json).")],
     paths: Annotated[int, typer.Option("--paths", help="New paths to sample (one instruction each).")],
     out: Annotated[Path, typer.Option("--out", help="R2R file to write (e.g. R2R_aug.json).")],
-    connectivity: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
+    connectivity: ConnectivityDir = None,
     seed: Annotated[int, typer.Option(help="Seed of the paths, start headings and sampled words.")] = 0,
     sample: Annotated[bool, typer.Option(
         "--sample/--greedy", help="Sample each word from the speaker's softmax, or take the best.")] = False,
-    features: Annotated[Path | None, typer.Option(
-        help="HDF5 view features (default: the run's, when its config.json names them).")] = None,
-    objects: Annotated[Path | None, typer.Option(
-        help="REVERIE BBox folder (default: the run's, when its config.json names it).")] = None,
-    regions: Annotated[Path | None, typer.Option(
-        help="Room-label folder (default: the run's, when its config.json names it).")] = None,
+    features: RunFeatures = None,
+    objects: RunObjects = None,
+    regions: RunRegions = None,
     batch_size: Annotated[int, typer.Option(help="Paths recorded and described together.")] = 64,
 ) -> None:
     """Write an R2R file of new R2R-rule paths (4-7 edges, 5-20 m) described by a trained speaker."""

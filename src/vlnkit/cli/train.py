@@ -151,6 +151,26 @@ def generated_command(base: Callable[..., None], groups: dict[str, list[OptionSp
     return command
 
 
+# Options shared by the training and rollout verbs (``vlnkit train``/``eval``, ``vlnkit speaker``).
+ConnectivityDir = Annotated[Path | None, typer.Option(
+    "--connectivity",
+    help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")]
+TrainFeatures = Annotated[Path | None, typer.Option(
+    "--features", help="HDF5 view features [36, D] per scan_viewpoint; adds the feature builder, turns on "
+                       "--features-use-images and sets --features-image-dim.")]
+TrainObjects = Annotated[Path | None, typer.Option(
+    "--objects", help="REVERIE BBox folder; adds the object builder and turns on --features-use-objects.")]
+TrainRegions = Annotated[Path | None, typer.Option(
+    "--regions", help="Folder of {scan}.json room labels (a procedural world's regions/); adds the room "
+                      "builder and turns on --features-use-regions.")]
+RunFeatures = Annotated[Path | None, typer.Option(
+    "--features", help="HDF5 view features (default: the run's, when its config.json names them).")]
+RunObjects = Annotated[Path | None, typer.Option(
+    "--objects", help="REVERIE BBox folder (default: the run's, when its config.json names it).")]
+RunRegions = Annotated[Path | None, typer.Option(
+    "--regions", help="Room-label folder (default: the run's, when its config.json names it).")]
+
+
 # ----------------------------------------------------------------- vlnkit train AGENT
 
 
@@ -160,18 +180,12 @@ def _train_base(
         "--episodes", "--dataset", help="Training episodes (R2R_train.json, REVERIE, FGR2R, ...); repeat it "
         "to train on several files together (e.g. R2R_train.json and a speaker's augmentation).")],
     out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
-    connectivity: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
+    connectivity: ConnectivityDir = None,
     val_episodes: Annotated[Path | None, typer.Option(
         help="Validation episodes for --eval-every (e.g. R2R_val_seen.json).")] = None,
-    features: Annotated[Path | None, typer.Option(
-        help="HDF5 view features [36, D] per scan_viewpoint; adds the feature builder, turns on "
-             "--features-use-images and sets --features-image-dim.")] = None,
-    objects: Annotated[Path | None, typer.Option(
-        help="REVERIE BBox folder; adds the object builder and turns on --features-use-objects.")] = None,
-    regions: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}.json room labels (a procedural world's regions/); adds the room builder "
-             "and turns on --features-use-regions.")] = None,
+    features: TrainFeatures = None,
+    objects: TrainObjects = None,
+    regions: TrainRegions = None,
     generated: dict[str, dict[tuple[str, ...], Any]] | None = None,
 ) -> None:
     from vlnkit.training.agents import DataSources
@@ -241,14 +255,10 @@ def eval_command(
     episodes: Annotated[Path, typer.Option(
         "--episodes", help="Episodes to run on (e.g. R2R_val_seen.json).")],
     out: Annotated[Path, typer.Option("--out", help="Submission file to write (official format).")],
-    connectivity: Annotated[Path | None, typer.Option(
-        help="Folder of {scan}_connectivity.json files (default: $VLNKIT_DATA/mp3d/connectivity).")] = None,
-    features: Annotated[Path | None, typer.Option(
-        help="HDF5 view features (default: the run's, when its config.json names them).")] = None,
-    objects: Annotated[Path | None, typer.Option(
-        help="REVERIE BBox folder (default: the run's, when its config.json names it).")] = None,
-    regions: Annotated[Path | None, typer.Option(
-        help="Room-label folder (default: the run's, when its config.json names it).")] = None,
+    connectivity: ConnectivityDir = None,
+    features: RunFeatures = None,
+    objects: RunObjects = None,
+    regions: RunRegions = None,
     batch_size: Annotated[int, typer.Option(help="Agents rolled out together.")] = 64,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda.")] = "auto",
     score: Annotated[bool, typer.Option(help="Also print the scores (episodes with known goals).")] = False,
