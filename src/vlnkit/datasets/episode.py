@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vlnkit.errors import DataFormatError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from vlnkit.scenes.graph import NavGraph
 
 
 @dataclass(frozen=True)
@@ -64,3 +69,16 @@ class Episode:
                 "continuous.start_position)", record=self.instr_id, field="path",
             )
         return self.path[0]
+
+
+def path_episode(graph: NavGraph, path: Sequence[int], *, path_id: int, instruction: str, heading: float,
+                 instr_index: int = 0) -> Episode:
+    """The R2R episode of a shortest path (viewpoint indices of ``graph``).
+
+    Its last viewpoint is the goal and its length the ``distance``.
+    """
+    vps = tuple(graph.viewpoints[i] for i in path)
+    length = round(float(graph.distances[path[0], path[-1]]), 2)  # a shortest path: its length
+    return Episode(instr_id=f"{path_id}_{instr_index}", scan=graph.scan, instruction=instruction,
+                   heading=heading, path=vps, goal=vps[-1], path_id=path_id, instr_index=instr_index,
+                   distance=length)

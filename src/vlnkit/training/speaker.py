@@ -36,7 +36,7 @@ from vlnkit.agents.configuration import ConfigBase
 from vlnkit.agents.encoders import FeatureConfig
 from vlnkit.agents.speaker import Speaker, SpeakerConfig, record_teacher_paths
 from vlnkit.agents.text import PAD
-from vlnkit.datasets.episode import Episode
+from vlnkit.datasets.episode import Episode, path_episode
 from vlnkit.envs import ObservationBuilder, PanoramicEnv
 from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.io import write_json
@@ -287,15 +287,8 @@ def sample_scan_paths(scenes: Scenes, scans: Sequence[str], n_paths: int, rng: n
 def path_episodes(scenes: Scenes, paths: Sequence[tuple[str, list[int]]], rng: np.random.Generator,
                   first_path_id: int) -> list[Episode]:
     """R2R episodes (random start heading, no instruction yet) of paths, path ids from ``first_path_id``."""
-    out = []
-    for k, (scan, path) in enumerate(paths):
-        graph = scenes[scan]
-        vps = tuple(graph.viewpoints[i] for i in path)
-        length = round(float(graph.distances[path[0], path[-1]]), 2)  # a shortest path: its length
-        out.append(Episode(instr_id=f"{first_path_id + k}_0", scan=scan, instruction="",
-                           heading=float(rng.random() * 2 * math.pi), path=vps, goal=vps[-1],
-                           path_id=first_path_id + k, distance=length))
-    return out
+    return [path_episode(scenes[scan], path, path_id=first_path_id + k, instruction="",
+                         heading=float(rng.random() * 2 * math.pi)) for k, (scan, path) in enumerate(paths)]
 
 
 def describe_paths(speaker: Speaker, paths: Sequence[np.ndarray], *, seed: int = 0, greedy: bool = True,

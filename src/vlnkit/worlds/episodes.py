@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vlnkit.datasets.episode import ContinuousInfo, Episode
+from vlnkit.datasets.episode import ContinuousInfo, Episode, path_episode
 from vlnkit.datasets.procedural import InstructionGenerator
 from vlnkit.envs.continuous import matterport_to_habitat
 from vlnkit.errors import DataFormatError
@@ -30,12 +30,8 @@ def r2r_episodes(
     for k, path in enumerate(paths):
         heading = float(rng.random() * 2 * math.pi)
         texts = gen.describe(house, path, rng, style="r2r", n=n, start_heading=heading)
-        vps = tuple(graph.viewpoints[i] for i in path)
-        dist = round(float(graph.distances[path[0], path[-1]]), 2)  # a shortest path: its length
-        for j, text in enumerate(texts):
-            out.append(Episode(instr_id=f"{first_path_id + k}_{j}", scan=house.scan, instruction=text,
-                               heading=heading, path=vps, goal=vps[-1], path_id=first_path_id + k,
-                               instr_index=j, distance=dist))
+        out += [path_episode(graph, path, path_id=first_path_id + k, instruction=text, heading=heading,
+                             instr_index=j) for j, text in enumerate(texts)]
     return out
 
 
