@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from agent_fixtures import REAL_SCANS, ToyWorld
 
-from conftest import REAL_SCANS, ToyWorld
 from vlnkit.agents.encoders import (
     IMAGE_AREA,
     OBJECT_DIM,

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from agent_fixtures import TOY_DIM, ToyWorld
 from torch.nn import functional as F
 
-from conftest import TOY_DIM, ToyWorld
 from vlnkit.agents.encoders import FeatureConfig, ObjectFeatureObservation
 from vlnkit.agents.follower import Follower, FollowerConfig
 from vlnkit.agents.policy import NavPolicy

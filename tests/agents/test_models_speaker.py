@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from agent_fixtures import TOY_DIM, ToyWorld
 
-from conftest import TOY_DIM, ToyWorld
 from vlnkit.agents.encoders import FeatureConfig, ObjectFeatureObservation, target_inputs
 from vlnkit.agents.speaker import Speaker, SpeakerConfig, record_teacher_paths
 from vlnkit.agents.text import EOS, PAD, TextConfig, Vocabulary

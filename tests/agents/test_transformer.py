@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from agent_fixtures import ToyWorld
 from safetensors.torch import load_file
 from typer.testing import CliRunner
 
-from conftest import ToyWorld
 from vlnkit.agents import registry
 from vlnkit.agents.follower import FollowerConfig
 from vlnkit.agents.text import TextConfig, Vocabulary
