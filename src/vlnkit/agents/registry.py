@@ -32,6 +32,7 @@ BUILTIN_AGENTS: tuple[tuple[str | None, str], ...] = (
      "vlnkit.agents.follower.modeling_follower:Follower"),
     ("vlnkit.agents.transformer.configuration_transformer:TransformerConfig",
      "vlnkit.agents.transformer.modeling_transformer:TransformerAgent"),
+    ("vlnkit.agents.vimnet.configuration_vimnet:VimNetConfig", "vlnkit.agents.vimnet.modeling_vimnet:VimNet"),
     ("vlnkit.agents.speaker.configuration_speaker:SpeakerConfig",
      "vlnkit.agents.speaker.modeling_speaker:Speaker"),
     (None, "vlnkit.agents.baselines:StopAgent"),
