@@ -250,10 +250,12 @@ def world_info(
 from vlnkit.cli.pretrain import register as register_pretrain  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.speaker import register as register_speaker  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.train import register as register_training  # noqa: E402 - after the app's own verbs
+from vlnkit.cli.view import register as register_view  # noqa: E402 - after the app's own verbs
 
 register_training(app)  # "train" (one subcommand per agent) and "eval"
 register_speaker(app)  # "speaker train" and "speaker augment"
 register_pretrain(app)  # "pretrain transformer"
+register_view(app)  # "view"
 
 
 def main() -> None:
