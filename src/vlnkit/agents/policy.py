@@ -34,6 +34,7 @@ class StepOutput:
     progress: torch.Tensor | None = None  # (B,) progress-monitor estimate in [0, 1], if the policy has one
     value: torch.Tensor | None = None  # (B,) critic's value estimate for A2C, if the policy has one
     future_logits: torch.Tensor | None = None  # (B, k, A) scores of the next k actions, if predicted
+    aux_loss: torch.Tensor | None = None  # (B,) the policy's own weighted auxiliary losses (e.g. objects)
 
 
 class NavPolicy(Protocol):
