@@ -40,6 +40,7 @@ class Rollout:
     progress: torch.Tensor | None = None  # (T, B) progress-monitor estimates
     values: torch.Tensor | None = None  # (T, B) critic values
     future_logits: torch.Tensor | None = None  # (T, B, k, A)
+    aux_loss: torch.Tensor | None = None  # (T, B) the policy's weighted auxiliary losses
     last_value: torch.Tensor | None = None  # (B,) critic value of the final observation
     batches: list[Batch] | None = None  # the T prepared observation batches (when recorded)
 
@@ -153,6 +154,7 @@ def _stack(steps: list[dict[str, Any]], distances: list[np.ndarray], device: tor
         stopped=arr("stopped", torch.bool),  # (T, B)
         distance=torch.from_numpy(np.stack(distances)).to(device=device, dtype=torch.float32),  # (T+1, B)
         progress=opt("progress"), values=opt("value"), future_logits=opt("future_logits"),
+        aux_loss=opt("aux_loss"),
     )
 
 
