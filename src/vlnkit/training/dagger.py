@@ -112,7 +112,8 @@ def replay_rollout(policy: NavPolicy, records: Sequence[Record], device: torch.d
     zeros = torch.zeros(targets.shape, device=device)
     return Rollout(logits=torch.stack([o.logits for o in outs]), targets=targets, actions=targets,
                    mask=mask, rewards=zeros, stopped=torch.zeros_like(mask), distance=distance,
-                   progress=opt("progress"), values=opt("value"), future_logits=opt("future_logits"))
+                   progress=opt("progress"), values=opt("value"), future_logits=opt("future_logits"),
+                   aux_loss=opt("aux_loss"))
 
 
 class DaggerDataset:
