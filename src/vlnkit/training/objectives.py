@@ -29,7 +29,7 @@ from vlnkit.training.rollouts import Rollout, run_rollout, step_uniforms
 Stats = dict[str, float]
 # Stats that are losses (or a gradient norm), in the order a non-finite one is reported: the parts
 # first, so the message names the loss that went bad rather than the total it spoiled.
-LOSS_NAMES = ("il", "progress", "future", "rl_policy", "rl_critic", "rl_entropy", "loss", "grad_norm")
+LOSS_NAMES = ("il", "progress", "future", "aux", "rl_policy", "rl_critic", "rl_entropy", "loss", "grad_norm")
 
 
 def check_finite_losses(stats: Stats, iteration: int) -> None:
@@ -82,6 +82,10 @@ def imitation_loss(roll: Rollout, config: TrainConfig, inflection_coef: float) -
         fa = losses.future_action_loss(roll.future_logits, future)
         total = total + config.future_weight * fa
         stats["future"] = float(fa.detach())
+    if roll.aux_loss is not None:  # the policy's own auxiliary losses (weighted by its config)
+        aux = (roll.aux_loss * roll.mask).sum()  # summed over steps, as the other losses
+        total = total + aux
+        stats["aux"] = float(aux.detach())
     return total, stats
 
 
