@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from vlnkit.agents.encoders import FeatureConfig
+from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
 from vlnkit.agents.text import TextConfig
 from vlnkit.config import ConfigBase, option
 
@@ -28,6 +29,8 @@ class FollowerConfig(ConfigBase):
         False, help="predict progress toward the goal, sigmoid (B,) (progress monitor)")
     value_head: bool = option(False, help="a critic (B,) for A2C")
     future_steps: int = option(0, help="k > 0: also score the next k actions, (B, k, K + 1) (INTUIT-style)")
+    objects: ObjectModuleConfig = option(
+        factory=ObjectModuleConfig, help="per-object OLC module and its ablation switches (Ossandon 2023)")
 
     def validate(self) -> None:
         self.check_positive("hidden_size", "action_embedding_size")

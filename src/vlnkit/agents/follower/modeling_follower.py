@@ -13,6 +13,12 @@ never dropped, as EnvDrop keeps its angle features).
 
 The previous action is recovered from the observations: the candidate of the last step whose
 viewpoint is the agent's current one, so ``step`` needs no action argument.
+
+*Objects* (``config.objects.enabled``, Ossandón 2023's OLC): the panorama's objects are reduced
+(:class:`~vlnkit.agents.objects.recurrent.RecurrentOLC`), their summary optionally joins the
+LSTM input (eq. 4.13), and each candidate is scored over ``[candidate feature; its attended
+object context]`` (eq. 4.18; STOP's object context is zeros). The auxiliary object/room losses
+come back as ``StepOutput.aux_loss``.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from torch import nn
 from vlnkit.agents.encoders import FeatureConfig, instruction_arrays, target_inputs, to_batch, view_inputs
 from vlnkit.agents.follower.configuration_follower import FollowerConfig
 from vlnkit.agents.layers import InstructionEncoder, SoftDotAttention, word_embedding
+from vlnkit.agents.objects.inputs import object_inputs
+from vlnkit.agents.objects.recurrent import RecurrentOLC
 from vlnkit.agents.policy import Batch, StepOutput
 from vlnkit.agents.text import Vocabulary
 from vlnkit.errors import ConfigError
@@ -74,6 +82,7 @@ class FollowerState:
     drop_mask: torch.Tensor | None  # (B, 1, C) environmental dropout of the content channels
     prev_viewpoints: torch.Tensor  # (B, K') candidates of the last step, -1 pad
     prev_features: torch.Tensor  # (B, K', Dc) their (dropped) features
+    object_weights: torch.Tensor | None = None  # (B, K, N) each candidate's weights over the objects (OLC)
 
 
 class Follower(nn.Module):
@@ -97,10 +106,13 @@ class Follower(nn.Module):
         self.start_feature = nn.Parameter(torch.zeros(f.target_dim))  # (Dc,) "previous action" at step 0
         self.stop_feature = nn.Parameter(torch.zeros(f.target_dim))  # (Dc,) the STOP slot's feature
         self.view_attention = SoftDotAttention(h, f.view_dim, tilde=False)
-        self.lstm = nn.LSTMCell(config.action_embedding_size + f.view_dim, h)
+        self.olc = RecurrentOLC(config.objects, h) if config.objects.enabled else None
+        s = 0 if self.olc is None else self.olc.size  # object context joined to each candidate
+        summary = s if self.olc is not None and config.objects.summary else 0
+        self.lstm = nn.LSTMCell(config.action_embedding_size + f.view_dim + summary, h)
         self.text_attention = SoftDotAttention(h, h)
         self.query = nn.Linear(h, h)
-        self.key = nn.Linear(f.target_dim, h)
+        self.key = nn.Linear(f.target_dim + s, h)
         self.progress = nn.Linear(h, 1) if config.progress_head else None
         self.value = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Dropout(config.dropout),
                                    nn.Linear(h, 1)) if config.value_head else None
@@ -114,11 +126,21 @@ class Follower(nn.Module):
         ``instruction_mask`` (B, L) bool, ``view_features`` (B, 36, view_dim) float,
         ``candidate_features`` (B, K, target_dim) float (zeros on padding),
         ``candidate_viewpoint`` (B, K) long (-1 pad), ``action_mask`` (B, K + 1) bool (STOP
-        last, always valid), ``viewpoint``, ``step`` (B,) long, ``done`` (B,) bool.
+        last, always valid), ``viewpoint``, ``step`` (B,) long, ``done`` (B,) bool; with
+        objects on, also :func:`~vlnkit.agents.objects.inputs.object_inputs`' keys,
+        ``candidate_rel_heading`` / ``candidate_rel_elevation`` (B, K) and ``room_label`` (B,)
+        when the observation has it.
         """
         obs = observations
         text = instruction_arrays(self.vocab, obs["instructions"], self.config.text.max_instruction_length)
-        return to_batch({**text, **panoramic_inputs(obs, self.config.features)}, device)
+        arrays = {**text, **panoramic_inputs(obs, self.config.features)}
+        if self.olc is not None:
+            arrays.update(object_inputs(obs, self.config.objects),
+                          candidate_rel_heading=obs["candidate_rel_heading"],
+                          candidate_rel_elevation=obs["candidate_rel_elevation"])
+            if "room_label" in obs:
+                arrays["room_label"] = obs["room_label"]
+        return to_batch(arrays, device)
 
     def start(self, batch: Batch) -> FollowerState:
         """Encode the instructions and draw the episode's environmental dropout mask."""
@@ -155,19 +177,28 @@ class Follower(nn.Module):
         cands = self._drop_env(batch["candidate_features"], state.drop_mask)  # (B, K, Dc)
         prev = torch.tanh(self.action_embedding(self.previous_features(batch, state)))  # (B, A)
         attended, _ = self.view_attention(self.drop(state.h), views)  # (B, Dv)
-        x = torch.cat([self.drop(prev), attended], dim=-1)  # (B, A + Dv)
-        h, c = self.lstm(x, (state.h, state.c))  # (B, H) each
+        red = None if self.olc is None else self.drop(self.olc.reduce(batch))  # (B, N, S)
+        summary = None if red is None or self.olc is None else self.olc.summary(red)  # (B, S)
+        parts = [self.drop(prev), attended] + ([] if summary is None else [summary])
+        h, c = self.lstm(torch.cat(parts, dim=-1), (state.h, state.c))  # (B, H) each
         h_tilde, _ = self.text_attention(self.drop(h), state.context, state.context_mask)  # (B, H)
         h_tilde = self.drop(h_tilde)  # (B, H)
         stop = self.stop_feature.expand(cands.shape[0], 1, -1)  # (B, 1, Dc)
-        keys = self.key(torch.cat([cands, stop], dim=1))  # (B, K+1, H)
+        slots, weights = torch.cat([cands, stop], dim=1), None  # (B, K+1, Dc)
+        if red is not None and self.olc is not None:
+            context, weights = self.olc.candidates(red, batch, h_tilde)  # (B, K, S), (B, K, N)
+            context = torch.cat([context, context.new_zeros(context.shape[0], 1, context.shape[2])], 1)
+            slots = torch.cat([slots, context], dim=-1)  # (B, K+1, Dc + S)
+        keys = self.key(slots)  # (B, K+1, H)
         invalid = ~batch["action_mask"]  # (B, K+1)
         logits = (keys @ self.query(h_tilde).unsqueeze(-1)).squeeze(-1)  # (B, K+1)
         logits = logits.masked_fill(invalid, NEG_INF)  # (B, K+1)
-        new = replace(state, h=h, c=c, prev_viewpoints=batch["candidate_viewpoint"], prev_features=cands)
+        new = replace(state, h=h, c=c, prev_viewpoints=batch["candidate_viewpoint"], prev_features=cands,
+                      object_weights=weights)
+        aux = None if red is None or self.olc is None or not self.training else self.olc.aux_loss(red, batch)
         return StepOutput(logits=logits, state=new, progress=self._progress(h_tilde),
                           value=None if self.value is None else self.value(h_tilde).squeeze(-1),
-                          future_logits=self._future(h_tilde, keys, invalid))
+                          future_logits=self._future(h_tilde, keys, invalid), aux_loss=aux)
 
     def _progress(self, h_tilde: torch.Tensor) -> torch.Tensor | None:
         """(B,) progress estimate in [0, 1], when the head is on."""

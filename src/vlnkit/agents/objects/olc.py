@@ -1,0 +1,94 @@
+"""Object and Language Contextualization (OLC, Ossandón 2023 sec. 4.5) for recurrent agents.
+
+Inputs per step: N objects with features ``o`` (B, N, F), box sizes (B, N, 2) and
+orientations ``phi_o`` (B, N, 4) = [sin h, cos h, sin e, cos e] of the box centre relative
+to the agent, a mask (B, N); K candidate orientations ``phi_f`` (B, K, 4); a navigation
+context ``c`` (B, C) (the follower's instruction-aware state ``h_tilde``).
+
+* object feature reducer: ``o' = W_1 o`` (the thesis's 1x1 convolution, a linear map on a
+  vector), ``o_red = W_r [o'; phi_o]`` (eq. 4.10-4.11);
+* object summary ``o_bar = W_s flatten(o_red)`` (eq. 4.12);
+* connectionwise object heading similarity ``gamma_{j,i} = softmax_i(phi_f_j^T W_gamma phi_o_i)``,
+  ``o_hat_{j,i} = gamma_{j,i} o_red_i`` (eq. 4.14-4.15);
+* connectionwise object attention ``softmax_i(o_hat_{j,i} W_phi c)``, ``o_tilde_j`` its
+  weighted sum of ``o_hat_{j,i}`` (eq. 4.16-4.17).
+
+Switched off, heading similarity leaves ``o_hat = o_red`` and attention becomes the mean over
+the objects. Padding objects never receive weight; a viewpoint without objects yields zeros.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
+
+MASKED = -1e4  # score of padding objects: exp() underflows to exactly 0 beside any real score
+
+
+def angle_vector(heading: torch.Tensor, elevation: torch.Tensor) -> torch.Tensor:
+    """(..., 4) [sin h, cos h, sin e, cos e] of angles (...)."""
+    return torch.stack([heading.sin(), heading.cos(), elevation.sin(), elevation.cos()], dim=-1)
+
+
+def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Softmax over the last axis of ``scores`` (..., N) where ``mask`` (..., N); all-masked rows -> 0."""
+    w = torch.softmax(scores.masked_fill(~mask, MASKED), dim=-1)  # (..., N)
+    return w * mask.to(w.dtype)  # (..., N)
+
+
+class ObjectReducer(nn.Module):
+    """o_red = W_r [W_1 [o; box size]; phi_o] (B, N, S), zeros on padding."""
+
+    def __init__(self, feature_dim: int, size: int) -> None:
+        super().__init__()
+        self.project = nn.Linear(feature_dim + 2, size)  # the 1x1 convolution of eq. 4.10 (+ box size)
+        self.reduce = nn.Linear(size + 4, size)  # W_r of eq. 4.11
+
+    def forward(self, features: torch.Tensor, box: torch.Tensor, phi: torch.Tensor,
+                mask: torch.Tensor) -> torch.Tensor:
+        """features (B, N, F), box (B, N, 2), phi (B, N, 4), mask (B, N) -> (B, N, S)."""
+        o = torch.relu(self.project(torch.cat([features, box], dim=-1)))  # (B, N, S)
+        red = self.reduce(torch.cat([o, phi], dim=-1))  # (B, N, S)
+        return red * mask.unsqueeze(-1).to(red.dtype)  # (B, N, S)
+
+
+class OLC(nn.Module):
+    """The OLC module (see the module docstring); ``context_dim`` is C of the navigation context."""
+
+    def __init__(self, config: ObjectModuleConfig, context_dim: int) -> None:
+        super().__init__()
+        self.config = config
+        n, s = config.max_objects, config.size
+        self.reducer = ObjectReducer(config.feature_dim, s)
+        self.summary = nn.Linear(n * s, s) if config.summary else None  # W_s
+        self.w_gamma = nn.Linear(4, 4, bias=False) if config.heading_similarity else None
+        self.w_phi = nn.Linear(context_dim, s, bias=False) if config.object_attention else None
+
+    def object_summary(self, red: torch.Tensor) -> torch.Tensor:
+        """(B, S) o_bar of reduced objects (B, N, S); needs ``summary`` on."""
+        if self.summary is None:
+            raise RuntimeError("OLC.object_summary: the summary switch is off")
+        return torch.tanh(self.summary(red.flatten(1)))  # (B, S)
+
+    def contextualize(self, red: torch.Tensor, phi_o: torch.Tensor, phi_f: torch.Tensor,
+                      mask: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-candidate object context (B, K, S) and the weight each candidate gave each object (B, K, N)."""
+        b, k, n = phi_f.shape[0], phi_f.shape[1], red.shape[1]
+        m = mask[:, None, :].expand(b, k, n)  # (B, K, N)
+        if self.w_gamma is not None:
+            sim = self.w_gamma(phi_f) @ phi_o.transpose(1, 2)  # (B, K, N)
+            gamma = masked_softmax(sim, m)  # (B, K, N)
+            hat = gamma.unsqueeze(-1) * red[:, None]  # (B, K, N, S)
+        else:
+            gamma = m.to(red.dtype)  # (B, K, N)
+            hat = red[:, None].expand(b, k, n, red.shape[-1])  # (B, K, N, S)
+        if self.w_phi is not None:
+            query = self.w_phi(context)  # (B, S)
+            scores = (hat @ query[:, None, :, None]).squeeze(-1)  # (B, K, N)
+            weights = masked_softmax(scores, m)  # (B, K, N)
+        else:
+            weights = m.to(red.dtype) / m.sum(-1, keepdim=True).clamp(min=1)  # (B, K, N) mean
+        attended = (weights.unsqueeze(-1) * hat).sum(2)  # (B, K, S)
+        return attended, weights * gamma  # (B, K, S), (B, K, N): o_tilde_j = sum_i w_ji o_red_i
