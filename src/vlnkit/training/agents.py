@@ -42,14 +42,18 @@ def builders_for(sources: DataSources) -> list[ObservationBuilder]:
         out.append(FeatureObservation(HDF5FeatureStore(sources.features)))
     if sources.objects is not None:
         from vlnkit.agents.encoders import ObjectFeatureObservation
+        from vlnkit.agents.objects.features import panorama_objects
         from vlnkit.scenes.objects import ObjectAnnotations
 
-        out.append(ObjectFeatureObservation(ObjectAnnotations(sources.objects)))
+        annotations = ObjectAnnotations(sources.objects)
+        out += [ObjectFeatureObservation(annotations), panorama_objects(annotations)]
     if sources.regions is not None:
         from vlnkit.agents.encoders import RegionFeatureObservation
+        from vlnkit.envs.object_instances import RoomLabelObservation
         from vlnkit.scenes.regions import RegionAnnotations
 
-        out.append(RegionFeatureObservation(RegionAnnotations(sources.regions)))
+        regions = RegionAnnotations(sources.regions)
+        out += [RegionFeatureObservation(regions), RoomLabelObservation(regions)]
     return out
 
 
