@@ -70,7 +70,7 @@ def _step_record(item: Any, path: Path, index: int, k: int) -> StepRecord | None
             raise DataFormatError(f"expected an object of at most {MAX_STEP_SCORES} label: number pairs, "
                                   f"got {describe(scores)}", path=path, record=index, field=f"{field}.scores")
         out["scores"] = {str(label): finite_float(value, path=path, record=index,
-                                                  field=f"{field}.scores[{label!r:.40}]")
+                                                  field=f"{field}.scores[{str(label)[:40]}]")
                          for label, value in scores.items()}
     if "notes" in item and not isinstance(item["notes"], str):
         raise DataFormatError(f"expected text, got {describe(item['notes'])}", path=path, record=index,
