@@ -1,0 +1,293 @@
+"""VIM-Net's ablation (Jia et al. 2022, Tables 3-4) and lambda sweep (Table 2) at one iteration budget.
+
+Rows (RESULTS.md's shape), each on a procedural world's ``val_unseen`` houses and on real R2R
+(``val_seen`` and ``heldout_train_scans``):
+
+    follower     the EnvDrop-style follower (``vlnkit train follower``)
+    +vmat        VIM-Net with V-mat only        (matchers stage, then joint)
+    +tmat        VIM-Net with T-mat only        (matchers stage, then joint)
+    +selftune    the follower's own weights inside VIM-Net with both matchers off and
+                 self-tuning on (the step-back score is then the follower's softmax of the move)
+    vmat+tmat    VIM-Net with both matchers, self-tuning off
+    vimnet       VIM-Net with both matchers and self-tuning (all)
+    vimnet-lam0.4 ... vimnet-lam0.9   the ``vimnet`` checkpoint evaluated with another lambda
+
+Budget: every trained row gets the same number of optimizer updates (``--iterations``, batch
+``--batch-size``); a VIM-Net row spends ``--matcher-iterations`` of them on the matchers stage
+(``--stage matchers``: the action scores are the matchers' alone, trained with the imitation
+loss) and the rest on the joint stage (``--init-from`` the first). Checkpoints are picked by SPL
+on validation (procedural: ``val_seen``; R2R: the first ``--select-episodes`` of ``val_seen``) every
+``--eval-every`` iterations, self-tuning off during training (it acts only in greedy evaluation).
+
+``heldout_train_scans``: the R2R train scans in :data:`HELDOUT_SCANS` (8 scans drawn once with
+``numpy.random.default_rng(13)`` from the 61 sorted train scans) are removed from training;
+their first ``--heldout-paths`` paths of ``R2R_train.json`` are the unseen set, and val_seen
+episodes on those scans are dropped from ``val_seen``. The lambda sweep re-scores the ``vimnet``
+checkpoint (trained with lambda 0.75) at each lambda; it does not retrain (the paper retrains).
+
+Reproduce (one thread; each world takes about 40 minutes under load):
+
+    . .venv/bin/activate
+    python experiments/vimnet.py --data ../shared/data --out runs/vimnet
+
+Finished runs in ``--out`` are not retrained; rows already in the results file are kept.
+Timings were taken while other jobs shared the machine's 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from vimnet_plot import plot_backtrack
+
+from vlnkit.agents.follower import FollowerConfig
+from vlnkit.agents.vimnet import VimNet, VimNetConfig
+from vlnkit.datasets import load_episodes
+from vlnkit.datasets.r2r import write_r2r
+from vlnkit.datasets.submission import write_submission
+from vlnkit.evaluation import score_submission
+from vlnkit.io import write_json
+from vlnkit.scenes import Scenes
+from vlnkit.training import checkpoint as ckpt
+from vlnkit.training.agents import DataSources, builders_for, load_policy
+from vlnkit.training.config import TrainConfig
+from vlnkit.training.evaluate import greedy_trajectories, submission_of
+from vlnkit.training.rollouts import make_env
+from vlnkit.training.runs import run_train
+from vlnkit.worlds.build import build_world
+from vlnkit.worlds.config import WorldConfig
+
+REPO = Path(__file__).resolve().parents[1]
+KEYS = ("sr", "ne", "osr", "spl", "tl", "ndtw")
+HELDOUT_SCANS = ("2n8kARJN3HM", "EDJbREhghzL", "i5noydFURQK", "kEZ7cmS4wCh", "mJXqzFtmKg4",
+                 "sKLMLpTHeUy", "uNb9QFRL6hY", "ur6pFq6Qu1A")  # 710 train paths' scans; 45 val_seen paths
+MODULES = {"+vmat": {"vmat": True, "tmat": False}, "+tmat": {"vmat": False, "tmat": True},
+           "vmat+tmat": {"vmat": True, "tmat": True}}
+LAMBDAS = (0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9)
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    p.add_argument("--out", type=Path, default=REPO / "runs" / "vimnet")
+    p.add_argument("--worlds", nargs="+", default=["procedural", "r2r"], choices=["procedural", "r2r"])
+    p.add_argument("--iterations", type=int, default=600, help="optimizer updates per trained row")
+    p.add_argument("--matcher-iterations", type=int, default=150, help="of them, the matchers stage's")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--eval-every", type=int, default=150)
+    p.add_argument("--select-episodes", type=int, default=200)
+    p.add_argument("--heldout-paths", type=int, default=100)
+    p.add_argument("--max-steps", type=int, default=20, help="env steps per episode (room for step-backs)")
+    p.add_argument("--rows", nargs="+", default=None, help="only these rows (default: all)")
+    p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "vimnet.json")
+    return p.parse_args()
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def procedural(args: argparse.Namespace) -> dict[str, Any]:
+    """The procedural world (16 houses, seed 0, built once) and its files."""
+    world = args.out / "world"
+    if not (world / "world.json").is_file():
+        build_world(WorldConfig(houses=16, seed=0, paths_per_house=60, features=False), world, log=print)
+    return {"world": "procedural (houses 16, seed 0)", "connectivity": world / "connectivity",
+            "train": world / "r2r" / "R2R_train.json", "select": world / "r2r" / "R2R_val_seen.json",
+            "splits": {"val_unseen": world / "r2r" / "R2R_val_unseen.json"},
+            "sources": DataSources(objects=world / "reverie" / "BBox", regions=world / "regions"),
+            "select_episodes": 0, "max_steps": 0}
+
+
+def real_r2r(args: argparse.Namespace) -> dict[str, Any]:
+    """R2R train without the held-out scans, val_seen without them, and the held-out paths."""
+    folder = args.out / "r2r_data"
+    folder.mkdir(parents=True, exist_ok=True)
+    train = load_episodes(args.data / "r2r" / "R2R_train.json")
+    held = set(HELDOUT_SCANS)
+    files = {"train": folder / "R2R_train_minus_heldout.json", "val_seen": folder / "R2R_val_seen_seen.json",
+             "heldout_train_scans": folder / "R2R_train_heldout_scans.json"}
+    if not all(f.is_file() for f in files.values()):
+        write_r2r(files["train"], [e for e in train if e.scan not in held])
+        val = load_episodes(args.data / "r2r" / "R2R_val_seen.json")
+        write_r2r(files["val_seen"], [e for e in val if e.scan not in held])
+        paths = sorted({e.path_id for e in train if e.scan in held})[: args.heldout_paths]
+        keep = set(paths)
+        write_r2r(files["heldout_train_scans"], [e for e in train if e.path_id in keep])
+    return {"world": "r2r", "connectivity": args.data / "mp3d" / "connectivity", "train": files["train"],
+            "select": files["val_seen"],
+            "splits": {"val_seen": files["val_seen"], "heldout_train_scans": files["heldout_train_scans"]},
+            "sources": DataSources(objects=args.data / "reverie" / "BBox"),
+            "select_episodes": args.select_episodes, "max_steps": args.max_steps}
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def train_config(args: argparse.Namespace, w: dict[str, Any], iterations: int, evaluate: bool,
+                 init_from: str = "") -> TrainConfig:
+    return TrainConfig(iterations=iterations, batch_size=args.batch_size, lr=1e-3, mode="teacher", seed=0,
+                       eval_every=args.eval_every if evaluate else 0, eval_episodes=w["select_episodes"],
+                       select_metric="spl", checkpoint_every=args.eval_every, progress_bar=False,
+                       tensorboard=False, device="cpu", cpu_threads=1, max_steps=w["max_steps"],
+                       init_from=init_from)
+
+
+def done(run: Path, iterations: int) -> bool:
+    latest = ckpt.latest_checkpoint(run / "checkpoints")
+    return latest is not None and json.loads((latest / "trainer.json").read_text())["iteration"] >= iterations
+
+
+def train(args: argparse.Namespace, w: dict[str, Any], name: str, root: Path) -> tuple[Path, float]:
+    """Train row ``name``'s model (resuming); its checkpoint and training seconds."""
+    t0 = time.perf_counter()
+    common = {"connectivity": w["connectivity"], "sources": w["sources"], "val_episodes": w["select"]}
+    if name == "follower":
+        run = root / "follower"
+        if not done(run, args.iterations):
+            run_train("follower", w["train"], run, config=train_config(args, w, args.iterations, True),
+                      model=FollowerConfig(), **common)
+        return run / "checkpoint", time.perf_counter() - t0
+    switches = MODULES[name]
+    first, second = root / f"{name}-matchers", root / f"{name}-joint"
+    if not done(first, args.matcher_iterations):
+        run_train("vimnet", w["train"], first, config=train_config(args, w, args.matcher_iterations, False),
+                  model=VimNetConfig(stage="matchers", self_tuning=False, **switches), **common)
+    rest = args.iterations - args.matcher_iterations
+    if not done(second, rest):
+        init = str(ckpt.latest_checkpoint(first / "checkpoints"))
+        run_train("vimnet", w["train"], second, config=train_config(args, w, rest, True, init),
+                  model=VimNetConfig(stage="joint", self_tuning=False, **switches), **common)
+    return second / "checkpoint", time.perf_counter() - t0
+
+
+def command(args: argparse.Namespace, world: str, name: str) -> str:
+    base = ("python experiments/vimnet.py --data " + shlex.quote(str(args.data)) + " --out "
+            + shlex.quote(str(args.out)) + f" --worlds {world} --iterations {args.iterations} "
+            f"--matcher-iterations {args.matcher_iterations} --batch-size {args.batch_size}")
+    return f"{base} --rows {name}"
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def policy_for(name: str, checkpoints: dict[str, Path], lam: float = 0.75) -> torch.nn.Module:
+    """The evaluated policy of row ``name`` (self-tuning and lambda set here)."""
+    if name == "follower":
+        return load_policy(checkpoints["follower"])[0]  # type: ignore[return-value]
+    if name == "+selftune":  # the follower's weights; V-mat and T-mat off, so val is 0
+        follower, _ = load_policy(checkpoints["follower"])
+        fc = follower.config  # type: ignore[attr-defined]
+        config = VimNetConfig(**{f.name: getattr(fc, f.name) for f in dataclasses.fields(FollowerConfig)},
+                              vmat=False, tmat=False, self_tuning=True)
+        model = VimNet(config)
+        loaded = model.load_state_dict(follower.state_dict(), strict=False)  # type: ignore[attr-defined]
+        extra = ("vmatcher.", "tmatcher.", "val_weight", "stop_bias")
+        if loaded.unexpected_keys or not all(k.startswith(extra) for k in loaded.missing_keys):
+            raise RuntimeError(f"follower weights do not fit VimNet: {loaded}")
+        return model
+    trained = "vmat+tmat" if name.startswith("vimnet") else name
+    model, _ = load_policy(checkpoints[trained])
+    tuned = name.startswith("vimnet")
+    model.config = dataclasses.replace(model.config, self_tuning=tuned, lam=lam)  # type: ignore[attr-defined]
+    return model  # type: ignore[return-value]
+
+
+def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path
+             ) -> tuple[dict[str, float], list[Any]]:
+    scenes = Scenes(w["connectivity"])
+    episodes = load_episodes(w["splits"][split])
+    env = make_env(model, scenes, sorted({e.scan for e in episodes}), min(64, len(episodes)),  # type: ignore[arg-type]
+                   max_steps=w["max_steps"], builders=builders_for(w["sources"]))
+    records = greedy_trajectories(model, env, episodes, torch.device("cpu"))  # type: ignore[arg-type]
+    write_submission(out, records)
+    scores, summary = score_submission(submission_of(records), episodes, scenes, source=str(out))
+    return {k: round(float(summary[k]), 4) for k in KEYS}, scores
+
+
+def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, Any]) -> None:
+    """Write the results file (atomic), keeping the rows another world's process wrote meanwhile."""
+    key = lambda r: (r["name"], r["split"], r["world"])  # noqa: E731
+    mine = {key(r) for r in rows}
+    on_disk = json.loads(args.results.read_text()) if args.results.is_file() else {}
+    rows = [r for r in on_disk.get("rows", []) if key(r) not in mine] + rows
+    extra = {**{k: on_disk[k] for k in ("backtrack_map",) if k in on_disk}, **extra}
+    write_json(args.results, {
+        "experiment": "vimnet",
+        "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
+                    "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
+        "settings": {"iterations": args.iterations, "matcher_iterations": args.matcher_iterations,
+                     "batch_size": args.batch_size, "eval_every": args.eval_every, "seed": 0,
+                     "heldout_train_scans": list(HELDOUT_SCANS), "heldout_paths": args.heldout_paths,
+                     "max_steps_r2r": args.max_steps},
+        **extra, "rows": rows}, indent=1)
+    md = ["| row | world | split | SR | NE | OSR | SPL | TL | iterations |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        m = r["metrics"]
+        md.append(f"| {r['name']} | {r['world']} | {r['split']} | {m['sr']:.3f} | {m['ne']:.2f} | "
+                  f"{m['osr']:.3f} | {m['spl']:.3f} | {m['tl']:.2f} | {r['budget']['iterations']} |")
+    args.results.with_suffix(".md").write_text("\n".join(md) + "\n")
+
+
+def main() -> None:
+    args = parse_args()
+    torch.set_num_threads(1)
+    old = json.loads(args.results.read_text()) if args.results.is_file() else {}
+    rows: list[dict[str, Any]] = old.get("rows", [])
+    extra: dict[str, Any] = {k: old[k] for k in ("backtrack_map",) if k in old}
+    names = ["follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
+             *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75]]
+    for world in args.worlds:
+        w = procedural(args) if world == "procedural" else real_r2r(args)
+        root = args.out / world
+        checkpoints: dict[str, Path] = {}
+        walls: dict[str, float] = {}
+        for name in ["follower", *MODULES]:
+            checkpoints[name], walls[name] = train(args, w, name, root)
+        for name in names if args.rows is None else args.rows:
+            lam = float(name.removeprefix("vimnet-lam")) if "-lam" in name else 0.75
+            for split in w["splits"]:
+                if "-lam" in name and split == "val_seen":
+                    continue  # the sweep is on the unseen splits (the paper's is on test unseen)
+                t0 = time.perf_counter()
+                model = policy_for(name, checkpoints, lam)
+                metrics, scores = evaluate(model, w, split, root / f"{name}_{split}.json")
+                trained = "follower" if name in ("follower", "+selftune") else (
+                    "vmat+tmat" if name.startswith("vimnet") else name)
+                row = {"name": name, "split": split, "world": w["world"], "metrics": metrics,
+                       "command": command(args, world, name),
+                       "budget": {"iterations": args.iterations, "wall_s": round(walls[trained], 1),
+                                  "eval_wall_s": round(time.perf_counter() - t0, 1)},
+                       "notes": note(name, lam)}
+                rows = [r for r in rows if (r["name"], r["split"], r["world"]) != (name, split, w["world"])]
+                rows.append(row)
+                if name == "vimnet" and not extra.get("backtrack_map", {}).get("found"):
+                    extra["backtrack_map"] = plot_backtrack(root, w, split, scores, REPO / "experiments"
+                                                            / "results" / "vimnet_backtrack.png")
+                save(args, rows, extra)
+                print(json.dumps(row), flush=True)
+
+
+def note(name: str, lam: float) -> str:
+    if name == "follower":
+        return "the follower agent itself"
+    if name == "+selftune":
+        return "the follower's weights inside VIM-Net, matchers off, self-tuning on (no extra training)"
+    if name.startswith("vimnet"):
+        return f"vmat+tmat checkpoint, self-tuning on, lambda {lam} at evaluation (trained with 0.75)"
+    return "self-tuning off"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""The map of one episode where VIM-Net's self-tuning stepped back and then reached the goal."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from vlnkit.datasets import load_episodes
+from vlnkit.scenes import Scenes
+
+SIZE, MARGIN = 720, 40
+
+
+def step_backs(path: Sequence[str]) -> list[int]:
+    """Indices i where the trajectory returns at i + 2 to the viewpoint it left at i (A, B, A)."""
+    vps = [p for k, p in enumerate(path) if k == 0 or p != path[k - 1]]
+    return [i for i in range(len(vps) - 2) if vps[i] == vps[i + 2]]
+
+
+def pick(with_tuning: dict[str, list], without: dict[str, list], scores: Sequence[Any]) -> str | None:
+    """A success with self-tuning after a step back (preferably one whose path differs without it)."""
+    ok = {s.instr_id for s in scores if s.sr}
+    found = [i for i in with_tuning if i in ok and step_backs([p[0] for p in with_tuning[i]])]
+    walked = lambda t: [p[0] for p in t]  # noqa: E731
+    failed_without = [i for i in found if walked(without.get(i, [])) != walked(with_tuning[i])]
+    return (failed_without or found or [None])[0]
+
+
+def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[Any], out: Path
+                   ) -> dict[str, Any]:
+    """Draw the picked episode (nav-graph, reference, VIM-Net with and without self-tuning) to ``out``."""
+    load = lambda f: {r["instr_id"]: r["trajectory"] for r in json.loads(f.read_text())}  # noqa: E731
+    tuned, plain = load(root / f"vimnet_{split}.json"), load(root / f"vmat+tmat_{split}.json")
+    instr = pick(tuned, plain, scores)
+    if instr is None:
+        return {"found": False, "split": split, "note": "no successful episode with a step back"}
+    episode = next(e for e in load_episodes(w["splits"][split]) if e.instr_id == instr)
+    graph = Scenes(w["connectivity"])[episode.scan]
+    walked = [p[0] for p in tuned[instr]]
+    draw_map(graph, episode, walked, [p[0] for p in plain[instr]], out)
+    return {"found": True, "split": split, "instr_id": instr, "scan": episode.scan, "png": out.name,
+            "instruction": episode.instruction, "trajectory": walked}
+
+
+def draw_map(graph: Any, episode: Any, walked: list[str], plain: list[str], out: Path) -> None:
+    """PNG: nav-graph, reference (green), without self-tuning (orange), with it (blue), step backs (red)."""
+    xy = graph.positions[:, :2]
+    used = [graph.idx(v) for v in [*episode.path, *walked, *plain]]
+    lo, hi = xy[used].min(0) - 2.0, xy[used].max(0) + 2.0
+    scale = (SIZE - 2 * MARGIN) / float(max(hi - lo))
+
+    def px(i: int) -> tuple[float, float]:
+        x, y = (xy[i] - lo) * scale + MARGIN
+        return float(x), float(SIZE - y)  # y up
+
+    img = Image.new("RGB", (SIZE, SIZE), "white")
+    d = ImageDraw.Draw(img)
+    near = np.flatnonzero(((xy >= lo) & (xy <= hi)).all(1)).tolist()
+    for i in near:
+        for j in graph.neighbors(i).tolist():
+            d.line([px(i), px(j)], fill=(215, 215, 215), width=1)
+    line = lambda path, color, width: d.line([px(graph.idx(v)) for v in path], fill=color, width=width)  # noqa: E731
+    line(episode.path, (120, 200, 120), 9)
+    line(plain, (240, 150, 40), 3)
+    line(walked, (40, 90, 220), 3)
+    vps = [p for k, p in enumerate(walked) if k == 0 or p != walked[k - 1]]
+    for i in step_backs(walked):
+        d.line([px(graph.idx(vps[i + 1])), px(graph.idx(vps[i]))], fill=(220, 30, 30), width=5)
+    for v in set(vps):
+        x, y = px(graph.idx(v))
+        d.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(40, 90, 220))
+    sx, sy = px(graph.idx(episode.start))
+    d.rectangle([sx - 8, sy - 8, sx + 8, sy + 8], fill="black")
+    gx, gy = px(graph.idx(episode.path[-1]))
+    d.ellipse([gx - 10, gy - 10, gx + 10, gy + 10], fill=(250, 200, 0), outline="black")
+    legend = [("reference", (120, 200, 120)), ("VIM-Net without self-tuning", (240, 150, 40)),
+              ("VIM-Net with self-tuning", (40, 90, 220)), ("step back", (220, 30, 30)),
+              ("start (square), goal (yellow)", (0, 0, 0))]
+    for k, (text, color) in enumerate(legend):
+        d.rectangle([10, 10 + 16 * k, 24, 20 + 16 * k], fill=color)
+        d.text((30, 9 + 16 * k), text, fill="black")
+    d.text((10, SIZE - 20), f"{episode.instr_id} ({episode.scan})", fill="black")
+    img.save(out)
