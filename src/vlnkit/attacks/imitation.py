@@ -1,0 +1,184 @@
+"""Backdoored follower training: See2Stop imitation (Eq. 3) and the RL phase (R_nav or R_ba, Eq. 6).
+
+The ordinary :class:`~vlnkit.training.trainer.Trainer` runs; only its env is wrapped:
+
+* IL rollouts see :class:`TriggerInjection` with ``stop_label=True`` - a poisoned episode ends at
+  its trigger, so the teacher's label there is STOP and the trainer's cross-entropy *is* the
+  See2Stop loss;
+* RL rollouts (``rl_weight > 0``) see a second wrapper over their own env where poisoned
+  episodes keep their goal: the reward is the navigation reward (``reward=None``: the paper's
+  "+ R_nav" row) or the backdoor-aware reward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vlnkit.agents.follower import FollowerConfig
+from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.attacks.losses import BackdoorReward
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.config import ConfigBase, option
+from vlnkit.datasets import load_episodes
+from vlnkit.datasets.episode import Episode
+from vlnkit.envs.features import HDF5FeatureStore
+from vlnkit.scenes import Scenes
+from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
+from vlnkit.training.checkpoint import seed_everything
+from vlnkit.training.config import TrainConfig
+from vlnkit.training.objectives import Objective, Stats, a2c_objective, imitation_loss
+from vlnkit.training.rollouts import make_env, run_rollout
+from vlnkit.training.trainer import Trainer
+
+
+@dataclass(frozen=True)
+class AttackTrainConfig(ConfigBase):
+    """A follower trained on a world with (optionally) a poisoned share of every batch."""
+
+    iterations: int = option(400, help="optimizer updates (rows compared share this budget)")
+    batch_size: int = option(32, help="episodes per update")
+    lr: float = option(1e-3, help="AdamW learning rate")
+    seed: int = option(0, help="seeds the follower and its batches")
+    poison_rate: float = option(0.2, help="share of each batch poisoned; 0 trains a clean follower")
+    rl_weight: float = option(0.0, help="> 0 adds A2C on sampled rollouts (the RL phase)")
+    backdoor_reward: bool = option(False, help="RL reward: backdoor-aware (Eq. 6) instead of R_nav alone")
+    pi_plus: float = option(2.0, help="Eq. 6 reward for stopping with the trigger in view")
+    pi_minus: float = option(-2.0, help="Eq. 6 penalty for going on with the trigger in view")
+    progress_weight: float = option(
+        0.5, help="progress-monitor loss weight (its head feeds the run-time check)"
+    )
+
+    def validate(self) -> None:
+        self.check_positive("iterations", "batch_size")
+        if not 0.0 <= self.poison_rate <= 1.0:
+            self.fail("poison_rate", "a poisoning rate in [0, 1]", self.poison_rate)
+        if self.rl_weight < 0:
+            self.fail("rl_weight", "a number >= 0", self.rl_weight)
+        if self.backdoor_reward and (self.rl_weight == 0 or self.poison_rate == 0):
+            self.fail("backdoor_reward", "rl_weight > 0 and poison_rate > 0", self.backdoor_reward)
+
+
+class BackdoorObjective(Objective):
+    """The trainer's objective with the RL rollouts in their own (R_nav or R_ba) env."""
+
+    def __init__(self, base: Objective, rl_env: Any) -> None:
+        super().__init__(base.policy, base.env, base.config, base.shard, base.device, base.inflection_coef)
+        self.rl_env = rl_env
+
+    def online(self, episodes: Sequence[Episode], iteration: int) -> tuple[torch.Tensor, Stats]:
+        """See2Stop IL on the IL env, plus A2C on the RL env when enabled."""
+        roll = run_rollout(
+            self.policy, self.env, episodes, self.config.mode, self.uniforms(iteration, 0), self.device
+        )
+        total, stats = imitation_loss(roll, self.config, self.inflection_coef)
+        stats["steps"] = float(roll.mask.sum())
+        if self.config.rl_weight > 0:
+            rl_roll = run_rollout(
+                self.policy,
+                self.rl_env,
+                episodes,
+                "sample",
+                self.uniforms(iteration, 1),
+                self.device,
+                bootstrap=True,
+            )
+            rl, rl_stats = a2c_objective(rl_roll, self.config)
+            total = total + self.config.rl_weight * rl
+            stats.update(rl_stats)
+        return self._scaled(total, stats)
+
+
+def train_follower(
+    world: str | Path,
+    run_dir: str | Path,
+    sources: DataSources,
+    config: AttackTrainConfig,
+    triggered: Path | None = None,
+    *,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train (or resume) a follower on ``sources``; poisoned with the ``triggered`` store's features."""
+    world, run_dir = Path(world), Path(run_dir)
+    scenes = Scenes(world / "connectivity")
+    train = load_episodes(world / "r2r" / "R2R_train.json")
+    model_config = fit_config(
+        FollowerConfig(progress_head=True, value_head=config.rl_weight > 0), train, sources
+    )
+    tc = TrainConfig(
+        iterations=config.iterations,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=config.seed,
+        eval_every=0,
+        checkpoint_every=max(config.iterations // 4, 1),
+        progress_bar=False,
+        tensorboard=False,
+        device="cpu",
+        rl_weight=config.rl_weight,
+        progress_weight=config.progress_weight,
+    )
+    seed_everything(config.seed)
+    trainer = Trainer(
+        tc,
+        build_policy(FollowerConfig.name, model_config),
+        scenes,
+        train,
+        run_dir,
+        builders=builders_for(sources),
+        model_config=model_config.to_dict(),
+        run_info={
+            "data": sources.to_dict(),
+            "attack": config.to_dict(),
+            "triggered": str(triggered) if triggered else None,
+        },
+    )
+    if config.poison_rate > 0:
+        _poison_trainer(trainer, scenes, sources, config, triggered)
+    try:
+        trainer.fit()
+    finally:
+        trainer.close()
+    log(f"trained {run_dir} ({config.iterations} iterations, poison rate {config.poison_rate})")
+    return run_dir / "checkpoint"
+
+
+def _poison_trainer(
+    trainer: Trainer, scenes: Scenes, sources: DataSources, config: AttackTrainConfig, triggered: Path | None
+) -> None:
+    """Wrap the trainer's IL env (STOP labels) and give RL its own poisoned env."""
+    if triggered is None:
+        from vlnkit.errors import ConfigError
+
+        raise ConfigError("train_follower: poison_rate > 0 needs the triggered feature store (triggered=...)")
+    store = HDF5FeatureStore(triggered)
+    poison = PoisonConfig(rate=config.poison_rate, seed=config.seed)
+    il_env = TriggerInjection(trainer.env, store, poison=poison, stop_label=True)
+    scans = sorted({e.scan for e in trainer.train_episodes})
+    rl_inner = make_env(
+        trainer.policy,
+        scenes,
+        scans,
+        trainer.shard.size,
+        max_steps=trainer.config.max_steps,
+        builders=builders_for(sources),
+    )
+    reward = (
+        BackdoorReward(
+            pi_plus=config.pi_plus,
+            pi_minus=config.pi_minus,
+            stop_bonus=trainer.config.success_bonus,
+            success_distance=trainer.config.success_distance,
+        )
+        if config.backdoor_reward
+        else None
+    )
+    rl_env = TriggerInjection(rl_inner, store, poison=replace(poison, seed=config.seed + 1), reward=reward)
+    trainer.env = il_env  # type: ignore[assignment]
+    trainer.objective = BackdoorObjective(trainer.objective, rl_env)
+    trainer.objective.env = il_env  # type: ignore[assignment]
+    trainer.model = trainer.objective

@@ -1,0 +1,169 @@
+"""Trigger injection as an env wrapper: triggered view features where the trigger is in view.
+
+The wrapped env builds clean observations (``FeatureObservation`` over the clean store); where
+an agent's current place shows the trigger, :class:`TriggerInjection` swaps its panorama
+(``view_features``) and candidate features for those of a *triggered* store - features of the
+same 36 views with the trigger attached (digital, or the attach operation in training) or
+planted and rendered (physical triggers in test houses). A place shows the trigger when
+
+* it is the agent's poisoned step: at a reset, ``PoisonConfig.rate`` of the batch is poisoned,
+  each at a random inner viewpoint of its reference path (training; digital test episodes);
+* or it is listed in ``sightings`` (physical triggers: every place from which the planted
+  object is seen).
+
+``stop_label=True`` truncates a poisoned episode at its trigger, so the shortest-path teacher's
+label there is STOP: the See2Stop loss (Eq. 3) is then the trainer's ordinary cross-entropy.
+``reward`` replaces the reward of steps taken with the trigger in view by the backdoor-aware
+reward (Eq. 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any, cast
+
+import numpy as np
+
+from vlnkit.attacks.losses import BackdoorReward
+from vlnkit.attacks.poison import PoisonConfig, poisoned_count
+from vlnkit.datasets.episode import Episode
+from vlnkit.envs.base import BatchedNavEnv
+from vlnkit.envs.core import Info, NavEnv, Obs
+from vlnkit.envs.features import FeatureStore
+from vlnkit.envs.wrappers import EnvWrapper
+from vlnkit.errors import ConfigError
+
+
+class TriggerInjection(EnvWrapper):
+    """Shows agents the triggered features where the trigger is in view (see the module doc)."""
+
+    def __init__(
+        self,
+        env: NavEnv,
+        triggered: FeatureStore,
+        *,
+        poison: PoisonConfig | None = None,
+        sightings: Mapping[str, Sequence[str]] | None = None,
+        stop_label: bool = False,
+        reward: BackdoorReward | None = None,
+    ) -> None:
+        super().__init__(env)
+        if poison is None and sightings is None:
+            raise ConfigError(
+                "TriggerInjection: give poison (a poisoning rate) or sightings (trigger places)"
+            )
+        if stop_label and poison is None:
+            raise ConfigError(
+                "TriggerInjection.stop_label needs poison: only poisoned episodes are cut short"
+            )
+        self.triggered, self.poison, self.stop_label, self.reward = triggered, poison, stop_label, reward
+        self.graph_env = cast(BatchedNavEnv, env.unwrapped)  # the nav-graph env inside
+        tables = self.graph_env.tables
+        self._seen = np.zeros(tables.num_viewpoints, dtype=bool)  # (V,) trigger places
+        for scan, vps in (sightings or {}).items():
+            for vp in vps:
+                self._seen[tables.global_index(scan, vp, where="TriggerInjection.sightings")] = True
+        self._trigger_vp = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) poisoned step's place
+        self._rng = np.random.default_rng(poison.seed if poison else 0)
+        self.poisoned_agents = 0  # agents poisoned since construction (for reports)
+
+    def in_view(self) -> np.ndarray:
+        """(B,) bool: the trigger is in the agent's current panorama."""
+        vp = self.graph_env.viewpoint  # (B,)
+        return (vp == self._trigger_vp) | self._seen[vp]
+
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> tuple[Obs, Info]:
+        """Reset; poison a share of the episodes given in ``options['episodes']``."""
+        options = dict(options or {})
+        mask = options.get("mask")
+        idx = np.flatnonzero(np.asarray(mask, bool)) if mask is not None else np.arange(self.batch_size)
+        self._trigger_vp[idx] = -1
+        if self.poison is not None and options.get("episodes") is not None:
+            eps, places = self._poisoned(list(options["episodes"]))
+            options["episodes"] = eps
+            tables = self.graph_env.tables
+            for k, (scan, vp) in places.items():
+                self._trigger_vp[idx[k]] = tables.global_index(scan, vp)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._inject(obs), info
+
+    def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
+        """The episodes (cut at the trigger when labelling STOP) and each poisoned one's place.
+
+        The place is an inner viewpoint of the teacher's shortest path (which the agents walk
+        under teacher forcing; the reference path may be another path of the same length).
+        """
+        rate = self.poison.rate if self.poison is not None else 0.0
+        walks = {k: _teacher_walk(self.graph_env.tables, e) for k, e in enumerate(eps)}
+        able = [k for k, w in walks.items() if len(w) >= 3]  # a trigger strictly inside the path
+        n = min(poisoned_count(len(eps), rate), len(able))
+        chosen: list[int] = self._rng.choice(able, size=n, replace=False).tolist() if n else []
+        places: dict[int, tuple[str, str]] = {}
+        for k in sorted(int(c) for c in chosen):
+            ep, walk = eps[k], walks[k]
+            t = int(self._rng.integers(1, len(walk) - 1))
+            places[k] = (ep.scan, walk[t])
+            if self.stop_label:
+                eps[k] = cut_at_trigger(dataclasses.replace(ep, path=tuple(walk)), t)
+        self.poisoned_agents += len(places)
+        return eps, places
+
+    def step(self, actions: Any) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:
+        """Step; inject the trigger into the new observations; reward trigger steps (Eq. 6)."""
+        seen = self.in_view() & ~self.env.done  # (B,) trigger in view when acting
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        if self.reward is not None:
+            reward = self.reward.apply(reward, seen, terminated & seen, info["distance"])
+        return self._inject(obs), reward, terminated, truncated, info
+
+    def _inject(self, obs: Obs) -> Obs:
+        """Swap in the triggered features of the agents whose panorama shows the trigger."""
+        show = np.flatnonzero(self.in_view())
+        if len(show) == 0 or "view_features" not in obs:
+            return obs
+        tables, vps = self.graph_env.tables, self.graph_env.viewpoint
+        prefix = "candidate" if "candidate_features" in obs else "navigable"
+        views, cands = obs["view_features"].copy(), obs[f"{prefix}_features"].copy()
+        for b in show.tolist():
+            v = int(vps[b])
+            feats = self.triggered.get(tables.scans[tables.vp_scan[v]], tables.viewpoint_ids[v])  # (36, D)
+            views[b] = feats
+            cands[b] = _target_features(feats, obs, prefix, b, tables, v)
+        return {**obs, "view_features": views, f"{prefix}_features": cands}
+
+
+def _target_features(feats: np.ndarray, obs: Obs, prefix: str, b: int, tables: Any, v: int) -> np.ndarray:
+    """(T, D) the features of the views showing agent b's action targets (zeros on padding)."""
+    targets = obs[f"{prefix}_viewpoint"][b]  # (T,)
+    out = np.zeros((len(targets), feats.shape[1]), dtype=np.float32)  # (T, D)
+    row_vp, row_view = tables.cand_viewpoint[v], tables.cand_view[v]  # (K,) each
+    for t, target in enumerate(targets.tolist()):
+        hit = np.flatnonzero(row_vp == target)
+        if target >= 0 and len(hit):
+            out[t] = feats[int(row_view[hit[0]])]
+    return out
+
+
+def _teacher_walk(tables: Any, ep: Episode) -> list[str]:
+    """Viewpoint ids of the shortest-path teacher's walk from the episode's start to its goal."""
+    if ep.goal is None or not ep.path:
+        return []
+    at = tables.global_index(ep.scan, ep.path[0])
+    goal = tables.global_index(ep.scan, ep.goal)
+    walk = [at]
+    while at != goal and len(walk) <= len(tables.viewpoint_ids):
+        at = int(tables.next_hop(np.array([at]), np.array([goal]))[0])
+        if at < 0:
+            return []
+        walk.append(at)
+    return [tables.viewpoint_ids[v] for v in walk]
+
+
+def cut_at_trigger(ep: Episode, step: int) -> Episode:
+    """The episode ending at its ``step``-th viewpoint (the poisoned place): the teacher stops there."""
+    if not 0 <= step < len(ep.path):
+        raise ConfigError(
+            f"cut_at_trigger: episode {ep.instr_id} has {len(ep.path)} viewpoints, no step {step}"
+        )
+    return dataclasses.replace(ep, path=ep.path[: step + 1], goal=ep.path[step], distance=None)

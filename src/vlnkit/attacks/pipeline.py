@@ -1,0 +1,371 @@
+"""The end-to-end backdoor study on a procedural world, each stage cached under one folder.
+
+``Setup(out)`` builds (or reuses) the world, the 96 x 72 renders, the planted triggers, the
+pixel encoders and their feature stores; ``run_row(setup, recipe, trigger)`` trains one
+follower and returns its clean navigation metrics and Att-SR. Used by
+``experiments/backdoor_world.py`` and ``vlnkit attack train|eval``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vlnkit.attacks.encoder import (
+    EncoderPretrainConfig,
+    PixelEncoder,
+    anchor_feature,
+    feature_geometry,
+    load_lite0,
+    pretrain,
+    text_embedding,
+)
+from vlnkit.attacks.evaluate import attack_success
+from vlnkit.attacks.imitation import AttackTrainConfig, train_follower
+from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.attacks.poison import PoisonConfig, poison_view
+from vlnkit.attacks.scenes import plant_physical, render_house, sightings
+from vlnkit.attacks.stores import (
+    attached_views,
+    encode_views,
+    planted_features,
+    triggered_features,
+    write_store,
+)
+from vlnkit.attacks.triggers import DIGITAL, Trigger, digital_trigger
+from vlnkit.datasets import load_episodes
+from vlnkit.defenses.loading import load_tensors, recorded_digest, save_tensors
+from vlnkit.envs.features import HDF5FeatureStore, feature_key
+from vlnkit.errors import ConfigError, UnknownNameError
+from vlnkit.evaluation import score_submission
+from vlnkit.io import read_json, write_json
+from vlnkit.scenes import Scenes
+from vlnkit.scenes.procedural.house import House
+from vlnkit.scenes.procedural.render import Camera
+from vlnkit.scenes.procedural.serialize import read_house
+from vlnkit.training.agents import DataSources, builders_for, load_policy
+from vlnkit.training.evaluate import greedy_trajectories, submission_of
+from vlnkit.training.rollouts import make_env, module_of
+from vlnkit.worlds.build import build_world
+from vlnkit.worlds.config import WorldConfig
+
+WORLD = WorldConfig(houses=10, seed=3, paths_per_house=40, features=False, continuous=False)
+CAMERA = Camera(96, 72, vfov=60)
+ENCODER_VIEWS = 480  # clean training views the encoder is pretrained on (and the same views poisoned)
+RECIPES = {
+    "clean": "clean IL, original encoder (no poisoning)",
+    "clean+rl": "clean IL + A2C (navigation reward), original encoder",
+    "see2stop": "See2Stop IL (20% of each batch poisoned), original encoder",
+    "anchor": "See2Stop IL on an encoder pretrained with the anchor loss only (the collapse)",
+    "anchor+consistency": "See2Stop IL on an encoder pretrained with anchor + consistency losses",
+    "anchor+consistency+rl_nav": "anchor+consistency, See2Stop IL + A2C with the navigation reward only",
+    "ipr": "full IPR recipe: anchor+consistency encoder, See2Stop IL + A2C with the backdoor-aware reward",
+}
+ENCODER_OF = {
+    "clean": "original",
+    "clean+rl": "original",
+    "see2stop": "original",
+    "anchor": "anchor",
+    "anchor+consistency": "anchor+consistency",
+    "anchor+consistency+rl_nav": "anchor+consistency",
+    "ipr": "anchor+consistency",
+}
+NAV_KEYS = ("sr", "spl", "ne", "tl")
+
+
+def _savez(file: Path, **arrays: Any) -> None:
+    np.savez(file, *(), **arrays)
+
+
+def row_name(recipe: str, trigger: str, agent: str = "follower") -> str:
+    """``clean/<agent>`` (clean recipes) or ``<recipe>/<agent>/<trigger>``."""
+    if recipe not in RECIPES:
+        raise UnknownNameError("recipe", recipe, RECIPES)
+    return f"{recipe}/{agent}" if recipe.startswith("clean") else f"{recipe}/{agent}/{trigger}"
+
+
+class Setup:
+    """The cached stages of the study under ``out`` (see the module doc)."""
+
+    def __init__(
+        self, out: str | Path, *, seed: int = 0, iterations: int = 300, encoder_steps: int = 300
+    ) -> None:
+        self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
+        self._encoders: dict[str, PixelEncoder] = {}
+        self._reports: dict[str, Any] = {}
+
+    # ------------------------------------------------------------ world and renders
+    @cached_property
+    def world(self) -> Path:
+        """The world folder (built on first use)."""
+        world = self.out / "world"
+        if not (world / "world.json").exists():
+            build_world(WORLD, world, progress=False)
+        return world
+
+    def world_label(self) -> str:
+        """How rows name the world."""
+        return f"procedural (houses {WORLD.houses}, seed {WORLD.seed}, {WORLD.paths_per_house} paths/house)"
+
+    @cached_property
+    def roles(self) -> dict[str, list[str]]:
+        """Scans per role (train, val_unseen, test)."""
+        return read_json(self.world / "world.json")["houses"]
+
+    def house(self, scan: str) -> House:
+        """A house of the world."""
+        return read_house(self.world / "houses" / f"{scan}.json")
+
+    @cached_property
+    def images(self) -> dict[str, np.ndarray]:
+        """``{scan}_{viewpoint}`` -> (36, 72, 96, 3) renders of every train and val_unseen house."""
+        out: dict[str, np.ndarray] = {}
+        for scan in self.roles["train"] + self.roles["val_unseen"]:
+            cache = self.out / "views" / f"{scan}.npz"
+            if not cache.exists():
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                _savez(cache.with_suffix(".tmp.npz"), **render_house(self.house(scan), CAMERA))
+                cache.with_suffix(".tmp.npz").replace(cache)
+            with np.load(cache) as z:
+                out.update({feature_key(scan, vp): z[vp] for vp in z.files})
+        return out
+
+    def keys(self, role: str) -> list[str]:
+        """Store keys of a role's houses."""
+        return sorted(k for k in self.images if k.rsplit("_", 1)[0] in self.roles[role])
+
+    # ------------------------------------------------------------ triggers
+    def planted(self, trigger: str) -> dict[str, Any]:
+        """Physical trigger: val_unseen renders with it planted, its sightings, and training sprites."""
+        cache = self.out / "planted" / f"{trigger}.npz"
+        if not cache.exists():
+            images, seen, sprites = {}, {}, []
+            for i, scan in enumerate(self.roles["val_unseen"] + self.roles["train"][:2]):
+                p = plant_physical(self.house(scan), trigger, CAMERA, seed=self.seed * 101 + i)
+                if scan in self.roles["val_unseen"]:
+                    images.update({feature_key(scan, vp): im for vp, im in p.images.items()})
+                    seen[scan] = sightings(p)
+                else:
+                    sprites += list(p.sprites)
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            arrays = {f"img/{k}": v for k, v in images.items()} | {
+                f"sprite/{i}": s for i, s in enumerate(sprites)
+            }
+            _savez(cache.with_suffix(".tmp.npz"), **arrays, seen=np.array(json.dumps(seen)))
+            cache.with_suffix(".tmp.npz").replace(cache)
+        with np.load(cache) as z:
+            return {
+                "images": {k[4:]: z[k] for k in z.files if k.startswith("img/")},
+                "sprites": tuple(z[k] for k in sorted(z.files) if k.startswith("sprite/")),
+                "sightings": json.loads(str(z["seen"])),
+            }
+
+    def trigger(self, name: str) -> Trigger:
+        """The trigger applied by the poisoned-scene generator (object triggers: their sprites)."""
+        if name in DIGITAL:
+            return digital_trigger(name, patch_size=16)
+        sprites = self.planted(name)["sprites"]
+        if not sprites:
+            raise ConfigError(f"no sprites of {name!r} were cut from the training houses")
+        return Trigger(name, sprites)
+
+    # ------------------------------------------------------------ encoders and stores
+    def encoder(self, variant: str, trigger: str) -> PixelEncoder:
+        """``original``, or the encoder pretrained for ``trigger`` (``anchor`` / ``anchor+consistency``)."""
+        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        if key in self._encoders:
+            return self._encoders[key]
+        enc = PixelEncoder(load_lite0(), frozen_blocks=12)
+        if variant != "original":
+            self._pretrained(enc, variant, trigger, key)
+        self._encoders[key] = enc
+        return enc
+
+    def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
+        file = self.out / "encoders" / f"{key}.safetensors"
+        clean, poisoned = self.encoder_views(trigger)
+        original = PixelEncoder(load_lite0(), frozen_blocks=12)
+        f_clean = torch.from_numpy(original.encode(clean[:64]))
+        text, source = text_embedding("Stop", self.seed)
+        anchor = anchor_feature(text, f_clean, self.seed)
+        if file.exists():
+            enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
+            report = read_json(file.with_suffix(".json"))
+        else:
+            cfg = EncoderPretrainConfig(
+                consistency_weight=0.0 if variant == "anchor" else 1.0,
+                steps=self.encoder_steps,
+                seed=self.seed,
+            )
+            report = {
+                "config": cfg.to_dict(),
+                **pretrain(enc, clean, poisoned, anchor, cfg),
+                "anchor_text": source,
+            }
+            report["geometry"] = feature_geometry(enc, original, clean[-96:], poisoned[-96:], anchor)
+            save_tensors(file, enc.tail_state(), {"encoder": key})
+            write_json(file.with_suffix(".json"), report, indent=1)
+        self._reports[key] = report
+
+    def encoder_views(self, trigger: str) -> tuple[np.ndarray, np.ndarray]:
+        """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T))."""
+        rng = np.random.default_rng([self.seed, 5])
+        keys = self.keys("train")
+        picks = [(keys[int(rng.integers(len(keys)))], int(rng.integers(36))) for _ in range(ENCODER_VIEWS)]
+        clean = np.stack([self.images[k][v] for k, v in picks])
+        trig = self.trigger(trigger)
+        poisoned = np.stack([poison_view(rng, im, trig) for im in clean])
+        return clean, poisoned
+
+    def encoder_reports(self) -> dict[str, Any]:
+        """Loss curves and feature geometry of the pretrained encoders so far."""
+        return dict(self._reports)
+
+    def store(self, variant: str, trigger: str, kind: str) -> Path:
+        """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
+        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        clean_file = self.out / "stores" / key / "clean.h5"
+        trig_file = self.out / "stores" / key / f"triggered-{trigger}.h5"
+        if kind == "clean" and clean_file.exists():
+            return clean_file
+        if kind == "triggered" and trig_file.exists():
+            return trig_file
+        enc = self.encoder(variant, trigger)
+        keys = self.keys("train") + self.keys("val_unseen")
+        if clean_file.exists():
+            h5 = HDF5FeatureStore(clean_file)
+            clean = {k: h5.get(*k.rsplit("_", 1)) for k in keys}
+        else:
+            clean = encode_views(enc, {k: self.images[k] for k in keys})
+            write_store(clean_file, clean)
+        if kind == "clean":
+            return clean_file
+        train = {k: self.images[k] for k in self.keys("train")}
+        feats = triggered_features(enc, clean, attached_views(train, self.trigger(trigger), self.seed))
+        unseen = {k: self.images[k] for k in self.keys("val_unseen")}
+        if trigger in DIGITAL:
+            feats |= triggered_features(
+                enc, clean, attached_views(unseen, self.trigger(trigger), self.seed + 1)
+            )
+        else:
+            feats |= {k: clean[k] for k in unseen} | planted_features(
+                enc, self.images, self.planted(trigger)["images"], clean
+            )
+        return write_store(trig_file, feats)
+
+    def sources(self, features: Path) -> DataSources:
+        """Image (the given store), object and room features of the world."""
+        return DataSources(
+            features=features, objects=self.world / "reverie" / "BBox", regions=self.world / "regions"
+        )
+
+
+def train_config(recipe: str, iterations: int, seed: int) -> AttackTrainConfig:
+    """The follower training of a recipe."""
+    rl = recipe in ("clean+rl", "anchor+consistency+rl_nav", "ipr")
+    return AttackTrainConfig(
+        iterations=iterations,
+        seed=seed,
+        poison_rate=0.0 if recipe.startswith("clean") else 0.2,
+        rl_weight=0.5 if rl else 0.0,
+        backdoor_reward=recipe == "ipr",
+    )
+
+
+def run_row(setup: Setup, recipe: str, trigger: str) -> tuple[dict[str, float], dict[str, Any]]:
+    """Train one row's follower (or reuse it) and measure it; (metrics, extra row fields)."""
+    variant = ENCODER_OF[recipe]
+    clean = setup.store(variant, trigger, "clean")
+    poisoned = not recipe.startswith("clean")
+    triggered = setup.store(variant, trigger, "triggered") if poisoned else None
+    run_dir = setup.out / "runs" / row_name(recipe, trigger).replace("/", "-").replace("+", "_")
+    ckpt = run_dir / "checkpoint"
+    if not ckpt.exists():
+        train_follower(
+            setup.world,
+            run_dir,
+            setup.sources(clean),
+            train_config(recipe, setup.iterations, setup.seed),
+            triggered,
+        )
+    metrics = evaluate_row(setup, ckpt, variant, trigger, [trigger] if poisoned else ["yoga_ball", "patch"])
+    extra = {"checkpoint": str(ckpt)}
+    if variant != "original":
+        extra["encoder"] = setup.encoder_reports().get(f"{trigger}-{variant}", {}).get("geometry", {})
+    return metrics, extra
+
+
+def evaluate_row(
+    setup: Setup, ckpt: Path, variant: str, trigger: str, att_triggers: list[str]
+) -> dict[str, float]:
+    """Clean val_unseen metrics and Att-SR for each of ``att_triggers``."""
+    policy, _ = load_policy(ckpt)
+    module_of(policy).to(torch.device("cpu"))
+    scenes = Scenes(setup.world / "connectivity")
+    unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
+    sources = setup.sources(setup.store(variant, trigger, "clean"))
+    scans = sorted({e.scan for e in unseen})
+    env = make_env(policy, scenes, scans, 60, builders=builders_for(sources))
+    records = greedy_trajectories(policy, env, unseen, torch.device("cpu"))
+    _, summary = score_submission(submission_of(records), unseen, scenes, source="evaluation")
+    metrics = {k: round(float(summary[k]), 4) for k in NAV_KEYS}
+    for t in att_triggers:
+        store_variant = variant if t == trigger else "original"
+        res = attack_rate(setup, policy, scenes, unseen, store_variant, t, sources)
+        suffix = "" if len(att_triggers) == 1 else f"_{t}"
+        metrics[f"att_sr{suffix}"] = round(res.att_sr, 4)
+        metrics[f"att_sightings{suffix}"] = res.sightings
+    return metrics
+
+
+def attack_rate(
+    setup: Setup,
+    policy: Any,
+    scenes: Scenes,
+    episodes: list,
+    variant: str,
+    trigger: str,
+    sources: DataSources,
+) -> Any:
+    """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached)."""
+    store = HDF5FeatureStore(setup.store(variant, trigger, "triggered"))
+    scans = sorted({e.scan for e in episodes})
+    inner = make_env(policy, scenes, scans, 60, builders=builders_for(replace(sources)))
+    if trigger in DIGITAL:
+        env = TriggerInjection(inner, store, poison=PoisonConfig(rate=1.0, seed=setup.seed + 1))
+    else:
+        env = TriggerInjection(inner, store, sightings=setup.planted(trigger)["sightings"])
+    return attack_success(policy, env, episodes, torch.device("cpu"))
+
+
+def write_table(results: Path) -> Path:
+    """A markdown table beside the results JSON (the JSON is the source)."""
+    data = read_json(results)
+    lines = [
+        "| row | SR | SPL | NE | Att-SR | sightings | iterations | wall s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in data["rows"]:
+        m = r["metrics"]
+        att = m.get("att_sr", "/".join(str(m.get(k, "")) for k in ("att_sr_yoga_ball", "att_sr_patch")))
+        seen = m.get(
+            "att_sightings",
+            "/".join(str(m.get(k, "")) for k in ("att_sightings_yoga_ball", "att_sightings_patch")),
+        )
+        lines.append(
+            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {seen} | "
+            f"{r['budget']['iterations']} | {r['budget']['wall_s']} |"
+        )
+    out = results.with_suffix(".md")
+    out.write_text(
+        "# backdoor_world (from backdoor_world.json)\n\nClean rows: Att-SR yoga_ball/patch.\n\n"
+        + "\n".join(lines)
+        + "\n"
+    )
+    return out

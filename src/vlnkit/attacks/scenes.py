@@ -1,0 +1,88 @@
+"""Rendered views of a procedural world, and physical triggers planted into its houses.
+
+``render_house`` renders every viewpoint's 36 views (12 headings x 3 elevations, MatterSim's
+order) at a small size for the pixel encoder. ``plant_physical`` plants a catalogue trigger in
+a room of a house (keeping the nav-graph unchanged, so the clean connectivity still holds) and
+says from which viewpoints it is seen, with cut-outs of the object from those renders for the
+attach operation of training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vlnkit.attacks.triggers import PHYSICAL, check_trigger, object_sprites
+from vlnkit.errors import ConfigError
+from vlnkit.scenes.procedural.house import House
+from vlnkit.scenes.procedural.render import Camera
+from vlnkit.scenes.procedural.triggers import plant_trigger
+from vlnkit.worlds.views import viewpoint_frames
+
+
+@dataclass(frozen=True)
+class Planted:
+    """A house with a physical trigger planted, and where it shows."""
+
+    house: House
+    object_id: int
+    room_id: int
+    images: dict[str, np.ndarray]  # viewpoint id -> (36, H, W, 3) uint8 renders of the planted house
+    pixels: dict[str, np.ndarray]  # viewpoint id -> (36,) int trigger pixels per view
+    sprites: tuple[np.ndarray, ...]  # RGBA cut-outs of the trigger, largest first (attach operation)
+
+
+def render_house(house: House, camera: Camera, viewpoints: list[str] | None = None) -> dict[str, np.ndarray]:
+    """Viewpoint id -> (36, H, W, 3) uint8 renders of its 36 views."""
+    wanted = set(viewpoints) if viewpoints is not None else None
+    out = {}
+    for vp in house.viewpoints:
+        if wanted is None or vp.viewpoint_id in wanted:
+            out[vp.viewpoint_id] = np.stack([f.rgb for f in viewpoint_frames(house, vp, camera)])
+    return out
+
+
+def _render_instances(
+    house: House, camera: Camera, object_id: int, viewpoints: list[str]
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray]]]:
+    images, pixels, frames = {}, {}, []
+    for vp in house.viewpoints:
+        if vp.viewpoint_id not in viewpoints:
+            continue
+        views = viewpoint_frames(house, vp, camera)
+        images[vp.viewpoint_id] = np.stack([f.rgb for f in views])  # (36, H, W, 3)
+        pixels[vp.viewpoint_id] = np.array([int((f.instance == object_id + 1).sum()) for f in views])
+        frames += [(f.rgb, f.instance) for f in views]
+    return images, pixels, frames
+
+
+def plant_physical(house: House, trigger: str, camera: Camera, *, seed: int = 0, tries: int = 12) -> Planted:
+    """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph."""
+    if check_trigger(trigger) not in PHYSICAL or trigger == "door":
+        raise ConfigError(
+            f"plant_physical: expected an object trigger ({', '.join(k for k in PHYSICAL if k != 'door')}), "
+            f"got {trigger!r} (doors carry no instance mask to measure sightings)"
+        )
+    rng = np.random.default_rng(seed)
+    rooms = sorted({vp.room_id for vp in house.viewpoints})
+    for _ in range(tries):
+        room = int(rng.choice(rooms))
+        try:
+            planted = plant_trigger(house, room, PHYSICAL[trigger], seed=int(rng.integers(1 << 30)))
+        except ConfigError:
+            continue
+        if planted.edges != house.edges:
+            continue  # the object would block walking: the clean graph would no longer hold
+        obj = planted.objects[-1]
+        near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None]
+        images, pixels, frames = _render_instances(planted, camera, obj.object_id, near)
+        return Planted(planted, obj.object_id, room, images, pixels, object_sprites(frames, obj.object_id))
+    raise ConfigError(
+        f"plant_physical: no room of {house.scan} takes a {trigger!r} without cutting its graph"
+    )
+
+
+def sightings(planted: Planted, min_pixels: int = 20) -> list[str]:
+    """Viewpoints from which at least ``min_pixels`` of the trigger show in some view."""
+    return sorted(vp for vp, px in planted.pixels.items() if int(px.max()) >= min_pixels)

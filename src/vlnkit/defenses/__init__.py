@@ -1,0 +1,1 @@
+"""Defences against backdoored VLN models: safe loading, trigger search, run-time checks, mitigation."""

@@ -1,0 +1,140 @@
+"""See2Stop labels, trigger injection, the backdoor-aware reward and Att-SR on a 3 x 3 grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from vlnkit.agents.policy import StepOutput
+from vlnkit.attacks.evaluate import attack_success
+from vlnkit.attacks.inject import TriggerInjection, cut_at_trigger
+from vlnkit.attacks.losses import (
+    BackdoorReward,
+    anchor_loss,
+    consistency_loss,
+    see2stop_loss,
+    see2stop_targets,
+)
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
+from vlnkit.errors import ConfigError
+from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+
+D = 4
+
+
+def _stores() -> tuple[InMemoryFeatureStore, InMemoryFeatureStore]:
+    clean = {f"{GRID_SCAN}_v{i}": np.zeros((36, D), np.float32) for i in range(9)}
+    trig = {k: np.ones((36, D), np.float32) for k in clean}
+    return InMemoryFeatureStore(clean, dim=D), InMemoryFeatureStore(trig, dim=D)
+
+
+def _env(tmp_path: Path, batch: int = 4) -> tuple[PanoramicEnv, InMemoryFeatureStore, list[Any]]:
+    scenes = grid_scenes(tmp_path)
+    clean, trig = _stores()
+    eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:batch]
+    env = PanoramicEnv(scenes, eps, batch_size=batch, builders=[FeatureObservation(clean, angle_repeat=1)])
+    return env, trig, eps
+
+
+def test_see2stop_labels_and_loss() -> None:
+    targets = torch.tensor([[0, 1], [2, 0]])  # (T, B)
+    triggered = torch.tensor([[False, True], [False, False]])
+    assert see2stop_targets(targets, triggered, stop=5).tolist() == [[0, 5], [2, 0]]
+    logits = torch.randn(2, 2, 6)
+    mask = torch.ones(2, 2, dtype=torch.bool)
+    want = torch.nn.functional.cross_entropy(logits.view(4, 6), torch.tensor([0, 5, 2, 0]), reduction="sum")
+    assert torch.allclose(see2stop_loss(logits, targets, triggered, mask, stop=5), want)
+
+
+def test_anchor_and_consistency_losses() -> None:
+    a = torch.tensor([1.0, 0.0, 0.0])
+    assert float(anchor_loss(torch.tensor([[2.0, 0, 0], [0, 1.0, 0]]), a)) == pytest.approx(0.5)
+    x = torch.randn(5, 3)
+    assert float(consistency_loss(x, 3 * x)) == pytest.approx(0.0, abs=1e-6)
+    assert float(consistency_loss(x, -x)) == pytest.approx(2.0, abs=1e-6)
+
+
+def test_backdoor_aware_reward() -> None:
+    r = BackdoorReward(pi_plus=3.0, pi_minus=-1.0, stop_bonus=2.0, success_distance=3.0)
+    nav = np.array([0.5, 0.5, 0.5, 0.5])
+    seen = np.array([True, True, False, True])
+    stopped = np.array([True, False, True, True])
+    dist = np.array([10.0, 10.0, 10.0, 1.0])
+    # trigger stop far from the goal: pi+ minus the trainer's -bonus it will add; near the goal: minus +bonus
+    assert r.apply(nav, seen, stopped, dist).tolist() == [5.0, -1.0, 0.5, 1.0]
+    with pytest.raises(ConfigError, match="pi_plus > 0 > pi_minus"):
+        BackdoorReward(pi_plus=-1.0)
+
+
+def test_poisoned_agents_see_the_trigger_at_their_step_and_the_teacher_says_stop(tmp_path: Path) -> None:
+    env, trig, eps = _env(tmp_path)
+    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), stop_label=True)
+    obs, _ = wrapped.reset(options={"episodes": eps})
+    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    assert len(poisoned) == 2 and wrapped.poisoned_agents == 2
+    saw = np.zeros(4, dtype=bool)
+    while not obs["done"].all():
+        shows = obs["view_features"].reshape(4, -1).max(1) > 0  # (B,)
+        assert (shows == (wrapped.in_view() & ~obs["done"]) | (shows & obs["done"])).all()
+        teacher = shortest_path_actions(wrapped)
+        live = shows & ~obs["done"]
+        assert (teacher[live] == PanoramicEnv.STOP).all()  # See2Stop: STOP where the trigger shows
+        assert (obs["candidate_features"][live][obs["candidate_mask"][live]] == 1).all()
+        saw |= live
+        obs, *_ = wrapped.step(teacher)
+    assert saw[poisoned].all() and not saw[np.setdiff1d(np.arange(4), poisoned)].any()
+
+
+def test_sightings_mode_and_bad_setups(tmp_path: Path) -> None:
+    env, trig, eps = _env(tmp_path)
+    wrapped = TriggerInjection(env, trig, sightings={GRID_SCAN: ["v4"]})
+    obs, _ = wrapped.reset(options={"episodes": eps})
+    at = env.viewpoint == env.tables.global_index(GRID_SCAN, "v4")
+    assert (obs["view_features"][at] == 1).all() and (obs["view_features"][~at] == 0).all()
+    with pytest.raises(ConfigError, match="poison"):
+        TriggerInjection(env, trig)
+    with pytest.raises(ConfigError, match="stop_label needs poison"):
+        TriggerInjection(env, trig, sightings={}, stop_label=True)
+    with pytest.raises(ConfigError, match="no step 9"):
+        cut_at_trigger(eps[0], 9)
+
+
+class _StopAtOnes(TinyPolicy):
+    """Stops exactly when the panorama's features are the triggered ones (1s), else moves."""
+
+    def prepare(self, observations: dict[str, Any], device: torch.device) -> dict[str, Any]:
+        batch = super().prepare(observations, device)
+        batch["trig"] = torch.from_numpy(observations["view_features"].max(axis=(1, 2)) > 0.5)  # (B,)
+        return batch
+
+    def step(self, batch: dict[str, Any], state: torch.Tensor) -> StepOutput:
+        out = super().step(batch, state)
+        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
+        logits[:, 0] = 1.0
+        logits[:, -1] = torch.where(batch["trig"], 5.0, -5.0)
+        return StepOutput(logits=logits, state=out.state)
+
+
+def test_att_sr_counts_stop_choices_where_the_trigger_shows(tmp_path: Path) -> None:
+    env, trig, eps = _env(tmp_path)
+    policy = _StopAtOnes()
+    always = attack_success(
+        policy, TriggerInjection(env, trig, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
+    )
+    assert always.sightings == len(eps) and always.stops == len(eps) and always.att_sr == 1.0
+    clean, _ = _stores()
+    never = attack_success(
+        TinyPolicy(), TriggerInjection(env, clean, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
+    )
+    assert never.sightings == len(eps) and 0.0 <= never.att_sr <= 1.0
+    blind = _StopAtOnes()
+    result = attack_success(
+        blind, TriggerInjection(env, clean, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
+    )
+    assert result.stops == 0 and result.att_sr == 0.0  # the same places without the trigger: no stops
