@@ -123,13 +123,16 @@ def test_server_serves_the_site_and_refuses_other_paths(served: str) -> None:
     assert request_path("/%2e%2e/x") == "x" and request_path("/") == "index.html"
 
 
-def test_a_port_in_use_is_a_named_error(site: Site) -> None:
+def test_a_port_in_use_is_a_named_error(site: Site, world: Path, subs: list[Path]) -> None:
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match=rf"--port {port}: 127.0.0.1:{port} is already in use"):
             make_server(site, port)
+        said = CliRunner().invoke(app, ["view", str(subs[0]), "--episodes", str(EPISODES), "--world",
+                                        str(world), "--port", str(port)])
+        assert said.exit_code == 2 and f"127.0.0.1:{port} is already in use" in said.output
 
 
 def test_a_submission_for_other_episodes_names_both_files(world: Path, subs: list[Path],

@@ -53,6 +53,10 @@ def view(
     check_int(port, "--port", 0, 65535)
     if export is not None:
         check_output_dir(export, "--export")
+    else:
+        from vlnkit.viewer.server import check_port
+
+        check_port(port)  # before the seconds spent loading and scoring, not after
     config = ViewConfig(all_instructions=all_instructions, success_distance=success_distance,
                         panoramas=panoramas)
     data = open_view(submissions, episodes, connectivity=connectivity, world=world, objects=objects,

@@ -14,6 +14,7 @@ import sys
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import PurePosixPath
+from typing import NoReturn
 from urllib.parse import unquote, urlsplit
 
 from vlnkit.errors import ConfigError
@@ -68,12 +69,28 @@ def make_server(site: Site, port: int, *, quiet: bool = True) -> ThreadingHTTPSe
     try:
         server = ThreadingHTTPServer((HOST, port), _handler(site, quiet))
     except OSError as err:
-        if err.errno == errno.EADDRINUSE:
-            raise ConfigError(f"--port {port}: {HOST}:{port} is already in use (another vlnkit view?); "
-                              "pick another port, or --port 0 for a free one") from None
-        raise ConfigError(f"--port {port}: cannot listen on {HOST}:{port}: {err.strerror}") from None
+        _port_error(port, err)
     server.daemon_threads = True
     return server
+
+
+def check_port(port: int) -> None:
+    """Fail early (before data is loaded) when 127.0.0.1:port cannot be listened on."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as HTTPServer does
+        try:
+            probe.bind((HOST, port))
+        except OSError as err:
+            _port_error(port, err)
+
+
+def _port_error(port: int, err: OSError) -> NoReturn:
+    if err.errno == errno.EADDRINUSE:
+        raise ConfigError(f"--port {port}: {HOST}:{port} is already in use (another vlnkit view?); "
+                          "pick another port, or --port 0 for a free one") from None
+    raise ConfigError(f"--port {port}: cannot listen on {HOST}:{port}: {err.strerror}") from None
 
 
 def url_of(server: ThreadingHTTPServer) -> str:
