@@ -33,6 +33,8 @@ BUILTIN_AGENTS: tuple[tuple[str | None, str], ...] = (
     ("vlnkit.agents.transformer.configuration_transformer:TransformerConfig",
      "vlnkit.agents.transformer.modeling_transformer:TransformerAgent"),
     ("vlnkit.agents.vimnet.configuration_vimnet:VimNetConfig", "vlnkit.agents.vimnet.modeling_vimnet:VimNet"),
+    ("vlnkit.agents.cma.configuration_cma:CMAConfig", "vlnkit.agents.cma.modeling_cma:CMA"),
+    ("vlnkit.agents.cma.configuration_cma:Seq2SeqCEConfig", "vlnkit.agents.cma.modeling_cma:Seq2SeqCE"),
     ("vlnkit.agents.speaker.configuration_speaker:SpeakerConfig",
      "vlnkit.agents.speaker.modeling_speaker:Speaker"),
     (None, "vlnkit.agents.baselines:StopAgent"),

@@ -1,0 +1,96 @@
+"""Greedy evaluation of continuous policies: VLN-CE submissions, their scores, waypoint accuracy, collisions.
+
+Scores are the continuous scorer's (:func:`vlnkit.evaluation.continuous_scorer.score_continuous_episode`,
+the same numbers ``vlnkit score --world`` prints for the written submission) plus three rollout
+metrics: ``wa`` (LAW's waypoint accuracy: the fraction of the episode's reference waypoints that
+some position of the trajectory passes within ``WA_RADIUS`` = 0.5 m, Raychaudhuri et al. 2021),
+``steps`` (actions taken) and ``collisions`` (forward steps stopped by geometry).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from vlnkit.agents.policy import GreedyPolicyAgent, NavPolicy
+from vlnkit.datasets.episode import Episode
+from vlnkit.envs.continuous import ContinuousEnv, vlnce_entries
+from vlnkit.errors import ConfigError
+from vlnkit.evaluation.continuous_scorer import score_continuous_episode
+from vlnkit.scenes.procedural.coords import habitat_to_matterport, storey_of
+
+WA_RADIUS = 0.5  # metres (LAW-VLNCE's waypoint accuracy)
+
+
+def waypoint_accuracy(positions: np.ndarray, waypoints: np.ndarray, radius: float = WA_RADIUS) -> float:
+    """Fraction of (R, 3) waypoints within ``radius`` (in the floor plane) of some (T, 3) position."""
+    if len(waypoints) == 0:
+        return float("nan")
+    gaps = np.linalg.norm(positions[None, :, [0, 2]] - waypoints[:, None, [0, 2]], axis=2)  # (R, T)
+    return float((gaps.min(axis=1) <= radius).mean())
+
+
+def greedy_continuous(
+    policy: NavPolicy,
+    env: ContinuousEnv,
+    episodes: Sequence[Episode],
+    device: torch.device,
+    *,
+    progress: bool = False,
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, int]]:
+    """Roll the policy's argmax over every episode: VLN-CE submission entries and collisions per episode."""
+    module = policy if isinstance(policy, torch.nn.Module) else None
+    was_training = module.training if module is not None else False
+    if module is not None:
+        module.eval()
+    agent, b = GreedyPolicyAgent(policy, device), env.batch_size
+    submission: dict[str, list[dict[str, Any]]] = {}
+    collisions: dict[str, int] = {}
+    try:
+        for lo in tqdm(range(0, len(episodes), b), desc="eval", unit="batch", disable=not progress):
+            chunk = list(episodes[lo : lo + b])
+            obs, _ = env.reset(options={"episodes": chunk + [chunk[0]] * (b - len(chunk))})
+            agent.begin(obs)
+            stopped = np.zeros(b, dtype=bool)
+            while not obs["done"].all():
+                obs, _, term, _, _ = env.step(agent.act(obs))
+                stopped |= term
+            for k, record in enumerate(env.trajectories()[: len(chunk)]):
+                submission[record["instr_id"]] = vlnce_entries(record["trajectory"], bool(stopped[k]))
+                collisions[record["instr_id"]] = int(obs["collisions"][k])
+    finally:
+        if module is not None:
+            module.train(was_training)
+    return submission, collisions
+
+
+def score_rollouts(
+    submission: dict[str, list[dict[str, Any]]],
+    collisions: dict[str, int],
+    episodes: Sequence[Episode],
+    env: ContinuousEnv,
+) -> dict[str, float]:
+    """Mean SR, SPL, nDTW, ... (the scorer's), plus wa, steps and collisions, over the episodes."""
+    maps = getattr(env.backend, "maps", None)
+    if maps is None:
+        raise ConfigError(f"scoring needs occupancy maps; the backend {type(env.backend).__name__} has none")
+    rows = []
+    for ep in episodes:
+        info = ep.continuous
+        if info is None or ep.instr_id not in submission:
+            raise ConfigError(f"episode {ep.instr_id!r}: not continuous, or not rolled out")
+        positions = np.array([e["position"] for e in submission[ep.instr_id]], dtype=np.float64)  # (T, 3)
+        key = (ep.scan, storey_of(habitat_to_matterport(info.start_position)[2]))
+        score = score_continuous_episode(maps[key], ep, positions)
+        row = {k: float(v) for k, v in vars(score).items() if k != "instr_id"}
+        row["wa"] = waypoint_accuracy(positions, np.asarray(info.reference_path, dtype=np.float64))
+        row["collisions"] = float(collisions.get(ep.instr_id, 0))
+        rows.append(row)
+    summary = {"num_episodes": float(len(rows))}
+    for name in rows[0] if rows else []:
+        summary[name] = float(np.nanmean([r[name] for r in rows]))
+    return summary
