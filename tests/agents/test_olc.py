@@ -59,6 +59,17 @@ def test_olc_shapes_weights_and_empty_viewpoints(cohs: bool, attention: bool) ->
     assert olc.object_summary(red).shape == (2, 16)
 
 
+def test_reading_only_the_first_slots_changes_nothing() -> None:
+    olc = OLC(ObjectModuleConfig(enabled=True, max_objects=6, size=16), context_dim=32)
+    x = olc_inputs()
+    red = olc.reducer(x["feats"], x["box"], x["phi_o"], x["mask"])  # (B, 6, S), slots 4.. padding
+    torch.testing.assert_close(olc.object_summary(red[:, :4]), olc.object_summary(red))
+    ctx, w = olc.contextualize(red, x["phi_o"], x["phi_f"], x["mask"], x["context"])
+    cut, w_cut = olc.contextualize(red[:, :4], x["phi_o"][:, :4], x["phi_f"], x["mask"][:, :4], x["context"])
+    torch.testing.assert_close(cut, ctx)
+    torch.testing.assert_close(w_cut, w[..., :4])
+
+
 def test_heading_similarity_makes_candidates_differ() -> None:
     olc = OLC(ObjectModuleConfig(enabled=True, max_objects=6, size=16, object_attention=False), 32)
     x = olc_inputs()

@@ -177,16 +177,16 @@ class Follower(nn.Module):
         cands = self._drop_env(batch["candidate_features"], state.drop_mask)  # (B, K, Dc)
         prev = torch.tanh(self.action_embedding(self.previous_features(batch, state)))  # (B, A)
         attended, _ = self.view_attention(self.drop(state.h), views)  # (B, Dv)
-        red = None if self.olc is None else self.drop(self.olc.reduce(batch))  # (B, N, S)
-        summary = None if red is None or self.olc is None else self.olc.summary(red)  # (B, S)
+        objs = None if self.olc is None else self.olc.dropped(self.olc.reduce(batch), self.drop)
+        summary = None if objs is None or self.olc is None else self.olc.summary(objs)  # (B, S)
         parts = [self.drop(prev), attended] + ([] if summary is None else [summary])
         h, c = self.lstm(torch.cat(parts, dim=-1), (state.h, state.c))  # (B, H) each
         h_tilde, _ = self.text_attention(self.drop(h), state.context, state.context_mask)  # (B, H)
         h_tilde = self.drop(h_tilde)  # (B, H)
         stop = self.stop_feature.expand(cands.shape[0], 1, -1)  # (B, 1, Dc)
         slots, weights = torch.cat([cands, stop], dim=1), None  # (B, K+1, Dc)
-        if red is not None and self.olc is not None:
-            context, weights = self.olc.candidates(red, batch, h_tilde)  # (B, K, S), (B, K, N)
+        if objs is not None and self.olc is not None:
+            context, weights = self.olc.candidates(objs, batch, h_tilde)  # (B, K, S), (B, K, N)
             context = torch.cat([context, context.new_zeros(context.shape[0], 1, context.shape[2])], 1)
             slots = torch.cat([slots, context], dim=-1)  # (B, K+1, Dc + S)
         keys = self.key(slots)  # (B, K+1, H)
@@ -195,7 +195,9 @@ class Follower(nn.Module):
         logits = logits.masked_fill(invalid, NEG_INF)  # (B, K+1)
         new = replace(state, h=h, c=c, prev_viewpoints=batch["candidate_viewpoint"], prev_features=cands,
                       object_weights=weights)
-        aux = None if red is None or self.olc is None or not self.training else self.olc.aux_loss(red, batch)
+        aux = None  # (B,) auxiliary object/room losses, in training only
+        if objs is not None and self.olc is not None and self.training:
+            aux = self.olc.aux_loss(objs, batch)
         return StepOutput(logits=logits, state=new, progress=self._progress(h_tilde),
                           value=None if self.value is None else self.value(h_tilde).squeeze(-1),
                           future_logits=self._future(h_tilde, keys, invalid), aux_loss=aux)

@@ -13,6 +13,11 @@ context ``c`` (B, C) (the follower's instruction-aware state ``h_tilde``).
 * connectionwise object attention ``softmax_i(o_hat_{j,i} W_phi c)``, ``o_tilde_j`` its
   weighted sum of ``o_hat_{j,i}`` (eq. 4.16-4.17).
 
+Computed without the (B, K, N, S) tensor ``o_hat``: ``o_hat_{j,i} W_phi c = gamma_{j,i} (o_red_i
+W_phi c)`` and ``o_tilde_j = sum_i (phi_{j,i} gamma_{j,i}) o_red_i``, the same numbers ~K times
+cheaper. Padding objects have ``o_red = 0``, so the summary may read only the first ``n <= N``
+slots (``W_s``'s first ``n * S`` columns): agents pass the batch's largest object count.
+
 Switched off, heading similarity leaves ``o_hat = o_red`` and attention becomes the mean over
 the objects. Padding objects never receive weight; a viewpoint without objects yields zeros.
 """
@@ -67,10 +72,12 @@ class OLC(nn.Module):
         self.w_phi = nn.Linear(context_dim, s, bias=False) if config.object_attention else None
 
     def object_summary(self, red: torch.Tensor) -> torch.Tensor:
-        """(B, S) o_bar of reduced objects (B, N, S); needs ``summary`` on."""
+        """(B, S) o_bar of reduced objects (B, n, S), n <= N the first slots; needs ``summary`` on."""
         if self.summary is None:
             raise RuntimeError("OLC.object_summary: the summary switch is off")
-        return torch.tanh(self.summary(red.flatten(1)))  # (B, S)
+        flat = red.flatten(1)  # (B, n * S)
+        weight = self.summary.weight[:, : flat.shape[1]]  # (S, n * S): padding slots add nothing
+        return torch.tanh(nn.functional.linear(flat, weight, self.summary.bias))  # (B, S)
 
     def contextualize(self, red: torch.Tensor, phi_o: torch.Tensor, phi_f: torch.Tensor,
                       mask: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -80,15 +87,12 @@ class OLC(nn.Module):
         if self.w_gamma is not None:
             sim = self.w_gamma(phi_f) @ phi_o.transpose(1, 2)  # (B, K, N)
             gamma = masked_softmax(sim, m)  # (B, K, N)
-            hat = gamma.unsqueeze(-1) * red[:, None]  # (B, K, N, S)
         else:
-            gamma = m.to(red.dtype)  # (B, K, N)
-            hat = red[:, None].expand(b, k, n, red.shape[-1])  # (B, K, N, S)
+            gamma = m.to(red.dtype)  # (B, K, N): o_hat = o_red
         if self.w_phi is not None:
-            query = self.w_phi(context)  # (B, S)
-            scores = (hat @ query[:, None, :, None]).squeeze(-1)  # (B, K, N)
-            weights = masked_softmax(scores, m)  # (B, K, N)
+            relevance = (red @ self.w_phi(context).unsqueeze(-1)).squeeze(-1)  # (B, N) o_red_i W_phi c
+            weights = masked_softmax(gamma * relevance[:, None, :], m)  # (B, K, N) eq. 4.16
         else:
             weights = m.to(red.dtype) / m.sum(-1, keepdim=True).clamp(min=1)  # (B, K, N) mean
-        attended = (weights.unsqueeze(-1) * hat).sum(2)  # (B, K, S)
-        return attended, weights * gamma  # (B, K, S), (B, K, N): o_tilde_j = sum_i w_ji o_red_i
+        effective = weights * gamma  # (B, K, N): o_tilde_j = sum_i effective_ji o_red_i
+        return effective @ red, effective  # (B, K, S), (B, K, N)

@@ -2,10 +2,14 @@
 
 A batch carries the keys of :func:`~vlnkit.agents.objects.inputs.object_inputs` and the
 candidates' ``candidate_rel_heading`` / ``candidate_rel_elevation`` (B, K); the room task
-reads ``room_label`` (B,) (-1 unknown) when it is on.
+reads ``room_label`` (B,) (-1 unknown) when it is on. Each step reads only the first ``n``
+object slots, n the batch's largest object count (REVERIE viewpoints average under 3 objects,
+so most of the 32 slots are padding); the numbers are those of all N slots.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -18,6 +22,17 @@ from vlnkit.envs.object_instances import ROOM_CLASSES
 from vlnkit.errors import ConfigError
 
 Batch = dict[str, torch.Tensor]
+
+
+@dataclass
+class ReducedObjects:
+    """One step's objects, cut to the first n slots (n = the batch's largest object count)."""
+
+    red: torch.Tensor  # (B, n, S) reduced features, zeros on padding
+    phi: torch.Tensor  # (B, n, 4) orientation encoding
+    mask: torch.Tensor  # (B, n) bool real objects
+    category: torch.Tensor  # (B, n) long mpcat40 ids
+    slots: int  # N, the configured object slots
 
 
 class RecurrentOLC(nn.Module):
@@ -35,38 +50,43 @@ class RecurrentOLC(nn.Module):
         """S, the size of the summary and of each candidate's object context."""
         return self.config.size
 
-    def reduce(self, batch: Batch) -> torch.Tensor:
-        """(B, N, S) reduced objects of the batch (features augmented in training, when on)."""
-        mask = batch["object_mask"]  # (B, N)
-        feats = batch["object_features"]  # (B, N, F)
+    def reduce(self, batch: Batch) -> ReducedObjects:
+        """The batch's reduced objects (features augmented in training, when on)."""
+        full = batch["object_mask"]  # (B, N)
+        n = max(1, int(full.sum(1).max()))
+        mask, category = full[:, :n], batch["object_category"][:, :n]  # (B, n) each
+        feats = batch["object_features"][:, :n]  # (B, n, F)
         if self.training and self.config.augment > 0:
-            feats = swap_same_category(feats, batch["object_category"], mask, self.config.augment)
-        phi = angle_vector(batch["object_heading"], batch["object_elevation"])  # (B, N, 4)
-        return self.olc.reducer(feats, batch["object_box"], phi, mask)  # (B, N, S)
+            feats = swap_same_category(feats, category, mask, self.config.augment)
+        phi = angle_vector(batch["object_heading"][:, :n], batch["object_elevation"][:, :n])  # (B, n, 4)
+        red = self.olc.reducer(feats, batch["object_box"][:, :n], phi, mask)  # (B, n, S)
+        return ReducedObjects(red, phi, mask, category, full.shape[1])
 
-    def summary(self, red: torch.Tensor) -> torch.Tensor | None:
+    def dropped(self, objects: ReducedObjects, drop: nn.Module) -> ReducedObjects:
+        """``objects`` with dropout on the reduced features."""
+        return ReducedObjects(drop(objects.red), objects.phi, objects.mask, objects.category, objects.slots)
+
+    def summary(self, objects: ReducedObjects) -> torch.Tensor | None:
         """(B, S) object summary, or None when the switch is off."""
-        return self.olc.object_summary(red) if self.config.summary else None
+        return self.olc.object_summary(objects.red) if self.config.summary else None
 
-    def candidates(self, red: torch.Tensor, batch: Batch, context: torch.Tensor
+    def candidates(self, objects: ReducedObjects, batch: Batch, context: torch.Tensor
                    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Object context (B, K, S) of each candidate and its weights over the objects (B, K, N)."""
-        phi_o = angle_vector(batch["object_heading"], batch["object_elevation"])  # (B, N, 4)
+        """Object context (B, K, S) of each candidate and its weights over the N object slots (B, K, N)."""
         phi_f = angle_vector(batch["candidate_rel_heading"], batch["candidate_rel_elevation"])  # (B, K, 4)
-        return self.olc.contextualize(red, phi_o, phi_f, batch["object_mask"], context)
+        attended, weights = self.olc.contextualize(objects.red, objects.phi, phi_f, objects.mask, context)
+        pad = objects.slots - weights.shape[-1]
+        return attended, nn.functional.pad(weights, (0, pad))  # (B, K, S), (B, K, N)
 
-    def aux_loss(self, red: torch.Tensor, batch: Batch) -> torch.Tensor | None:
+    def aux_loss(self, objects: ReducedObjects, batch: Batch) -> torch.Tensor | None:
         """(B,) weighted object + room classification loss, or None when both are off."""
         total = None
         if self.objects is not None:
-            total = self.config.object_weight * self.objects.loss(red, batch["object_category"],
-                                                                  batch["object_mask"])
+            total = self.config.object_weight * self.objects.loss(objects.red, objects.category, objects.mask)
         if self.rooms is not None:
             if "room_label" not in batch:
                 raise ConfigError("ObjectModuleConfig.room_weight > 0, but the observation has no "
-                                  "'room_label' "
-                                  "(add RoomLabelObservation: vlnkit train --regions DIR)")
-            room = self.config.room_weight * self.rooms.loss(red, batch["object_mask"],
-                                                             batch["room_label"])
+                                  "'room_label' (add RoomLabelObservation: vlnkit train --regions DIR)")
+            room = self.config.room_weight * self.rooms.loss(objects.red, objects.mask, batch["room_label"])
             total = room if total is None else total + room
         return total
