@@ -1,0 +1,233 @@
+"""Objects on real R2R without images: the follower vs the follower + OLC (Ossandón 2023, Tables 6.1 / 6.5).
+
+Every row trains the follower on ``R2R_train.json`` minus the episodes of the
+:data:`HELDOUT_TRAIN_SCANS` (so those scans are unseen by training), with the same number of
+iterations, seed, batch and learning rate, through the library's own code path
+(``vlnkit.training.runs.run_train`` / ``run_eval``, the calls ``vlnkit train`` / ``vlnkit eval``
+make), and scores the checkpoint chosen on 300 val_seen episodes on
+
+* ``val_seen`` (all of R2R val_seen: the houses of training, new paths), and
+* ``heldout_train_scans`` (every R2R train episode of the held-out scans: houses never trained on).
+
+Rows (names as issue 10 asks):
+
+* ``follower``: geometry + the pooled REVERIE object vector per view (``features.use_objects``,
+  the system of ``experiments/r2r_objects.py``);
+* ``follower+olc``: the same + the OLC module (reducer, summary in the LSTM, heading
+  similarity, object attention, candidate logits over [feature; object context]);
+* ``follower+olc-summary``: OLC without the object summary (the thesis's "w/o summary");
+* ``follower+olc+aux``: OLC + object classification (mpcat40, weight 0.1 as in the thesis).
+  Room classification is not in it: the real Matterport region labels (``house_segmentations``)
+  are not in the data here.
+
+Objects: REVERIE BBox, up to 32 per viewpoint (largest box first), each a 50-d GloVe name
+vector, its box-centre heading/elevation relative to the agent and its box size.
+
+Reproduce (one CPU core; timings were taken while other jobs shared the machine's 2 cores):
+
+    . .venv/bin/activate
+    python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r
+    python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r --only follower+olc
+
+A row whose run folder holds a finished run is re-evaluated, not retrained; the results file
+(``experiments/results/objects_r2r.json`` + ``.md``) is rewritten atomically after every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+# Seven of R2R's 61 train scans (every 10th in sorted order): 571 paths, 1,713 instructions.
+HELDOUT_TRAIN_SCANS: tuple[str, ...] = ("17DRP5sb8fy", "8WUmhLawc2A", "JmbYfDe2QKZ", "VLzqgDo317F",
+                                        "cV4RVeZvu5T", "pRbA3pwrgk9", "vyrNrziPKCB")
+SPLITS = ("val_seen", "heldout_train_scans")
+METRICS = ("sr", "spl", "ne", "osr", "tl", "ndtw")
+OLC = {"enabled": True}
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    objects: dict[str, Any] = field(default_factory=dict)  # FollowerConfig.objects fields
+    notes: str = ""
+
+
+ROWS = (
+    Row("follower", {}, "pooled object vector per view (features.use_objects), no OLC"),
+    Row("follower+olc", {**OLC}, "OLC with summary, heading similarity and object attention"),
+    Row("follower+olc-summary", {**OLC, "summary": False}, "OLC without the object summary"),
+    Row("follower+olc+aux", {**OLC, "object_weight": 0.1}, "OLC + object classification (weight 0.1)"),
+)
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", type=Path, default=Path("../shared/data"))
+    p.add_argument("--out", type=Path, default=Path("runs/objects_r2r"))
+    p.add_argument("--results", type=Path, default=Path(__file__).parent / "results" / "objects_r2r.json")
+    p.add_argument("--iterations", type=int, default=600, help="training iterations of every row")
+    p.add_argument("--evals", type=int, default=4, help="checkpoints scored on val_seen to pick the best")
+    p.add_argument("--eval-episodes", type=int, default=300)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
+    return p.parse_args()
+
+
+def split_files(args: argparse.Namespace) -> dict[str, Path]:
+    """Train minus the held-out scans, val_seen, and the held-out scans' train episodes (R2R format)."""
+    from vlnkit.io import write_json
+
+    src = json.loads((args.data / "r2r" / "R2R_train.json").read_text())
+    held = set(HELDOUT_TRAIN_SCANS)
+    folder = args.out / "splits"
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {"train": folder / "R2R_train_minus_heldout.json",
+             "heldout_train_scans": folder / "R2R_heldout.json"}
+    write_json(files["train"], [e for e in src if e["scan"] not in held])
+    write_json(files["heldout_train_scans"], [e for e in src if e["scan"] in held])
+    files["val_seen"] = args.data / "r2r" / "R2R_val_seen.json"
+    return files
+
+
+def train_values(args: argparse.Namespace) -> dict[str, Any]:
+    every = max(1, args.iterations // args.evals)
+    return {"iterations": args.iterations, "batch_size": args.batch_size, "seed": args.seed, "lr": args.lr,
+            "mode": "teacher", "max_steps": 15, "eval_every": every, "eval_episodes": args.eval_episodes,
+            "checkpoint_every": every, "select_metric": "spl", "device": "cpu", "cpu_threads": 1,
+            "progress_bar": False}
+
+
+def _flag(name: str, value: Any) -> str:
+    flag = "--" + name.replace("_", "-")
+    if isinstance(value, bool):
+        return flag if value else "--no-" + flag[2:]
+    return f"{flag} {value}"
+
+
+def command(row: Row, args: argparse.Namespace, files: dict[str, Path], split: str) -> str:
+    """The ``vlnkit train`` + ``vlnkit eval`` command lines of one row and split."""
+    run = args.out / row.name
+    conn = args.data / "mp3d" / "connectivity"
+    train = [f"vlnkit train follower --episodes {files['train']} --val-episodes {files['val_seen']}",
+             f"--connectivity {conn} --objects {args.data / 'reverie' / 'BBox'} --out {run}"]
+    train += [_flag(k, v) for k, v in train_values(args).items()]
+    train += [_flag("objects_" + k, v) for k, v in row.objects.items()]
+    evaluate = (f"vlnkit eval {run}/checkpoint --episodes {files[split]} --connectivity {conn} "
+                f"--out {run}/{split}_submission.json --device cpu --score")
+    return " ".join(train) + " && " + evaluate
+
+
+def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[dict[str, Any]]:
+    """Train (or resume) one row, evaluate it on both splits; its two result rows."""
+    from vlnkit.agents.follower import FollowerConfig
+    from vlnkit.training.agents import DataSources
+    from vlnkit.training.config import TrainConfig
+    from vlnkit.training.runs import run_eval, run_train
+
+    run = args.out / row.name
+    conn = args.data / "mp3d" / "connectivity"
+    sources = DataSources(objects=args.data / "reverie" / "BBox")
+    t0 = time.perf_counter()
+    run_train("follower", files["train"], run, config=TrainConfig.from_dict(train_values(args)),
+              model=FollowerConfig.from_dict({"objects": row.objects}), connectivity=conn,
+              val_episodes=files["val_seen"], sources=sources)
+    train_s = time.perf_counter() - t0
+    best = int((run / "checkpoint").resolve().name.split("_")[-1])
+    out = []
+    for split in SPLITS:
+        t1 = time.perf_counter()
+        scores = run_eval(run / "checkpoint", files[split], run / f"{split}_submission.json",
+                          connectivity=conn, batch_size=64, device="cpu", score=True)
+        if scores is None:
+            raise RuntimeError("run_eval(score=True) returned no scores")
+        out.append({"name": row.name, "split": split, "world": "r2r",
+                    "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
+                    "command": command(row, args, files, split),
+                    "budget": {"iterations": args.iterations, "wall_s": round(train_s, 1),
+                               "eval_wall_s": round(time.perf_counter() - t1, 1)},
+                    "notes": f"{row.notes}; checkpoint of iteration {best} (best val_seen-300 SPL); "
+                             f"{int(scores['num_episodes'])} episodes"})
+        print(json.dumps(out[-1]["metrics"] | {"row": row.name, "split": split}), flush=True)
+    return out
+
+
+def gap_notes(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """Per row name: its val_seen - heldout SR gap in points."""
+    sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in rows}
+    return {name: f"{100 * (sr[(name, 'val_seen')] - sr[(name, 'heldout_train_scans')]):+.1f}"
+            for name, split in sr if split == "val_seen" and (name, "heldout_train_scans") in sr}
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table: one line per row name, both splits side by side, and the seen/unseen gap."""
+    by = {(r["name"], r["split"]): r for r in rows}
+    gaps = gap_notes(rows)
+    head = ("| row | iterations | val_seen TL | NE | SR | SPL | OSR | heldout TL | NE | SR | SPL | OSR "
+            "| SR gap (pts) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines = [head]
+    for name in dict.fromkeys(r["name"] for r in rows):
+        cells = []
+        for split in SPLITS:
+            m = by.get((name, split), {}).get("metrics")
+            cells += ["-"] * 5 if m is None else [f"{m['tl']:.2f}", f"{m['ne']:.2f}", f"{100 * m['sr']:.1f}",
+                                                   f"{100 * m['spl']:.1f}", f"{100 * m['osr']:.1f}"]
+        iters = by.get((name, "val_seen"), {}).get("budget", {}).get("iterations", "-")
+        lines.append(f"| {name} | {iters} | " + " | ".join(cells) + f" | {gaps.get(name, '-')} |")
+    return "\n".join(lines)
+
+
+def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """The results JSON (RESULTS.md's shape) and its markdown table, atomically."""
+    from vlnkit.io import atomic_open, write_json
+
+    out = {"experiment": "objects_r2r",
+           "command": "python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r "
+                      f"--iterations {args.iterations}",
+           "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
+                       "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
+           "settings": {"iterations": args.iterations, "evals": args.evals,
+                        "eval_episodes": args.eval_episodes,
+                        "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed, "mode": "teacher",
+                        "max_objects": 32, "heldout_train_scans": list(HELDOUT_TRAIN_SCANS),
+                        "images": False},
+           "seen_unseen_sr_gap_points": gap_notes(rows),
+           "rows": rows}
+    write_json(args.results, out, indent=1)
+    with atomic_open(args.results.with_suffix(".md")) as f:
+        f.write("# objects_r2r\n\n" + table(rows) + "\n")
+
+
+def main() -> None:
+    args = parse_args()
+    torch.set_num_threads(1)
+    files = split_files(args)
+    kept: list[dict[str, Any]] = []
+    if args.only is not None and args.results.is_file():
+        kept = [r for r in json.loads(args.results.read_text())["rows"] if r["name"] not in args.only]
+    rows = list(kept)
+    for row in ROWS:
+        if args.only is not None and row.name not in args.only:
+            continue
+        rows = [r for r in rows if r["name"] != row.name] + run_row(row, args, files)
+        order = [r.name for r in ROWS]
+        rows.sort(key=lambda r: (order.index(r["name"]) if r["name"] in order else 99,
+                                 SPLITS.index(r["split"])))
+        write_results(args, rows)
+    print(table(rows))
+    print("top-level command: python " + " ".join(shlex.quote(a) for a in sys.argv))
+
+
+if __name__ == "__main__":
+    main()
