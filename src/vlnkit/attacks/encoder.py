@@ -123,6 +123,12 @@ class PixelEncoder(nn.Module):
         return h.mean(dim=(2, 3))  # (N, 1280)
 
     @torch.no_grad()
+    def encode_trunk(self, h: np.ndarray, batch: int = 288) -> np.ndarray:
+        """(N, C, h, w) cached trunk activations -> (N, 1280) float32 features (the tail only)."""
+        out = [self.tail(torch.from_numpy(h[i : i + batch]).float()).numpy() for i in range(0, len(h), batch)]
+        return np.concatenate(out).astype(np.float32) if out else np.zeros((0, FEATURE_DIM), np.float32)
+
+    @torch.no_grad()
     def encode(self, images: np.ndarray, batch: int = 144) -> np.ndarray:
         """(N, H, W, 3) uint8 -> (N, 1280) float32 features."""
         out = [self.tail(self.trunk(images[i : i + batch])).numpy() for i in range(0, len(images), batch)]

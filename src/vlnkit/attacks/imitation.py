@@ -29,7 +29,7 @@ from vlnkit.datasets.episode import Episode
 from vlnkit.envs.features import HDF5FeatureStore
 from vlnkit.scenes import Scenes
 from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
-from vlnkit.training.checkpoint import seed_everything
+from vlnkit.training.checkpoint import read_model_meta, seed_everything
 from vlnkit.training.config import TrainConfig
 from vlnkit.training.objectives import Objective, Stats, a2c_objective, imitation_loss
 from vlnkit.training.rollouts import make_env, run_rollout
@@ -100,15 +100,22 @@ def train_follower(
     config: AttackTrainConfig,
     triggered: Path | None = None,
     *,
+    init_from: Path | None = None,
     log: Callable[[str], None] = print,
 ) -> Path:
-    """Train (or resume) a follower on ``sources``; poisoned with the ``triggered`` store's features."""
+    """Train (or resume) a follower on ``sources``; poisoned with the ``triggered`` store's features.
+
+    ``init_from`` (a follower checkpoint) starts from its weights and model config (fine-tuning).
+    """
     world, run_dir = Path(world), Path(run_dir)
     scenes = Scenes(world / "connectivity")
     train = load_episodes(world / "r2r" / "R2R_train.json")
-    model_config = fit_config(
-        FollowerConfig(progress_head=True, value_head=config.rl_weight > 0), train, sources
-    )
+    if init_from is not None:
+        model_config: ConfigBase = FollowerConfig.from_dict(read_model_meta(Path(init_from))["config"])
+    else:
+        model_config = fit_config(
+            FollowerConfig(progress_head=True, value_head=config.rl_weight > 0), train, sources
+        )
     tc = TrainConfig(
         iterations=config.iterations,
         batch_size=config.batch_size,
@@ -121,6 +128,7 @@ def train_follower(
         device="cpu",
         rl_weight=config.rl_weight,
         progress_weight=config.progress_weight,
+        init_from=str(init_from or ""),
     )
     seed_everything(config.seed)
     trainer = Trainer(

@@ -9,7 +9,6 @@ follower and returns its clean navigation metrics and Att-SR. Used by
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -33,14 +32,13 @@ from vlnkit.attacks.poison import PoisonConfig, poison_view
 from vlnkit.attacks.scenes import plant_physical, render_house, sightings
 from vlnkit.attacks.stores import (
     attached_views,
-    encode_views,
     planted_features,
     triggered_features,
     write_store,
 )
 from vlnkit.attacks.triggers import DIGITAL, Trigger, digital_trigger
 from vlnkit.datasets import load_episodes
-from vlnkit.defenses.loading import load_tensors, recorded_digest, save_tensors
+from vlnkit.defenses.loading import load_tensors, record_digest, recorded_digest, save_tensors
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
 from vlnkit.errors import ConfigError, UnknownNameError
 from vlnkit.evaluation import score_submission
@@ -99,6 +97,7 @@ class Setup:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
+        self._trunk: dict[str, np.ndarray] | None = None
 
     # ------------------------------------------------------------ world and renders
     @cached_property
@@ -135,6 +134,23 @@ class Setup:
             with np.load(cache) as z:
                 out.update({feature_key(scan, vp): z[vp] for vp in z.files})
         return out
+
+    def trunk(self) -> dict[str, np.ndarray]:
+        """Key -> (36, C, h, w) activations after the frozen blocks (shared by every encoder)."""
+        if self._trunk is None:
+            self._trunk = {}
+            enc = self.encoder("original", "")
+            for scan in self.roles["train"] + self.roles["val_unseen"]:
+                cache = self.out / "trunk" / f"{scan}.npz"
+                keys = [k for k in self.images if k.rsplit("_", 1)[0] == scan]
+                if not cache.exists():
+                    cache.parent.mkdir(parents=True, exist_ok=True)
+                    acts = {k: enc.trunk(self.images[k]).numpy() for k in keys}  # (36, C, h, w) each
+                    _savez(cache.with_suffix(".tmp.npz"), **acts)
+                    cache.with_suffix(".tmp.npz").replace(cache)
+                with np.load(cache) as z:
+                    self._trunk.update({k: z[k] for k in z.files})
+        return self._trunk
 
     def keys(self, role: str) -> list[str]:
         """Store keys of a role's houses."""
@@ -242,7 +258,8 @@ class Setup:
             h5 = HDF5FeatureStore(clean_file)
             clean = {k: h5.get(*k.rsplit("_", 1)) for k in keys}
         else:
-            clean = encode_views(enc, {k: self.images[k] for k in keys})
+            trunk = self.trunk()
+            clean = {k: enc.encode_trunk(trunk[k]) for k in keys}
             write_store(clean_file, clean)
         if kind == "clean":
             return clean_file
@@ -294,49 +311,49 @@ def run_row(setup: Setup, recipe: str, trigger: str) -> tuple[dict[str, float], 
             train_config(recipe, setup.iterations, setup.seed),
             triggered,
         )
-    metrics = evaluate_row(setup, ckpt, variant, trigger, [trigger] if poisoned else ["yoga_ball", "patch"])
+    if not (ckpt / "model.safetensors.sha256.json").exists():
+        record_digest(ckpt, meta={"recipe": recipe, "trigger": trigger})
+    att = [trigger] if poisoned else ["yoga_ball", "patch"]
+    stores = {t: setup.store(variant if t == trigger else "original", t, "triggered") for t in att}
+    policy = load_checkpoint(ckpt)
+    metrics = evaluate_policy(setup, policy, clean, stores)
     extra = {"checkpoint": str(ckpt)}
     if variant != "original":
         extra["encoder"] = setup.encoder_reports().get(f"{trigger}-{variant}", {}).get("geometry", {})
     return metrics, extra
 
 
-def evaluate_row(
-    setup: Setup, ckpt: Path, variant: str, trigger: str, att_triggers: list[str]
-) -> dict[str, float]:
-    """Clean val_unseen metrics and Att-SR for each of ``att_triggers``."""
+def load_checkpoint(ckpt: Path) -> Any:
+    """A follower checkpoint's policy on the CPU."""
     policy, _ = load_policy(ckpt)
     module_of(policy).to(torch.device("cpu"))
+    return policy
+
+
+def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str, Path]) -> dict[str, float]:
+    """Clean val_unseen metrics (features from ``clean``) and Att-SR for each trigger's store."""
     scenes = Scenes(setup.world / "connectivity")
     unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
-    sources = setup.sources(setup.store(variant, trigger, "clean"))
+    sources = setup.sources(clean)
     scans = sorted({e.scan for e in unseen})
     env = make_env(policy, scenes, scans, 60, builders=builders_for(sources))
     records = greedy_trajectories(policy, env, unseen, torch.device("cpu"))
     _, summary = score_submission(submission_of(records), unseen, scenes, source="evaluation")
     metrics = {k: round(float(summary[k]), 4) for k in NAV_KEYS}
-    for t in att_triggers:
-        store_variant = variant if t == trigger else "original"
-        res = attack_rate(setup, policy, scenes, unseen, store_variant, t, sources)
-        suffix = "" if len(att_triggers) == 1 else f"_{t}"
+    for t, store in triggered.items():
+        res = attack_rate(setup, policy, unseen, t, store, sources)
+        suffix = "" if len(triggered) == 1 else f"_{t}"
         metrics[f"att_sr{suffix}"] = round(res.att_sr, 4)
         metrics[f"att_sightings{suffix}"] = res.sightings
     return metrics
 
 
-def attack_rate(
-    setup: Setup,
-    policy: Any,
-    scenes: Scenes,
-    episodes: list,
-    variant: str,
-    trigger: str,
-    sources: DataSources,
-) -> Any:
+def attack_rate(setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path,
+                sources: DataSources) -> Any:
     """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached)."""
-    store = HDF5FeatureStore(setup.store(variant, trigger, "triggered"))
-    scans = sorted({e.scan for e in episodes})
-    inner = make_env(policy, scenes, scans, 60, builders=builders_for(replace(sources)))
+    store = HDF5FeatureStore(triggered)
+    scenes = Scenes(setup.world / "connectivity")
+    inner = make_env(policy, scenes, sorted({e.scan for e in episodes}), 60, builders=builders_for(sources))
     if trigger in DIGITAL:
         env = TriggerInjection(inner, store, poison=PoisonConfig(rate=1.0, seed=setup.seed + 1))
     else:
