@@ -132,4 +132,5 @@ def export_site(site: Site, out: Path, *, progress: bool = True) -> int:
             raise VlnkitError(f"internal: the site lists {path} but cannot make it")
         with atomic_open(out / path, "wb") as handle:
             handle.write(content)
+        (out / path).chmod(0o644)  # readable by a web server of another user (mkstemp made it 0600)
     return len(paths)

@@ -33,7 +33,8 @@ const vlnkit = (() => {
 
 const COLORS = ["#d62728", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f"];
 const TABLE_COLUMNS = ["sr", "ne", "spl", "ndtw", "tl", "steps"];
-const LOWER_IS_BETTER = new Set(["ne", "oe", "tl", "steps"]);
+const LOWER_IS_BETTER = new Set(["ne", "oe"]);
+const HIGHER_IS_BETTER = new Set(["sr", "osr", "spl", "ndtw", "sdtw", "cls"]);  // TL and steps: no best
 const app = document.getElementById("app");
 const SVG = "http://www.w3.org/2000/svg";
 
@@ -74,8 +75,8 @@ function summaryTable(index) {
   const head = index.runs.map((r, i) => `<th><span class="runname" style="background:${COLORS[i % COLORS.length]}"></span>${esc(r.name)}</th>`).join("");
   const rows = index.summary_keys.map(key => {
     const values = index.runs.map(r => r.summary[key]);
-    const best = key === "num_episodes" ? null : (LOWER_IS_BETTER.has(key) ? Math.min : Math.max)(...values);
-    const cells = values.map(v => `<td class="${v === best && values.length > 1 ? "best" : ""}" data-key="${key}">${fmt(v, key)}</td>`).join("");
+    const best = LOWER_IS_BETTER.has(key) ? Math.min(...values) : HIGHER_IS_BETTER.has(key) ? Math.max(...values) : null;
+    const cells = values.map(v => `<td class="${v === best && values.length > 1 ? "best" : ""}" data-key="${key}">${fmt(v, key === "steps" ? "tl" : key)}</td>`).join("");
     return `<tr><th class="id">${esc(key)}</th>${cells}</tr>`;
   }).join("");
   return `<table id="summary"><thead><tr><th class="id">metric</th>${head}</tr></thead><tbody>${rows}</tbody></table>`;
@@ -120,7 +121,7 @@ function episodeTable(index, st, rows, back) {
   const ep = index.episodes, body = [];
   for (const k of rows) {
     let cells = `<td class="id"><a href="#/episode/${encodeURIComponent(ep.id[k])}?from=${encodeURIComponent(back)}">${esc(ep.id[k])}</a></td>` +
-      `<td class="scan">${esc(ep.scan[k])}</td><td>${fmt(ep.shortest[k])}</td>`;
+      `<td class="scan">${esc(ep.scan[k])}</td><td>${fmt(ep.shortest[k], "tl")}</td>`;
     for (const s of index.scores) {
       cells += TABLE_COLUMNS.map(m => `<td${m === "sr" ? ` class="${s.sr[k] ? "ok" : "bad"}"` : ""}>${fmt(s[m][k], m)}</td>`).join("");
     }
@@ -159,11 +160,12 @@ function points(scan, indices) {
   return indices.map(i => scan.px[i]).filter(p => p).map(p => p.join(",")).join(" ");
 }
 const MAP_BOX = [880, 620];  // pixels the map is drawn into
-function frame(svg, box) {
+function frame(svg, box) {  // the map units per screen pixel: markers are drawn that much larger
   const [x, y, w, h] = box, scale = Math.min(MAP_BOX[0] / w, MAP_BOX[1] / h);
   svg.setAttribute("viewBox", `${x} ${y} ${w} ${h}`);
   svg.setAttribute("width", Math.round(w * scale));
   svg.setAttribute("height", Math.round(h * scale));
+  return 1 / scale;
 }
 function episodeBox(scan, ep, runs, level) {
   const pts = [...ep.path, ...runs.flatMap(r => (r ? r.traj.map(s => s[0]) : []))].map(i => scan.px[i]).filter(p => p);
@@ -177,14 +179,14 @@ function episodeBox(scan, ep, runs, level) {
 function buildMap(scan, ep, runs, zoom) {
   const svg = document.getElementById("map");
   const level = scan.levels[0];
-  frame(svg, zoom === "scan" ? [0, 0, level.width, level.height] : episodeBox(scan, ep, runs, level));
+  const k = frame(svg, zoom === "scan" ? [0, 0, level.width, level.height] : episodeBox(scan, ep, runs, level));
   const image = svgEl("image", {x: 0, y: 0, width: level.width, height: level.height, id: "plan"}, svg);
   const edges = svgEl("g", {}, svg), nodes = svgEl("g", {}, svg);
   for (const [i, j] of scan.edges) {
     const a = scan.px[i], b = scan.px[j];
     if (a && b) svgEl("line", {x1: a[0], y1: a[1], x2: b[0], y2: b[1], class: "edge", "data-i": i, "data-j": j}, edges);
   }
-  scan.px.forEach((p, i) => { if (p) svgEl("circle", {cx: p[0], cy: p[1], r: 3, class: "node", "data-i": i}, nodes); });
+  scan.px.forEach((p, i) => { if (p) svgEl("circle", {cx: p[0], cy: p[1], r: 3 * k, class: "node", "data-i": i}, nodes); });
   svgEl("polyline", {points: points(scan, ep.path), class: "ref", id: "ref"}, svg);
   const layers = runs.map((run, r) => {
     if (!run) return null;
@@ -197,9 +199,10 @@ function buildMap(scan, ep, runs, zoom) {
     return {done, agent};
   });
   const s = scan.px[ep.path[0]], g = scan.px[ep.path[ep.path.length - 1]];
-  if (s) svgEl("circle", {cx: s[0], cy: s[1], r: 8, class: "start"}, svg);
-  if (g) svgEl("polygon", {points: `${g[0]},${g[1] - 10} ${g[0] + 10},${g[1]} ${g[0]},${g[1] + 10} ${g[0] - 10},${g[1]}`, class: "goal", id: "goal"}, svg);
-  return {svg, image, edges, nodes, layers, level: null};
+  if (s) svgEl("circle", {cx: s[0], cy: s[1], r: 8 * k, class: "start"}, svg);
+  const d = 10 * k;
+  if (g) svgEl("polygon", {points: `${g[0]},${g[1] - d} ${g[0] + d},${g[1]} ${g[0]},${g[1] + d} ${g[0] - d},${g[1]}`, class: "goal", id: "goal"}, svg);
+  return {svg, image, edges, nodes, layers, level: null, k};
 }
 function setLevel(map, scan, level) {
   if (map.level === level) return;
@@ -291,7 +294,7 @@ async function showEpisode(index, id, params) {
       const at = Math.min(step, run.traj.length - 1);
       map.layers[r].done.setAttribute("points", points(scan, run.traj.slice(0, at + 1).map(s => s[0])));
       const p = scan.px[run.traj[at][0]], deg = run.traj[at][1] * 180 / Math.PI;
-      if (p) map.layers[r].agent.setAttribute("transform", `translate(${p[0]},${p[1]}) rotate(${deg})`);
+      if (p) map.layers[r].agent.setAttribute("transform", `translate(${p[0]},${p[1]}) rotate(${deg}) scale(${map.k})`);
     });
     const run = runs[focus], at = Math.min(step, run.traj.length - 1), here = run.traj[at];
     setLevel(map, scan, scan.level[here[0]]);
