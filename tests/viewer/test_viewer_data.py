@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import socket
 import threading
 import urllib.error
@@ -25,7 +26,7 @@ from vlnkit.io import read_json, write_json
 from vlnkit.scenes import Scenes
 from vlnkit.viewer.config import ViewConfig
 from vlnkit.viewer.inputs import open_view
-from vlnkit.viewer.payload import floor_levels, scan_payload
+from vlnkit.viewer.payload import floor_levels, scan_payload, visited_viewpoints
 from vlnkit.viewer.server import make_server, request_path, url_of
 from vlnkit.viewer.site import Site, export_site
 from vlnkit.viewer.testing import EPISODES, baseline_submissions, tiny_world
@@ -166,6 +167,28 @@ def test_bad_step_records_name_file_record_and_field(world: Path, subs: list[Pat
     write_json(bad, records)
     with pytest.raises(DataFormatError, match=r"record 0: field 'steps': expected a list of \d+ step rec"):
         open_view([bad], EPISODES, world=world)
+
+
+def test_continuous_submissions_are_refused_by_name(world: Path, tmp_path: Path) -> None:
+    continuous = tmp_path / "ce.json"
+    write_json(continuous, {"1": [{"position": [0.0, 0.0, 0.0], "heading": 0.0, "stop": True}]})
+    with pytest.raises(SubmissionError, match=r"ce\.json: a continuous \(VLN-CE\) submission"):
+        open_view([continuous], EPISODES, world=world)
+
+
+def test_a_bad_annotation_file_becomes_an_error_page_not_a_crash(world: Path, subs: list[Path],
+                                                                  tmp_path: Path) -> None:
+    copy = tmp_path / "world"
+    shutil.copytree(world, copy)
+    site = Site(open_view(subs, EPISODES, world=copy))
+    scan = site.scans[0]
+    payload = scan_payload(site.data, scan, site.house(scan))
+    broken = copy / "reverie" / "BBox" / f"{scan}_{visited_viewpoints(payload)[0]}.json"
+    broken.write_text("{not json")
+    fresh = Site(open_view(subs, EPISODES, world=copy))
+    script = (fresh.get(f"data/scans/{scan}.js") or b"").decode()
+    assert script.startswith(f'vlnkit.fail("scan:{scan}", ') and broken.name in script
+    assert fresh.get("data/index.js") is not None  # the table still works
 
 
 def test_floor_levels_follow_spans_not_gaps() -> None:

@@ -18,6 +18,7 @@ from typing import Any
 from vlnkit.datasets.episode import Episode
 from vlnkit.datasets.submission import Submission, parse_submission
 from vlnkit.errors import DataFormatError, SubmissionError, UnknownScanError
+from vlnkit.evaluation.continuous_scorer import is_continuous_submission
 from vlnkit.evaluation.scorer import EpisodeScore, ScoreConfig, score_submission, scored_episodes
 from vlnkit.io import read_json
 from vlnkit.scenes import Scenes
@@ -121,6 +122,9 @@ def load_run(path: Path, name: str, episodes: Sequence[Episode], scenes: Scenes,
              episodes_path: Path) -> Run:
     """Read, validate and score one submission file against the episodes."""
     data = read_json(path)
+    if is_continuous_submission(data):
+        raise SubmissionError("a continuous (VLN-CE) submission: vlnkit view shows discrete ones "
+                              "([{instr_id, trajectory}]); score it with vlnkit score --world", path=path)
     trajectories = parse_submission(data, path)
     score_config = ScoreConfig(success_distance=config.success_distance,
                                max_instructions_per_path=None if config.all_instructions else 3)
