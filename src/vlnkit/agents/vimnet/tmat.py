@@ -19,7 +19,6 @@ from torch import nn
 from vlnkit.agents.vimnet.entities import DIRECTION_WORDS
 
 NUM_DIRECTIONS = len(DIRECTION_WORDS)
-SAMPLES_PER_SEGMENT = 8  # points drawn along each line segment
 
 
 def egocentric(points: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
@@ -37,16 +36,18 @@ def rasterize(points: torch.Tensor, valid: torch.Tensor, heading: torch.Tensor, 
     """
     n, p, _ = points.shape
     ego = egocentric(points - points[:, :1], heading)  # (N, P, 2)
+    ego = torch.round(ego * 1e4) / 1e4  # (N, P, 2) to 0.1 mm, so rotations round to the same pixels
     big = torch.finfo(ego.dtype).max
     lo = torch.where(valid[..., None], ego, torch.full_like(ego, big)).amin(1)  # (N, 2)
     hi = torch.where(valid[..., None], ego, torch.full_like(ego, -big)).amax(1)  # (N, 2)
     centre = (lo + hi) / 2  # (N, 2)
     half = ((hi - lo) / 2).amax(-1).clamp(min=min_half_extent)  # (N,)
     pix = (ego - centre[:, None]) / half[:, None, None] * ((size - 1) / 2) + (size - 1) / 2  # (N, P, 2)
-    t = torch.linspace(0.0, 1.0, SAMPLES_PER_SEGMENT, device=points.device)  # (Q,)
+    q = 2 * size  # points drawn along each segment: more than the pixels it can cross
+    t = torch.linspace(0.0, 1.0, q, device=points.device)  # (Q,)
     if p > 1:
         seg = pix[:, :-1, None] + (pix[:, 1:, None] - pix[:, :-1, None]) * t[:, None]  # (N, P-1, Q, 2)
-        seg_ok = (valid[:, :-1] & valid[:, 1:])[..., None].expand(-1, -1, SAMPLES_PER_SEGMENT)  # (N, P-1, Q)
+        seg_ok = (valid[:, :-1] & valid[:, 1:])[..., None].expand(-1, -1, q)  # (N, P-1, Q)
         line, line_ok = seg.reshape(n, -1, 2), seg_ok.reshape(n, -1)  # (N, M, 2), (N, M)
     else:
         line, line_ok = pix, valid  # a single point draws itself
