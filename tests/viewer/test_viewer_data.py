@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 import socket
+import subprocess
+import sys
 import threading
 import urllib.error
 import urllib.request
@@ -122,6 +125,21 @@ def test_server_serves_the_site_and_refuses_other_paths(served: str) -> None:
             urllib.request.urlopen(served + bad)
         assert err.value.code == 404
     assert request_path("/%2e%2e/x") == "x" and request_path("/") == "index.html"
+
+
+def test_the_cli_serves_until_stopped(world: Path, subs: list[Path]) -> None:
+    command = [sys.executable, "-m", "vlnkit.cli.main", "view", *map(str, subs), "--episodes", str(EPISODES),
+               "--world", str(world), "--port", "0"]
+    with subprocess.Popen(command, stderr=subprocess.PIPE, text=True) as process:
+        try:
+            line = process.stderr.readline() if process.stderr else ""
+            found = re.search(r"12 episodes of shortest, random at (http://127\.0\.0\.1:\d+/)", line)
+            assert found, line
+            with urllib.request.urlopen(found[1] + "data/index.js", timeout=30) as data:
+                assert data.read().startswith(b'vlnkit.receive("index", ')
+        finally:
+            process.terminate()
+    assert process.returncode is not None
 
 
 def test_a_port_in_use_is_a_named_error(site: Site, world: Path, subs: list[Path]) -> None:

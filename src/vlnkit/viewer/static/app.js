@@ -277,7 +277,8 @@ async function showEpisode(index, id, params) {
   const subs = ep.sub.map((s, i) => `<span class="sub" data-k="${i}">${esc(s)}</span>`).join(" ");
   app.innerHTML = `<div class="episode"><a href="#/?${esc(from)}" id="back">&larr; all episodes</a>` +
     `<h2>Episode ${esc(id)} <span class="muted">scan ${esc(scanId)}</span></h2>${metricsTable(index, k)}` +
-    `<div class="instruction" id="instruction"><p class="full">${esc(ep.instruction)}</p>${subs ? `<div id="subs">${subs}</div>` : ""}</div>` +
+    `<div class="instruction" id="instruction"><p class="full">${esc(ep.instruction)}</p>${subs ? `<div id="subs">${subs}</div><div class="muted">highlighted: the sub-instruction whose ` +
+      "span of the reference path holds the reference viewpoint nearest to the agent</div>" : ""}</div>` +
     `<div class="cols"><div class="mapbox"><svg id="map" xmlns="${SVG}"></svg><div class="muted"><a id="zoom" href="#/episode/${encodeURIComponent(id)}?${esc(query({run: focus, from, zoom: zoom ? "" : "scan"}))}">` +
     `${zoom ? "zoom to the episode" : "whole scan"}</a>; <span id="level"></span>; ` +
     `green: reference path, diamond: goal, white circle: start; dashed: each run's whole trajectory, solid: walked so far.</div></div>` +
