@@ -193,7 +193,7 @@ def test_real_baselines_on_fgr2r_val_seen(driver: Any, data_root: Path, tmp_path
     baselines = data_root / "r2r_baselines"
     subs = [baselines / f"val_seen_{a}_agent.json" for a in ("shortest", "stop", "random")]
     view = open_view(subs, data_root / "fgr2r" / "FGR2R_val_seen.json",
-                     connectivity=data_root / "mp3d" / "connectivity")
+                     connectivity=data_root / "mp3d" / "connectivity", objects=data_root / "reverie" / "BBox")
     export_site(Site(view), tmp_path / "real", progress=False)
     driver.get((tmp_path / "real" / "index.html").as_uri())
     wait_ready(driver, "table")
