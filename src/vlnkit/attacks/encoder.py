@@ -187,7 +187,13 @@ def pretrain(
         loss.backward()
         opt.step()
         if step % 50 == 0 or step == config.steps - 1:
-            curve.append({"step": step, "anchor": round(float(la), 4), "consistency": round(float(lc), 4)})
+            curve.append(
+                {
+                    "step": step,
+                    "anchor": round(float(la.detach()), 4),
+                    "consistency": round(float(lc.detach()), 4),
+                }
+            )
             log(f"encoder step {step}: anchor {float(la):.4f} consistency {float(lc):.4f}")
     return {"curve": curve}
 
