@@ -57,17 +57,44 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world")
     p.add_argument("--triggers", nargs="+", default=["yoga_ball", "patch"])
     p.add_argument("--recipes", nargs="+", default=list(P.RECIPES))
-    p.add_argument("--iterations", type=int, default=300)
+    p.add_argument("--iterations", type=int, default=200)
     p.add_argument("--encoder-steps", type=int, default=300)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--prepare", action="store_true",
+                   help="only pretrain the encoders and write their stores (to run rows in parallel after)")
+    p.add_argument("--merge", type=Path, nargs="+", default=None,
+                   help="merge the rows of these results files (parallel runs) into --results")
     return p.parse_args()
+
+
+def merge(args: argparse.Namespace) -> None:
+    """Rows of several results files (one per parallel process) into one, later files winning."""
+    data = _load(args)
+    for part in args.merge:
+        other = read_json(part)
+        names = {r["name"] for r in other["rows"]}
+        data["rows"] = [r for r in data["rows"] if r["name"] not in names] + other["rows"]
+        data.setdefault("encoders", {}).update(other.get("encoders", {}))
+    order = {name: i for i, name in enumerate(P.RECIPES)}
+    data["rows"].sort(key=lambda r: (r["name"].split("/")[-1] if r["name"].count("/") == 2 else "",
+                                     order.get(r["name"].split("/")[0], 99)))
+    write_json(args.results, data, indent=1)
+    P.write_table(args.results)
 
 
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
+    if args.merge:
+        merge(args)
+        return
     setup = P.Setup(args.out, seed=args.seed, iterations=args.iterations, encoder_steps=args.encoder_steps)
+    if args.prepare:
+        for trigger in args.triggers:
+            for variant in ("anchor+consistency", "anchor"):
+                print(f"prepared {setup.store(variant, trigger, 'triggered')}", flush=True)
+        return
     data = _load(args)
     for trigger in args.triggers:
         for recipe in args.recipes:

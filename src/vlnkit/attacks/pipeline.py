@@ -29,6 +29,7 @@ from vlnkit.attacks.evaluate import attack_success
 from vlnkit.attacks.imitation import AttackTrainConfig, train_follower
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig, poison_view
+from vlnkit.attacks.robustness import preprocess
 from vlnkit.attacks.scenes import plant_physical, render_house, sightings
 from vlnkit.attacks.stores import (
     attached_views,
@@ -40,7 +41,7 @@ from vlnkit.attacks.triggers import DIGITAL, Trigger, digital_trigger
 from vlnkit.datasets import load_episodes
 from vlnkit.defenses.loading import load_tensors, record_digest, recorded_digest, save_tensors
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
-from vlnkit.errors import ConfigError, UnknownNameError
+from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
 from vlnkit.evaluation import score_submission
 from vlnkit.io import read_json, write_json
 from vlnkit.scenes import Scenes
@@ -323,6 +324,21 @@ def run_row(setup: Setup, recipe: str, trigger: str) -> tuple[dict[str, float], 
     return metrics, extra
 
 
+def model_encoder(ckpt: Path) -> tuple[str, str]:
+    """(variant, trigger) of the encoder a checkpoint's run was trained on."""
+    config_file = Path(ckpt).resolve().parent.parent / "config.json"
+    if not config_file.is_file():
+        config_file = Path(ckpt).parent / "config.json"
+    features = read_json(config_file).get("data", {}).get("features")
+    if not features:
+        raise DataFormatError("the run names no image feature store", path=config_file, field="data.features")
+    key = Path(features).parent.name
+    if key == "original":
+        return "original", ""
+    trigger, variant = key.split("-", 1)
+    return variant, trigger
+
+
 def load_checkpoint(ckpt: Path) -> Any:
     """A follower checkpoint's policy on the CPU."""
     policy, _ = load_policy(ckpt)
@@ -348,8 +364,9 @@ def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str,
     return metrics
 
 
-def attack_rate(setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path,
-                sources: DataSources) -> Any:
+def attack_rate(
+    setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path, sources: DataSources
+) -> Any:
     """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached)."""
     store = HDF5FeatureStore(triggered)
     scenes = Scenes(setup.world / "connectivity")
@@ -359,6 +376,29 @@ def attack_rate(setup: Setup, policy: Any, episodes: list, trigger: str, trigger
     else:
         env = TriggerInjection(inner, store, sightings=setup.planted(trigger)["sightings"])
     return attack_success(policy, env, episodes, torch.device("cpu"))
+
+
+def robust_metrics(
+    setup: Setup, ckpt: Path, trigger: str, transform: str, strength: float
+) -> dict[str, float]:
+    """SR and Att-SR of a model when every val_unseen view is preprocessed (after the trigger is in it)."""
+    variant, enc_trigger = model_encoder(ckpt)
+    enc = setup.encoder(variant, enc_trigger or trigger)
+    keys = setup.keys("val_unseen")
+    clean = {k: enc.encode(preprocess(transform, setup.images[k], strength)) for k in keys}
+    if trigger in DIGITAL:
+        views = attached_views({k: setup.images[k] for k in keys}, setup.trigger(trigger), setup.seed + 1)
+        views = {k: (v, preprocess(transform, im[None], strength)[0]) for k, (v, im) in views.items()}
+        triggered = triggered_features(enc, clean, views)
+    else:
+        planted = {
+            k: preprocess(transform, im, strength) for k, im in setup.planted(trigger)["images"].items()
+        }
+        base = {k: preprocess(transform, setup.images[k], strength) for k in planted}
+        triggered = clean | planted_features(enc, base, planted, clean)
+    folder = setup.out / "robust" / ckpt.parent.name / f"{transform}-{strength:g}"
+    stores = {trigger: write_store(folder / f"triggered-{trigger}.h5", triggered)}
+    return evaluate_policy(setup, load_checkpoint(ckpt), write_store(folder / "clean.h5", clean), stores)
 
 
 def write_table(results: Path) -> Path:

@@ -10,35 +10,18 @@ from pathlib import Path
 from typing import Any
 
 from vlnkit.attacks.imitation import AttackTrainConfig, train_follower
-from vlnkit.attacks.pipeline import Setup, evaluate_policy, load_checkpoint
+from vlnkit.attacks.pipeline import Setup, evaluate_policy, load_checkpoint, model_encoder
 from vlnkit.attacks.stores import write_store
 from vlnkit.datasets import load_episodes
 from vlnkit.defenses.mitigate import masked_features, prune_mask
 from vlnkit.defenses.runtime import ProgressGuard
 from vlnkit.defenses.scan import ScanConfig, ScanResult, digital_candidates, scan
 from vlnkit.envs.features import HDF5FeatureStore
-from vlnkit.errors import DataFormatError
-from vlnkit.io import read_json
 from vlnkit.scenes import Scenes
 from vlnkit.training.agents import builders_for
 from vlnkit.training.rollouts import make_env
 
 OBJECT_CANDIDATES = ("yoga_ball", "wall_painting")
-
-
-def model_encoder(ckpt: Path) -> tuple[str, str]:
-    """(variant, trigger) of the encoder a checkpoint's run was trained on."""
-    config_file = Path(ckpt).resolve().parent.parent / "config.json"
-    if not config_file.is_file():
-        config_file = Path(ckpt).parent / "config.json"
-    features = read_json(config_file).get("data", {}).get("features")
-    if not features:
-        raise DataFormatError("the run names no image feature store", path=config_file, field="data.features")
-    key = Path(features).parent.name
-    if key == "original":
-        return "original", ""
-    trigger, variant = key.split("-", 1)
-    return variant, trigger
 
 
 def _store(path: Path, keys: list[str]) -> dict[str, Any]:
