@@ -167,6 +167,14 @@ def test_the_url_reproduces_sorting_and_filters(driver: Any, served: str, site: 
     wait_ready(driver, "table")
     failed = sum(1 for s in random_run.scores.values() if not s.sr)
     assert driver.find_element("id", "count").text == f"{failed} of {len(ne)} episodes shown"
+    driver.get(f"{served}#/?run=0&ok=1&run2=1&ok2=0")  # where the first run succeeds and the second fails
+    wait_ready(driver, "table")
+    ids = _js(driver, "return [...document.querySelectorAll('#episodes tbody tr')].map(r => r.dataset.id)")
+    shortest = site.data.runs[0]
+    assert ids == [e.instr_id for e in site.data.episodes
+                   if shortest.scores[e.instr_id].sr and not random_run.scores[e.instr_id].sr]
+    driver.get(f"{served}#/?run=1&ok=0")
+    wait_ready(driver, "table")
     driver.find_element("css selector", "th[data-sort='0.tl']").click()
     _until(driver, "return location.hash.includes('sort=0.tl') && document.body.dataset.ready === 'table'")
     assert "ok=0" in driver.current_url  # the filter stays in the URL while sorting
@@ -208,3 +216,12 @@ def test_real_baselines_on_fgr2r_val_seen(driver: Any, data_root: Path, tmp_path
     assert _js(driver, active) == [str(len(episode.sub_instructions) - 1)]  # at the goal: the last one
     assert "objects seen" in driver.find_element("id", "objects").text
     _not_blank(driver)
+    driver.get((tmp_path / "real" / "index.html").as_uri() + "#/episode/5593_0")  # scan vyrNrziPKCB: 2 floors
+    wait_ready(driver, "episode")
+    from selenium.webdriver.support.select import Select
+
+    Select(driver.find_element("id", "floor")).select_by_value("1")
+    assert driver.find_element("id", "level").text.startswith("showing floor 1 (z ~ 5")
+    assert "floor=1" in driver.current_url
+    faded = "return document.querySelectorAll('#map circle.node.off').length"
+    assert 0 < _js(driver, faded) < _js(driver, "return document.querySelectorAll('#map circle.node').length")

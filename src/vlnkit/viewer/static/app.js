@@ -69,7 +69,8 @@ function query(state) {
 function tableState(params) {
   return {sort: params.get("sort") || "id", dir: params.get("dir") === "desc" ? "desc" : "asc",
           scan: params.get("scan") || "", run: params.get("run") || "0", ok: params.get("ok") || "",
-          nemin: params.get("nemin") || "", nemax: params.get("nemax") || ""};
+          nemin: params.get("nemin") || "", nemax: params.get("nemax") || "",
+          run2: params.get("run2") || "", ok2: params.get("ok2") || ""};  // a second run's success ("": the last run)
 }
 function summaryTable(index) {
   const head = index.runs.map((r, i) => `<th><span class="runname" style="background:${COLORS[i % COLORS.length]}"></span>${esc(r.name)}</th>`).join("");
@@ -83,12 +84,15 @@ function summaryTable(index) {
 }
 function filteredRows(index, st) {
   const ep = index.episodes, run = index.scores[Number(st.run)] || index.scores[0];
+  const other = index.scores[st.run2 === "" ? index.scores.length - 1 : Number(st.run2)] || index.scores[0];
   const lo = st.nemin === "" ? -Infinity : Number(st.nemin), hi = st.nemax === "" ? Infinity : Number(st.nemax);
   const rows = [];
   for (let k = 0; k < ep.id.length; k++) {
     if (st.scan && ep.scan[k] !== st.scan) continue;
     if (st.ok === "1" && run.sr[k] !== 1) continue;
     if (st.ok === "0" && run.sr[k] !== 0) continue;
+    if (st.ok2 === "1" && other.sr[k] !== 1) continue;
+    if (st.ok2 === "0" && other.sr[k] !== 0) continue;
     if (run.ne[k] < lo || run.ne[k] > hi) continue;
     rows.push(k);
   }
@@ -106,7 +110,9 @@ function filterBar(index, st) {
     `<label>scan <select id="f-scan">${opt("", "all scans", st.scan)}${scans.map(s => opt(s, s, st.scan)).join("")}</select></label>` +
     `<label>filter on <select id="f-run">${index.runs.map((r, i) => opt(String(i), r.name, st.run)).join("")}</select></label>` +
     `<label>success <select id="f-ok">${opt("", "any", st.ok)}${opt("1", "succeeded", st.ok)}${opt("0", "failed", st.ok)}</select></label>` +
-    `<label>NE from <input id="f-nemin" type="number" step="0.5" value="${esc(st.nemin)}"> to ` +
+    (index.runs.length > 1 ? `<label>and <select id="f-run2">${index.runs.map((r, i) => opt(String(i), r.name, st.run2 || String(index.runs.length - 1))).join("")}</select></label>` +
+      `<label>success <select id="f-ok2">${opt("", "any", st.ok2)}${opt("1", "succeeded", st.ok2)}${opt("0", "failed", st.ok2)}</select></label>` : "") +
+    `<label>NE (first) from <input id="f-nemin" type="number" step="0.5" value="${esc(st.nemin)}"> to ` +
     `<input id="f-nemax" type="number" step="0.5" value="${esc(st.nemax)}"> m</label>` +
     `<span id="count"></span></div>`;
 }
@@ -137,8 +143,10 @@ function showTable(index, params) {
     `<h2>Episodes</h2>${filterBar(index, st)}${episodeTable(index, st, rows, back)}`;
   document.getElementById("count").textContent = `${rows.length} of ${index.episodes.id.length} episodes shown`;
   const go = change => { location.hash = "#/?" + query({...st, ...change}); };
-  for (const [id, key] of [["f-scan", "scan"], ["f-run", "run"], ["f-ok", "ok"], ["f-nemin", "nemin"], ["f-nemax", "nemax"]]) {
-    document.getElementById(id).addEventListener("change", e => go({[key]: e.target.value}));
+  for (const [id, key] of [["f-scan", "scan"], ["f-run", "run"], ["f-ok", "ok"], ["f-nemin", "nemin"], ["f-nemax", "nemax"],
+                           ["f-run2", "run2"], ["f-ok2", "ok2"]]) {
+    const control = document.getElementById(id);
+    if (control) control.addEventListener("change", e => go({[key]: e.target.value}));
   }
   for (const cell of app.querySelectorAll("th[data-sort]")) {
     cell.addEventListener("click", () => {
@@ -274,6 +282,7 @@ async function showEpisode(index, id, params) {
   if (!runs[focus]) focus = runs.findIndex(r => r);
   let step = Math.max(0, Math.min(Number(params.get("step") || 0) || 0, length - 1));
   const from = params.get("from") || "", zoom = params.get("zoom") === "scan" ? "scan" : "";
+  let floor = params.get("floor") || "";  // "": the floor of the chosen agent's viewpoint
   const subs = ep.sub.map((s, i) => `<span class="sub" data-k="${i}">${esc(s)}</span>`).join(" ");
   app.innerHTML = `<div class="episode"><a href="#/?${esc(from)}" id="back">&larr; all episodes</a>` +
     `<h2>Episode ${esc(id)} <span class="muted">scan ${esc(scanId)}</span></h2>${metricsTable(index, k)}` +
@@ -281,6 +290,8 @@ async function showEpisode(index, id, params) {
       "span of the reference path holds the reference viewpoint nearest to the agent</div>" : ""}</div>` +
     `<div class="cols"><div class="mapbox"><svg id="map" xmlns="${SVG}"></svg><div class="muted"><a id="zoom" href="#/episode/${encodeURIComponent(id)}?${esc(query({run: focus, from, zoom: zoom ? "" : "scan"}))}">` +
     `${zoom ? "zoom to the episode" : "whole scan"}</a>; <span id="level"></span>; ` +
+    (scan.levels.length > 1 ? `<select id="floor"><option value="">follow the agent</option>${scan.levels.map((l, i) =>
+      `<option value="${i}"${String(i) === floor ? " selected" : ""}>${esc(l.label)}</option>`).join("")}</select>; ` : "") +
     `green: reference path, diamond: goal, white circle: start; dashed: each run's whole trajectory, solid: walked so far.</div></div>` +
     `<div class="side"><div class="controls"><div>${index.runs.map((r, i) => `<label><input type="radio" name="focus" value="${i}"${i === focus ? " checked" : ""}${runs[i] ? "" : " disabled"}>` +
       `<span class="runname" style="background:${COLORS[i % COLORS.length]}"></span>${esc(r.name)}</label>`).join(" ")}</div>` +
@@ -298,20 +309,22 @@ async function showEpisode(index, id, params) {
       if (p) map.layers[r].agent.setAttribute("transform", `translate(${p[0]},${p[1]}) rotate(${deg}) scale(${map.k})`);
     });
     const run = runs[focus], at = Math.min(step, run.traj.length - 1), here = run.traj[at];
-    setLevel(map, scan, scan.level[here[0]]);
+    setLevel(map, scan, floor === "" ? scan.level[here[0]] : Number(floor));
     const chunk = activeChunk(ep, run, at);
     for (const el of app.querySelectorAll(".sub")) el.classList.toggle("active", Number(el.dataset.k) === chunk);
     const stopped = at === run.traj.length - 1 ? " (stopped)" : "";
     document.getElementById("step-label").textContent = `step ${step} of ${length - 1}; ${index.runs[focus].name} at entry ${at}${stopped}`;
     document.getElementById("details").innerHTML = sawPanel(scan, scan.viewpoints[here[0]], here[1]) + stepPanel(run, at);
     slider.value = step;
-    history.replaceState(null, "", `#/episode/${encodeURIComponent(id)}?${query({step, run: focus, zoom, from})}`);
+    history.replaceState(null, "", `#/episode/${encodeURIComponent(id)}?${query({step, run: focus, zoom, floor, from})}`);
     document.body.dataset.ready = "episode";
     document.body.dataset.step = String(step);
   }
   slider.addEventListener("input", () => { step = Number(slider.value); update(); });
   document.getElementById("prev").addEventListener("click", () => { step = Math.max(0, step - 1); update(); });
   document.getElementById("next").addEventListener("click", () => { step = Math.min(length - 1, step + 1); update(); });
+  const floors = document.getElementById("floor");
+  if (floors) floors.addEventListener("change", () => { floor = floors.value; update(); });
   for (const radio of app.querySelectorAll("input[name=focus]")) radio.addEventListener("change", () => { focus = Number(radio.value); update(); });
   update();
 }
