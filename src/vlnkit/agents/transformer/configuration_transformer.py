@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from vlnkit.agents.encoders import FeatureConfig
+from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
 from vlnkit.agents.text import TextConfig
 from vlnkit.config import ConfigBase, option
 
@@ -46,6 +47,10 @@ class TransformerConfig(ConfigBase):
     progress_head: bool = option(
         False, help="predict progress toward the goal, sigmoid (B,) (progress monitor)")
     value_head: bool = option(False, help="a critic (B,) for A2C")
+    objects: ObjectModuleConfig = option(
+        factory=ObjectModuleConfig, help="object tokens in the cross-modal layers (Ossandon 2023's object "
+        "transformer); the transformer reads enabled, max_objects, feature_dim and the aux weights "
+        "(tokens are hidden_size wide; the OLC switches are the follower's)")
 
     def validate(self) -> None:
         self.check_positive("text_layers", "hidden_size", "heads", "layers", "intermediate_size",

@@ -24,6 +24,11 @@ attention over the instruction, then a feed-forward block. Each candidate's and 
 is scored by a small MLP; the head's output feeds the optional progress and value heads. The
 previous action is recovered from the observations (the last step's candidate whose viewpoint
 is the current one), as the follower does, so ``step`` needs no action argument.
+
+*Objects* (``config.objects.enabled``): the panorama's objects become tokens
+(:class:`~vlnkit.agents.objects.tokens.ObjectTokens`) appended to the sequence, updated by
+every layer like the views; their auxiliary object/room losses come back as
+``StepOutput.aux_loss`` in training.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from torch import nn
 from vlnkit.agents.encoders import instruction_arrays, to_batch
 from vlnkit.agents.follower.modeling_follower import panoramic_from_env, panoramic_inputs, panoramic_to_env
 from vlnkit.agents.layers import word_embedding
+from vlnkit.agents.objects.inputs import object_inputs
+from vlnkit.agents.objects.tokens import ObjectTokens
 from vlnkit.agents.policy import Batch, StepOutput
 from vlnkit.agents.text import Vocabulary
 from vlnkit.agents.transformer.bert import (
@@ -137,6 +144,7 @@ class TransformerAgent(nn.Module):
         self.progress = nn.Linear(h, 1) if config.progress_head else None
         self.value = nn.Sequential(nn.Linear(h, h), nn.GELU(), nn.Linear(h, 1)) if config.value_head else None
         self.drop = nn.Dropout(config.dropout)
+        self.object_tokens = ObjectTokens(config.objects, h) if config.objects.enabled else None
 
     def prepare(self, observations: dict[str, Any], device: torch.device) -> Batch:
         """The panoramic env's observation as tensors.
@@ -145,7 +153,8 @@ class TransformerAgent(nn.Module):
         ``instruction_mask`` (B, L) bool, ``instruction_length`` (B,) long, and the follower's
         panoramic keys: ``view_features`` (B, 36, view_dim), ``candidate_features`` (B, K,
         target_dim), ``candidate_viewpoint`` (B, K) long (-1 pad), ``action_mask`` (B, K + 1) bool
-        (STOP last), ``viewpoint``, ``step`` (B,) long, ``done`` (B,) bool.
+        (STOP last), ``viewpoint``, ``step`` (B,) long, ``done`` (B,) bool; with objects on,
+        :func:`~vlnkit.agents.objects.inputs.object_inputs`' keys and ``room_label`` when present.
         """
         texts, length = observations["instructions"], self.config.text.max_instruction_length
         if self.pieces is not None:
@@ -156,7 +165,12 @@ class TransformerAgent(nn.Module):
             text = instruction_arrays(self.vocab, texts, length)
         else:  # text_encoder always builds one of the two
             raise ConfigError("TransformerAgent: no tokenizer was built")
-        return to_batch({**text, **panoramic_inputs(observations, self.config.features)}, device)
+        arrays = {**text, **panoramic_inputs(observations, self.config.features)}
+        if self.object_tokens is not None:
+            arrays.update(object_inputs(observations, self.config.objects))
+            if "room_label" in observations:
+                arrays["room_label"] = observations["room_label"]
+        return to_batch(arrays, device)
 
     def encode_text(self, ids: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """ids (B, L), mask (B, L) -> (B, L, H) instruction states (no gradients when frozen)."""
@@ -207,10 +221,15 @@ class TransformerAgent(nn.Module):
             context = torch.cat([head, history], dim=1)  # (B, 1 + T, H)
         keys_only = self.config.panorama == "keys"
         parts = [context, cands, stop] if keys_only else [context, cands, stop, views]
+        objects, object_mask = (None, None) if self.object_tokens is None else self.object_tokens(batch)
+        if objects is not None:
+            parts.append(self.drop(objects))  # (B, n, H) object tokens, last
         x = torch.cat(parts, dim=1)  # (B, N, H)
         real = torch.ones(b, x.shape[1], dtype=torch.bool, device=x.device)  # (B, N)
         n0 = context.shape[1]
         real[:, n0 : n0 + k] = batch["action_mask"][:, :k]  # padded candidates are no keys
+        if object_mask is not None:
+            real[:, x.shape[1] - object_mask.shape[1] :] = object_mask  # padded objects are no keys
         for layer in self.layers:
             x = layer(x, real, state.text, state.text_mask, views if keys_only else None)  # (B, N, H)
         logits = self.score(x[:, n0 : n0 + k + 1]).squeeze(-1)  # (B, K+1) candidates, then STOP
@@ -219,8 +238,12 @@ class TransformerAgent(nn.Module):
         new = TransformerState(state.text, state.text_mask,
                                head_out[:, None] if self.config.history == "recurrent" else history,
                                batch["candidate_viewpoint"], cands, views.mean(1), state.steps + 1)
+        aux = None  # (B,) object/room classification on the object tokens' outputs, in training
+        if self.object_tokens is not None and object_mask is not None and self.training:
+            aux = self.object_tokens.aux_loss(x[:, x.shape[1] - object_mask.shape[1] :], object_mask, batch)
         return StepOutput(logits=logits, state=new, progress=self._progress(head_out),
-                          value=None if self.value is None else self.value(head_out).squeeze(-1))
+                          value=None if self.value is None else self.value(head_out).squeeze(-1),
+                          aux_loss=aux)
 
     def _progress(self, head: torch.Tensor) -> torch.Tensor | None:
         """(B,) progress estimate in [0, 1], when the head is on."""
