@@ -2,8 +2,8 @@
 
     python docs/img/viewer_screenshots.py [--data ../shared/data]
 
-- viewer_table.png: the three official R2R baselines on FGR2R val_seen (real nav-graphs), sorted by
-  the random agent's navigation error;
+- viewer_table.png: the three official R2R baselines on FGR2R val_seen (real nav-graphs), the episodes
+  where the random agent fails, its largest navigation error first;
 - viewer_episode.png: an episode page of a small procedural world (floor plan, panorama, step records);
 - viewer_episode_real.png: an episode page on a real scan (nav-graph, sub-instructions, REVERIE objects).
 """
@@ -51,7 +51,7 @@ def main() -> None:
     real = Site(open_view([baselines / f"val_seen_{a}_agent.json" for a in ("shortest", "stop", "random")],
                           args.data / "fgr2r" / "FGR2R_val_seen.json",
                           connectivity=args.data / "mp3d" / "connectivity"))
-    shoot(real, "#/?sort=2.ne&dir=asc", "table", HERE / "viewer_table.png")
+    shoot(real, "#/?sort=2.ne&dir=desc&run2=2&ok2=0", "table", HERE / "viewer_table.png")
     shoot(real, "#/episode/5593_0?step=4&run=2", "episode", HERE / "viewer_episode_real.png")
     with tempfile.TemporaryDirectory() as tmp:
         config = WorldConfig(houses=2, seed=0, paths_per_house=4, features=False,
