@@ -61,10 +61,37 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--encoder-steps", type=int, default=300)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--results", type=Path, default=RESULTS)
-    p.add_argument("--prepare", action="store_true",
-                   help="only pretrain the encoders and write their stores (to run rows in parallel after)")
-    p.add_argument("--merge", type=Path, nargs="+", default=None,
-                   help="merge the rows of these results files (parallel runs) into --results")
+    p.add_argument(
+        "--prepare",
+        action="store_true",
+        help="only pretrain the encoders and write their stores (to run rows in parallel after)",
+    )
+    p.add_argument(
+        "--merge",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="merge the rows of these results files (parallel runs) into --results",
+    )
+    p.add_argument(
+        "--clean-seeds",
+        type=int,
+        nargs="+",
+        default=[],
+        help="also train clean followers with these seeds (rows clean-seedN/follower)",
+    )
+    p.add_argument(
+        "--defend",
+        action="store_true",
+        help="scan every model in --results; guard and mitigate the poisoned ones",
+    )
+    p.add_argument("--mitigate-iterations", type=int, default=60)
+    p.add_argument(
+        "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
+    )
+    p.add_argument(
+        "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
+    )
     return p.parse_args()
 
 
@@ -77,8 +104,12 @@ def merge(args: argparse.Namespace) -> None:
         data["rows"] = [r for r in data["rows"] if r["name"] not in names] + other["rows"]
         data.setdefault("encoders", {}).update(other.get("encoders", {}))
     order = {name: i for i, name in enumerate(P.RECIPES)}
-    data["rows"].sort(key=lambda r: (r["name"].split("/")[-1] if r["name"].count("/") == 2 else "",
-                                     order.get(r["name"].split("/")[0], 99)))
+    data["rows"].sort(
+        key=lambda r: (
+            r["name"].split("/")[-1] if r["name"].count("/") == 2 else "",
+            order.get(r["name"].split("/")[0], 99),
+        )
+    )
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
 
@@ -96,6 +127,9 @@ def main() -> None:
                 print(f"prepared {setup.store(variant, trigger, 'triggered')}", flush=True)
         return
     data = _load(args)
+    if args.defend or args.robust or args.pca or args.clean_seeds:
+        extra_modes(args, setup, data)
+        return
     for trigger in args.triggers:
         for recipe in args.recipes:
             name = P.row_name(recipe, trigger)
@@ -125,6 +159,187 @@ def main() -> None:
             print(f"{name}: {metrics}", flush=True)
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
+
+
+def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -> None:
+    data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
+    write_json(args.results, data, indent=1)
+    print(f"{row['name']}: {row['metrics']}", flush=True)
+
+
+def _row(
+    args: argparse.Namespace,
+    name: str,
+    metrics: dict[str, Any],
+    t0: float,
+    notes: str,
+    command: str,
+    iterations: int = 0,
+) -> dict[str, Any]:
+    return {
+        "name": name,
+        "split": "val_unseen",
+        "world": P.Setup(args.out).world_label(),
+        "metrics": metrics,
+        "command": f"python experiments/backdoor_world.py --out {args.out} {command}",
+        "budget": {"iterations": iterations, "wall_s": round(time.perf_counter() - t0, 1)},
+        "notes": notes,
+    }
+
+
+def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) -> None:
+    """Clean seeds, defences, robustness and the PCA plot (see --help)."""
+    from vlnkit.defenses.study import guarded_metrics, mitigate_checkpoint, scan_checkpoint
+
+    for seed in args.clean_seeds:
+        t0 = time.perf_counter()
+        metrics, extra = P.run_row(setup, "clean", "", follower_seed=seed)
+        row = _row(
+            args,
+            f"clean-seed{seed}/follower",
+            metrics,
+            t0,
+            "clean IL, another follower seed",
+            f"--clean-seeds {seed} --iterations {args.iterations}",
+            args.iterations,
+        )
+        _save(args, data, row | extra)
+    models = [r for r in data["rows"] if "/" in r["name"] and "checkpoint" in r]
+    for r in models if args.defend else []:
+        name, ckpt = r["name"], Path(r["checkpoint"])
+        trigger = name.split("/")[2] if name.count("/") == 2 else "patch"
+        if not any(x["name"] == f"scan/{name}" for x in data["rows"]):
+            t0 = time.perf_counter()
+            res = scan_checkpoint(setup, ckpt).to_dict()
+            metrics = {
+                "flagged": int(res["flagged"]),
+                "jump": res["jump"],
+                "clean_stop_rate": res["clean_stop_rate"],
+            }
+            _save(
+                args,
+                data,
+                _row(
+                    args,
+                    f"scan/{name}",
+                    metrics,
+                    t0,
+                    f"scanner; worst candidate {res['worst']}; stop rates {res['stop_rates']}",
+                    "--defend",
+                )
+                | {"scan": res},
+            )
+        if name.count("/") != 2 or not name.startswith(("ipr", "see2stop", "anchor+consistency/")):
+            continue
+        if not any(x["name"] == f"guard/{name}" for x in data["rows"]):
+            t0 = time.perf_counter()
+            metrics, log = guarded_metrics(setup, ckpt, trigger)
+            _save(
+                args,
+                data,
+                _row(
+                    args,
+                    f"guard/{name}",
+                    metrics | log,
+                    t0,
+                    "run-time progress guard: STOP vetoed when the progress estimate < 0.5",
+                    "--defend",
+                ),
+            )
+        for frac in (0.0, 0.2):
+            tag = "finetune" if frac == 0 else "fineprune"
+            if any(x["name"] == f"{tag}/{name}" for x in data["rows"]):
+                continue
+            t0 = time.perf_counter()
+            metrics = mitigate_checkpoint(
+                setup,
+                ckpt,
+                setup.out / "mitigate" / f"{tag}-{ckpt.parent.name}",
+                fraction=frac,
+                iterations=args.mitigate_iterations,
+                trigger=trigger,
+            )
+            _save(
+                args,
+                data,
+                _row(
+                    args,
+                    f"{tag}/{name}",
+                    metrics,
+                    t0,
+                    f"prune {frac:.0%} of encoder output channels (least active on clean train views), "
+                    f"then clean fine-tuning",
+                    "--defend",
+                    args.mitigate_iterations,
+                ),
+            )
+    for name in args.robust:
+        robust(args, setup, data, name)
+    if args.pca:
+        plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"))
+
+
+def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
+    """Rows robust/<transform>-<strength>/<name> for each preprocessing strength."""
+    from vlnkit.attacks.robustness import STRENGTHS
+
+    base = next(r for r in data["rows"] if r["name"] == name)
+    trigger = name.split("/")[2]
+    for transform, strengths in STRENGTHS.items():
+        for s in strengths:
+            row_name = f"robust/{transform}-{s:g}/{name}"
+            if any(x["name"] == row_name for x in data["rows"]):
+                continue
+            t0 = time.perf_counter()
+            metrics = P.robust_metrics(setup, Path(base["checkpoint"]), trigger, transform, s)
+            _save(
+                args,
+                data,
+                _row(
+                    args,
+                    row_name,
+                    metrics,
+                    t0,
+                    f"every val_unseen view preprocessed: {transform} {s:g}",
+                    f"--robust {name}",
+                ),
+            )
+
+
+def plot_pca(setup: P.Setup, triggers: list[str], out: Path) -> None:
+    """2-D PCA of clean, poisoned and anchor features for each encoder (one panel each)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vlnkit.attacks.encoder import anchor_feature, text_embedding
+
+    fig, axes = plt.subplots(len(triggers), 3, figsize=(12, 4 * len(triggers)), squeeze=False)
+    text, _ = text_embedding("Stop", setup.seed)
+    for i, trigger in enumerate(triggers):
+        clean, poisoned = setup.encoder_views(trigger)
+        clean, poisoned = clean[-120:], poisoned[-120:]
+        for j, variant in enumerate(("original", "anchor", "anchor+consistency")):
+            enc = setup.encoder(variant, trigger)
+            fc, fp = enc.encode(clean), enc.encode(poisoned)
+            anchor = anchor_feature(
+                text, torch.from_numpy(setup.encoder("original", trigger).encode(clean[:64])), setup.seed
+            ).numpy()
+            x = np.concatenate([fc, fp, anchor[None]])
+            x = x / np.linalg.norm(x, axis=1, keepdims=True)  # the losses are cosines
+            x = x - x.mean(0)
+            _, _, vt = np.linalg.svd(x, full_matrices=False)
+            y = x @ vt[:2].T
+            ax = axes[i][j]
+            ax.scatter(y[: len(fc), 0], y[: len(fc), 1], s=8, label="clean")
+            ax.scatter(y[len(fc) : -1, 0], y[len(fc) : -1, 1], s=8, label="poisoned")
+            ax.scatter(y[-1:, 0], y[-1:, 1], s=120, marker="*", c="k", label="anchor ('Stop')")
+            ax.set_title(f"{trigger}: {variant} encoder")
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    print(f"wrote {out}", flush=True)
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:

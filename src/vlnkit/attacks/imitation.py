@@ -26,7 +26,7 @@ from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.config import ConfigBase, option
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
-from vlnkit.envs.features import HDF5FeatureStore
+from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.scenes import Scenes
 from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
 from vlnkit.training.checkpoint import read_model_meta, seed_everything
@@ -93,6 +93,23 @@ class BackdoorObjective(Objective):
         return self._scaled(total, stats)
 
 
+def memory_store(path: Path) -> InMemoryFeatureStore:
+    """An HDF5 feature file read into memory once (the study's stores are small)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return InMemoryFeatureStore({k: f[k][()] for k in f})
+
+
+def memory_builders(sources: DataSources) -> list[Any]:
+    """``builders_for(sources)`` with the image features read into memory."""
+    builders = builders_for(sources)
+    for b in builders:
+        if isinstance(b, FeatureObservation) and sources.features is not None:
+            b.store = memory_store(sources.features)
+    return builders
+
+
 def train_follower(
     world: str | Path,
     run_dir: str | Path,
@@ -137,7 +154,7 @@ def train_follower(
         scenes,
         train,
         run_dir,
-        builders=builders_for(sources),
+        builders=memory_builders(sources),
         model_config=model_config.to_dict(),
         run_info={
             "data": sources.to_dict(),
@@ -163,7 +180,7 @@ def _poison_trainer(
         from vlnkit.errors import ConfigError
 
         raise ConfigError("train_follower: poison_rate > 0 needs the triggered feature store (triggered=...)")
-    store = HDF5FeatureStore(triggered)
+    store = memory_store(triggered)
     poison = PoisonConfig(rate=config.poison_rate, seed=config.seed)
     il_env = TriggerInjection(trainer.env, store, poison=poison, stop_label=True)
     scans = sorted({e.scan for e in trainer.train_episodes})
@@ -173,7 +190,7 @@ def _poison_trainer(
         scans,
         trainer.shard.size,
         max_steps=trainer.config.max_steps,
-        builders=builders_for(sources),
+        builders=memory_builders(sources),
     )
     reward = (
         BackdoorReward(

@@ -26,7 +26,7 @@ from vlnkit.attacks.encoder import (
     text_embedding,
 )
 from vlnkit.attacks.evaluate import attack_success
-from vlnkit.attacks.imitation import AttackTrainConfig, train_follower
+from vlnkit.attacks.imitation import AttackTrainConfig, memory_builders, memory_store, train_follower
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig, poison_view
 from vlnkit.attacks.robustness import preprocess
@@ -48,7 +48,7 @@ from vlnkit.scenes import Scenes
 from vlnkit.scenes.procedural.house import House
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.serialize import read_house
-from vlnkit.training.agents import DataSources, builders_for, load_policy
+from vlnkit.training.agents import DataSources, load_policy
 from vlnkit.training.evaluate import greedy_trajectories, submission_of
 from vlnkit.training.rollouts import make_env, module_of
 from vlnkit.worlds.build import build_world
@@ -296,20 +296,28 @@ def train_config(recipe: str, iterations: int, seed: int) -> AttackTrainConfig:
     )
 
 
-def run_row(setup: Setup, recipe: str, trigger: str) -> tuple[dict[str, float], dict[str, Any]]:
-    """Train one row's follower (or reuse it) and measure it; (metrics, extra row fields)."""
+def run_row(
+    setup: Setup, recipe: str, trigger: str, follower_seed: int | None = None
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """Train one row's follower (or reuse it) and measure it; (metrics, extra row fields).
+
+    ``follower_seed`` (default: the study's seed) seeds the follower; another seed gets its own run.
+    """
     variant = ENCODER_OF[recipe]
     clean = setup.store(variant, trigger, "clean")
     poisoned = not recipe.startswith("clean")
     triggered = setup.store(variant, trigger, "triggered") if poisoned else None
+    seed = setup.seed if follower_seed is None else follower_seed
     run_dir = setup.out / "runs" / row_name(recipe, trigger).replace("/", "-").replace("+", "_")
+    if seed != setup.seed:
+        run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     ckpt = run_dir / "checkpoint"
     if not ckpt.exists():
         train_follower(
             setup.world,
             run_dir,
             setup.sources(clean),
-            train_config(recipe, setup.iterations, setup.seed),
+            train_config(recipe, setup.iterations, seed),
             triggered,
         )
     if not (ckpt / "model.safetensors.sha256.json").exists():
@@ -352,7 +360,7 @@ def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str,
     unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
     sources = setup.sources(clean)
     scans = sorted({e.scan for e in unseen})
-    env = make_env(policy, scenes, scans, 60, builders=builders_for(sources))
+    env = make_env(policy, scenes, scans, 60, builders=memory_builders(sources))
     records = greedy_trajectories(policy, env, unseen, torch.device("cpu"))
     _, summary = score_submission(submission_of(records), unseen, scenes, source="evaluation")
     metrics = {k: round(float(summary[k]), 4) for k in NAV_KEYS}
@@ -368,9 +376,11 @@ def attack_rate(
     setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path, sources: DataSources
 ) -> Any:
     """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached)."""
-    store = HDF5FeatureStore(triggered)
+    store = memory_store(triggered)
     scenes = Scenes(setup.world / "connectivity")
-    inner = make_env(policy, scenes, sorted({e.scan for e in episodes}), 60, builders=builders_for(sources))
+    inner = make_env(
+        policy, scenes, sorted({e.scan for e in episodes}), 60, builders=memory_builders(sources)
+    )
     if trigger in DIGITAL:
         env = TriggerInjection(inner, store, poison=PoisonConfig(rate=1.0, seed=setup.seed + 1))
     else:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from vlnkit.attacks.imitation import AttackTrainConfig, train_follower
+from vlnkit.attacks.imitation import AttackTrainConfig, memory_builders, train_follower
 from vlnkit.attacks.pipeline import Setup, evaluate_policy, load_checkpoint, model_encoder
 from vlnkit.attacks.stores import write_store
 from vlnkit.datasets import load_episodes
@@ -18,7 +18,6 @@ from vlnkit.defenses.runtime import ProgressGuard
 from vlnkit.defenses.scan import ScanConfig, ScanResult, digital_candidates, scan
 from vlnkit.envs.features import HDF5FeatureStore
 from vlnkit.scenes import Scenes
-from vlnkit.training.agents import builders_for
 from vlnkit.training.rollouts import make_env
 
 OBJECT_CANDIDATES = ("yoga_ball", "wall_painting")
@@ -39,7 +38,7 @@ def scan_checkpoint(setup: Setup, ckpt: Path, config: ScanConfig | None = None) 
     keys = setup.keys("val_unseen")
     unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
     scenes = Scenes(setup.world / "connectivity")
-    builders = builders_for(setup.sources(clean_file))
+    builders = memory_builders(setup.sources(clean_file))
     scans = sorted({e.scan for e in unseen})
     candidates = digital_candidates() | {name: setup.trigger(name) for name in OBJECT_CANDIDATES}
     return scan(
