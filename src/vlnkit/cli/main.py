@@ -249,6 +249,7 @@ def world_info(
 
 from vlnkit.cli.attack import register as register_attack  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.llm import register as register_llm  # noqa: E402 - after the app's own verbs
+from vlnkit.cli.objects import register as register_objects  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.pretrain import register as register_pretrain  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.speaker import register as register_speaker  # noqa: E402 - after the app's own verbs
 from vlnkit.cli.train import register as register_training  # noqa: E402 - after the app's own verbs
@@ -257,6 +258,7 @@ from vlnkit.cli.view import register as register_view  # noqa: E402 - after the 
 register_training(app)  # "train" (one subcommand per agent) and "eval"
 register_speaker(app)  # "speaker train" and "speaker augment"
 register_pretrain(app)  # "pretrain transformer"
+register_objects(app)  # "objects": which objects an OLC follower's candidates attended to
 register_llm(app)  # "llm serve" and "llm eval"
 register_attack(app)  # "attack train|eval" and "defend scan|mitigate"
 register_view(app)  # "view"
