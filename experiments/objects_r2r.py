@@ -31,6 +31,13 @@ Reproduce (one CPU core; timings were taken while other jobs shared the machine'
 
 A row whose run folder holds a finished run is re-evaluated, not retrained; the results file
 (``experiments/results/objects_r2r.json`` + ``.md``) is rewritten atomically after every row.
+
+Detector noise (``--noise``, after the rows): the trained ``follower+olc`` checkpoint evaluated
+on ``heldout_train_scans`` with the noisy-detector transform
+(:class:`vlnkit.envs.object_noise.NoisyObjectObservation`) missing objects at rate 0 / 0.25 /
+0.5 / 1.0 (1.0: it sees no object at all); rows ``follower+olc@drop<rate>``, plotted in
+``objects_r2r_noise.png``. The agent was trained on clean annotations: the curve says how much
+its decisions lean on the objects, not how an agent trained with the detector would do.
 """
 
 from __future__ import annotations
@@ -82,6 +89,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
+    p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
     return p.parse_args()
 
 
@@ -163,6 +171,78 @@ def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[
     return out
 
 
+DROP_RATES = (0.0, 0.25, 0.5, 1.0)
+
+
+def noise_rows(args: argparse.Namespace, files: dict[str, Path], source: str = "follower+olc"
+               ) -> list[dict[str, Any]]:
+    """``source``'s checkpoint on heldout_train_scans under a detector missing objects at each drop rate."""
+    from vlnkit.envs.object_instances import PanoramaObjectObservation
+    from vlnkit.envs.object_noise import DetectorNoiseConfig, NoisyObjectObservation
+    from vlnkit.training.agents import DataSources, builders_for, load_policy
+    from vlnkit.training.evaluate import evaluate_policy
+    from vlnkit.training.rollouts import make_env
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    checkpoint = args.out / source / "checkpoint"
+    policy, _ = load_policy(checkpoint)
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = episodes_at(files["heldout_train_scans"], scenes)
+    rows = []
+    for rate in DROP_RATES:
+        builders = [NoisyObjectObservation(b, DetectorNoiseConfig(drop=rate, seed=args.seed))
+                    if isinstance(b, PanoramaObjectObservation) else b
+                    for b in builders_for(DataSources(objects=args.data / "reverie" / "BBox"))]
+        scans = sorted({e.scan for e in episodes})
+        env = make_env(policy, scenes, scans, 64, max_steps=15, builders=builders)
+        t0 = time.perf_counter()
+        scores, _ = evaluate_policy(policy, env, episodes, scenes, torch.device("cpu"))
+        rows.append({"name": f"{source}@drop{rate:g}", "split": "heldout_train_scans", "world": "r2r",
+                     "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
+                     "command": f"python experiments/objects_r2r.py --data {args.data} --out {args.out} "
+                                f"--iterations {args.iterations} --noise",
+                     "budget": {"iterations": args.iterations,
+                                "eval_wall_s": round(time.perf_counter() - t0, 1)},
+                     "notes": f"{source}'s checkpoint (trained on clean annotations), evaluated with a "
+                              f"detector that misses each object with probability {rate:g} (seeded, "
+                              "redrawn each step)"})
+        print(json.dumps(rows[-1]["metrics"] | {"row": rows[-1]["name"]}), flush=True)
+    return rows
+
+
+def line_png(path: Path, xs: list[float], series: dict[str, list[float]], xlabel: str, ylabel: str,
+             title: str) -> None:
+    """A small line chart (Pillow): one coloured polyline per series, points labelled with their value."""
+    from PIL import Image, ImageDraw
+
+    w, h, pad = 640, 400, 60
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    values = [v for ys in series.values() for v in ys]
+    lo, hi = min(0.0, min(values)), max(values) * 1.1 or 1.0
+
+    def xy(x: float, y: float) -> tuple[float, float]:
+        return (pad + (x - xs[0]) / ((xs[-1] - xs[0]) or 1) * (w - 2 * pad),
+                h - pad - (y - lo) / (hi - lo) * (h - 2 * pad))
+
+    d.rectangle([pad, pad, w - pad, h - pad], outline=(150, 150, 150))
+    d.text((pad, 15), title, fill="black")
+    d.text((w // 2 - 40, h - 25), xlabel, fill="black")
+    d.text((5, pad - 20), ylabel, fill="black")
+    for x in xs:
+        d.text((xy(x, lo)[0] - 10, h - pad + 5), f"{x:g}", fill="black")
+    colours = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189)]
+    for i, (name, ys) in enumerate(series.items()):
+        c = colours[i % len(colours)]
+        pts = [xy(x, y) for x, y in zip(xs, ys, strict=True)]
+        d.line(pts, fill=c, width=3)
+        for (px, py), y in zip(pts, ys, strict=True):
+            d.ellipse([px - 4, py - 4, px + 4, py + 4], fill=c)
+            d.text((px + 6, py - 14), f"{y:.3f}", fill=c)
+        d.text((w - pad - 150, pad + 10 + 15 * i), name, fill=c)
+    img.save(path)
+
+
 def gap_notes(rows: list[dict[str, Any]]) -> dict[str, str]:
     """Per row name: its val_seen - heldout SR gap in points."""
     sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in rows}
@@ -214,9 +294,20 @@ def main() -> None:
     torch.set_num_threads(1)
     files = split_files(args)
     kept: list[dict[str, Any]] = []
-    if args.only is not None and args.results.is_file():
-        kept = [r for r in json.loads(args.results.read_text())["rows"] if r["name"] not in args.only]
+    if (args.only is not None or args.noise) and args.results.is_file():
+        kept = [r for r in json.loads(args.results.read_text())["rows"]
+                if r["name"] not in (args.only or []) and "@drop" not in r["name"]]
     rows = list(kept)
+    if args.noise:
+        noisy = noise_rows(args, files)
+        write_results(args, rows + noisy)
+        line_png(args.results.with_name("objects_r2r_noise.png"), list(DROP_RATES),
+                 {"follower+olc SR": [r["metrics"]["sr"] for r in noisy],
+                  "follower+olc SPL": [r["metrics"]["spl"] for r in noisy]},
+                 "drop rate of the detector", "heldout_train_scans",
+                 "follower+olc under a detector that misses objects (trained on clean annotations)")
+        print(table(rows + noisy))
+        return
     for row in ROWS:
         if args.only is not None and row.name not in args.only:
             continue
