@@ -185,6 +185,10 @@ def agent_command(name: str) -> typer.core.TyperCommand:
     from vlnkit.agents import registry
     from vlnkit.training.config import TrainConfig
 
+    if getattr(registry.agent_spec(name).agent, "action_space", "") == "continuous":
+        from vlnkit.cli.continuous import continuous_agent_command
+
+        return continuous_agent_command(name)  # its own training config and --world
     config_cls = registry.config_class(name)
     model = dataclass_options(config_cls)
     train_flags = {s.flag for s in dataclass_options(TrainConfig)}
