@@ -155,6 +155,10 @@ def run_eval(
     check_device(device)
     check_output_file(out, "--out")
     run = run_config_of(checkpoint)
+    if run.get("kind") == "continuous":  # a VLN-CE run (vlnkit train cma): its world is in config.json
+        from vlnkit.training.continuous_runs import run_eval_continuous
+
+        return run_eval_continuous(checkpoint, episodes, out, batch_size=batch_size, score=score, log=log)
     sources = run_sources(checkpoint, sources or DataSources())
     threads = run.get("train", {}).get("cpu_threads")
     if isinstance(threads, int) and threads > 0:
