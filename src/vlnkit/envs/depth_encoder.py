@@ -136,7 +136,7 @@ def pretrain_depth_encoder(
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         err = total / len(data)
     return enc.eval(), err
 

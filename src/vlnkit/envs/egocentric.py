@@ -115,7 +115,7 @@ class RgbEncoder:
         """(N, H, W, 3) uint8 -> (N, 1280, g*g) float32."""
         x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0  # (N, 3, H, W)
         fmap = self.model.extract_features((x - _MEAN) / _STD)  # (N, 1280, g, g)
-        return fmap.flatten(2).numpy().astype(np.float32)  # (N, 1280, g*g)
+        return np.ascontiguousarray(fmap.flatten(2).numpy(), dtype=np.float32)  # (N, 1280, g*g)
 
 
 def rgb_grid(size: int) -> int:
@@ -262,8 +262,8 @@ class EgocentricObservation:
             )  # (N, 4) i, j, storey, h
             data: dict[str, Any] = {
                 "keys": keys,
-                "rgb": np.stack([v[0] for _, v in items]),
-                "depth": np.stack([v[1] for _, v in items]),
+                "rgb": np.ascontiguousarray(np.stack([v[0] for _, v in items])),
+                "depth": np.ascontiguousarray(np.stack([v[1] for _, v in items])),
             }
             with atomic_open(self._cache_file(scan), "wb") as handle:
                 handle.write(save_arrays(data))

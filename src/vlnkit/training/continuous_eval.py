@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from vlnkit.agents.base import Agent
 from vlnkit.agents.policy import GreedyPolicyAgent, NavPolicy
 from vlnkit.datasets.episode import Episode
 from vlnkit.envs.continuous import ContinuousEnv, vlnce_entries
@@ -47,24 +48,31 @@ def greedy_continuous(
     was_training = module.training if module is not None else False
     if module is not None:
         module.eval()
-    agent, b = GreedyPolicyAgent(policy, device), env.batch_size
-    submission: dict[str, list[dict[str, Any]]] = {}
-    collisions: dict[str, int] = {}
     try:
-        for lo in tqdm(range(0, len(episodes), b), desc="eval", unit="batch", disable=not progress):
-            chunk = list(episodes[lo : lo + b])
-            obs, _ = env.reset(options={"episodes": chunk + [chunk[0]] * (b - len(chunk))})
-            agent.begin(obs)
-            stopped = np.zeros(b, dtype=bool)
-            while not obs["done"].all():
-                obs, _, term, _, _ = env.step(agent.act(obs))
-                stopped |= term
-            for k, record in enumerate(env.trajectories()[: len(chunk)]):
-                submission[record["instr_id"]] = vlnce_entries(record["trajectory"], bool(stopped[k]))
-                collisions[record["instr_id"]] = int(obs["collisions"][k])
+        return rollout_continuous(GreedyPolicyAgent(policy, device), env, episodes, progress=progress)
     finally:
         if module is not None:
             module.train(was_training)
+
+
+def rollout_continuous(
+    agent: Agent, env: ContinuousEnv, episodes: Sequence[Episode], *, progress: bool = False
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, int]]:
+    """Roll any agent (a baseline, a greedy policy) over the episodes: submission entries and collisions."""
+    b = env.batch_size
+    submission: dict[str, list[dict[str, Any]]] = {}
+    collisions: dict[str, int] = {}
+    for lo in tqdm(range(0, len(episodes), b), desc="eval", unit="batch", disable=not progress):
+        chunk = list(episodes[lo : lo + b])
+        obs, _ = env.reset(options={"episodes": chunk + [chunk[0]] * (b - len(chunk))})
+        agent.begin(obs)
+        stopped = np.zeros(b, dtype=bool)
+        while not obs["done"].all():
+            obs, _, term, _, _ = env.step(agent.act(obs))
+            stopped |= term
+        for k, record in enumerate(env.trajectories()[: len(chunk)]):
+            submission[record["instr_id"]] = vlnce_entries(record["trajectory"], bool(stopped[k]))
+            collisions[record["instr_id"]] = int(obs["collisions"][k])
     return submission, collisions
 
 

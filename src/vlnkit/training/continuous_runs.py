@@ -97,6 +97,9 @@ def egocentric_builder(
     log: Log,
 ) -> tuple[EgocentricObservation, EgocentricConfig]:
     """The observation builder, pretraining (and saving in ``out``) a depth encoder when none is given."""
+    kept = out / "depth_encoder.safetensors" if out is not None else None
+    if not config.depth_weights and kept is not None and kept.is_file():  # a resumed run's own encoder
+        config = dataclasses.replace(config, depth_weights=str(kept.resolve()))
     if config.depth_weights:
         depth = load_depth_encoder(config.depth_weights)
     else:

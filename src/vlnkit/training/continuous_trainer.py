@@ -44,10 +44,13 @@ from vlnkit.training.losses import inflection_coefficient
 from vlnkit.training.sampler import EpisodeOrder
 
 _OBS = "obs."
+OMEGA_SAMPLE = 60  # training episodes the oracle walks to estimate omega
 
 
 def oracle_omega(env: ContinuousEnv, oracle: ContinuousOracle, episodes: Sequence[Episode]) -> float:
-    """VLN-CE's inflection coefficient: total / inflection steps of the oracle walking the episodes."""
+    """VLN-CE's inflection coefficient: total / inflection steps of the oracle walking the episodes
+    (the first OMEGA_SAMPLE of them)."""
+    episodes = episodes[:OMEGA_SAMPLE]
     seqs: list[list[int]] = []
     b = env.batch_size
     for lo in range(0, len(episodes), b):

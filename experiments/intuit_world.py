@@ -1,0 +1,300 @@
+"""INTUIT-VLNCE on a procedural world: does predicting the next I actions help a CMA agent navigate?
+
+Rows on the world's R2R-CE val_unseen houses (RESULTS.md's shape; written after every row,
+resumable: a row already in the results file is skipped, a run folder is resumed):
+
+- ``random`` (uniform actions) and ``seq2seq`` (VLN-CE's seq2seq, PM + IW, shortest-path oracle);
+- ``cma/{oracle}/{tf|dagger}/i{I}[/{uniform|decay}]``: CMA + PM (alpha 1) + IW (omega from the
+  oracle on the data), trained by teacher forcing or DAgger (P = 0.5, the updates split over the
+  rounds) with the shortest-path or LAW oracle, and I intuition steps weighted uniformly (the
+  thesis) or by geometric decay (its proposed fix; ratio ``--decay``).
+
+Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
+episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
+Metrics are the continuous scorer's (sr, spl, ndtw, ne, osr, tl) plus ``wa`` (waypoint accuracy:
+reference waypoints passed within 0.5 m), ``steps`` (actions per episode) and ``collisions``
+(forward steps stopped by geometry, per episode). Observations are rendered at 96 x 96 px with a
+0.1 m / 5 deg pose lattice (nearest pose; features cached once per lattice pose and shared by
+all rows); timings were taken while other jobs shared the machine's 2 cores.
+
+    python experiments/intuit_world.py --out /tmp/vlnkit/intuit            # every row
+    python experiments/intuit_world.py --out /tmp/vlnkit/intuit --rows cma/law/tf/i15/decay
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vlnkit.agents.baselines import make_continuous_baseline
+from vlnkit.agents.cma import CMAConfig, Seq2SeqCEConfig
+from vlnkit.envs.egocentric import EgocentricConfig
+from vlnkit.io import read_json, write_json
+from vlnkit.scenes.procedural.worldmaps import WorldMaps
+from vlnkit.training.agents import load_policy
+from vlnkit.training.continuous import ContinuousTrainConfig
+from vlnkit.training.continuous_eval import greedy_continuous, rollout_continuous, score_rollouts
+from vlnkit.training.continuous_runs import (
+    egocentric_builder,
+    make_continuous_env,
+    read_ce_episodes,
+    run_train_continuous,
+)
+
+OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
+RESULTS = Path(__file__).resolve().parent / "results" / "intuit_world.json"
+METRICS = ("sr", "spl", "ndtw", "wa", "ne", "osr", "tl", "steps", "collisions")
+# (name, agent, oracle, mode, I, weighting), in the order they run (most informative first)
+GRID = [
+    ("cma/shortest/tf/i1", "cma", "shortest", "teacher", 1, "uniform"),
+    ("seq2seq", "seq2seq_ce", "shortest", "teacher", 1, "uniform"),
+    ("cma/law/tf/i1", "cma", "law", "teacher", 1, "uniform"),
+    ("cma/law/tf/i15/uniform", "cma", "law", "teacher", 15, "uniform"),
+    ("cma/law/tf/i15/decay", "cma", "law", "teacher", 15, "decay"),
+    ("cma/law/dagger/i1", "cma", "law", "dagger", 1, "uniform"),
+    ("cma/law/dagger/i15/uniform", "cma", "law", "dagger", 15, "uniform"),
+    ("cma/law/dagger/i15/decay", "cma", "law", "dagger", 15, "decay"),
+    ("cma/law/tf/i5/uniform", "cma", "law", "teacher", 5, "uniform"),
+    ("cma/law/tf/i5/decay", "cma", "law", "teacher", 5, "decay"),
+    ("cma/shortest/dagger/i1", "cma", "shortest", "dagger", 1, "uniform"),
+    ("cma/shortest/tf/i15/uniform", "cma", "shortest", "teacher", 15, "uniform"),
+    ("cma/shortest/tf/i15/decay", "cma", "shortest", "teacher", 15, "decay"),
+    ("cma/law/dagger/i5/uniform", "cma", "law", "dagger", 5, "uniform"),
+    ("cma/law/dagger/i5/decay", "cma", "law", "dagger", 5, "decay"),
+]
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--world",
+        type=Path,
+        default=Path("/tmp/vlnkit/intuit_world"),
+        help="a built world (vlnkit world build --houses 10 --no-features); built when absent",
+    )
+    p.add_argument(
+        "--out", type=Path, required=True, help="folder of the runs, depth encoder and feature cache"
+    )
+    p.add_argument("--iterations", type=int, default=60, help="optimizer updates per trained row")
+    p.add_argument("--batch-size", type=int, default=5)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
+    p.add_argument("--eval-every", type=int, default=3, help="score every k-th val_unseen episode")
+    p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
+    p.add_argument("--results", type=Path, default=RESULTS)
+    return p.parse_args(argv)
+
+
+def ensure_world(world: Path) -> None:
+    if (world / "r2r_ce" / "val_unseen").is_dir():
+        return
+    from vlnkit.worlds.build import build_world
+    from vlnkit.worlds.config import WorldConfig
+
+    build_world(WorldConfig(houses=10, paths_per_house=12, features=False, seed=0), world)
+
+
+def load_results(args: argparse.Namespace) -> dict[str, Any]:
+    if args.results.is_file():
+        data: dict[str, Any] = read_json(args.results)
+        return data
+    return {
+        "experiment": "intuit_world",
+        "command": "python experiments/intuit_world.py --out /tmp/vlnkit/intuit",
+        "machine": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "threads": 1,
+            "device": "cpu",
+            "note": "timings taken while other jobs shared the 2 cores",
+        },
+        "settings": {},
+        "rows": [],
+    }
+
+
+def eval_policy(
+    args: argparse.Namespace, checkpoint: Path, val: list[Any], ego: EgocentricConfig
+) -> dict[str, float]:
+    policy, _ = load_policy(checkpoint)
+    maps = WorldMaps(args.world)
+    builder, _ = egocentric_builder(maps, sorted({e.scan for e in val}), ego, [], None, print)
+    env = make_continuous_env(maps, val, builder, 12, 500, "val_unseen")
+    sub, coll = greedy_continuous(policy, env, val, torch.device("cpu"))
+    builder.save_cache()
+    return score_rollouts(sub, coll, val, env)
+
+
+def train_row(
+    args: argparse.Namespace, spec: tuple[str, str, str, str, int, str], val: list[Any]
+) -> tuple[dict[str, float], dict[str, Any]]:
+    name, agent, oracle, mode, steps, weighting = spec
+    ego = EgocentricConfig(
+        cache_dir=str(args.out / "features"), depth_weights=str(args.out / "depth_encoder.safetensors")
+    )
+    config = ContinuousTrainConfig(
+        iterations=args.iterations,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        oracle=oracle,
+        mode=mode,
+        intuition_weighting=weighting,
+        intuition_decay=args.decay,
+        egocentric=ego,
+        progress_bar=False,
+        checkpoint_every=args.iterations // 4 or 1,
+        dagger_rounds=3,
+        dagger_episodes=15,
+    )
+    config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
+    model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
+    run = args.out / "runs" / name.replace("/", "_")
+    start = time.time()
+    run_train_continuous(
+        agent,
+        args.world,
+        args.world / "r2r_ce/train/train.json.gz",
+        run,
+        config=config,
+        model=model_cls(intuition_steps=steps),
+    )
+    wall = time.time() - start
+    metrics = eval_policy(args, run / "checkpoint", val, ego)
+    return metrics, {
+        "iterations": args.iterations,
+        "batch_size": args.batch_size,
+        "wall_s": round(wall, 1),
+        "eval_wall_s": round(time.time() - start - wall, 1),
+    }
+
+
+def omega_of(args: argparse.Namespace, oracle: str) -> float:
+    """The oracle's inflection coefficient on the training episodes, computed once per oracle."""
+    from vlnkit.envs.continuous import ContinuousEnv
+    from vlnkit.envs.oracles import ContinuousOracle
+    from vlnkit.training.continuous_runs import episode_maps
+    from vlnkit.training.continuous_trainer import oracle_omega
+
+    if oracle not in OMEGAS:
+        train = read_ce_episodes(args.world / "r2r_ce/train/train.json.gz")
+        env = ContinuousEnv(
+            episode_maps(train, WorldMaps(args.world), "train"), train, batch_size=30, max_steps=500
+        )
+        OMEGAS[oracle] = round(oracle_omega(env, ContinuousOracle(oracle, env.backend, env.keys), train), 3)
+    return OMEGAS[oracle]
+
+
+def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, float], dict[str, Any]]:
+    from vlnkit.envs.continuous import ContinuousEnv
+    from vlnkit.training.continuous_runs import episode_maps
+
+    env = ContinuousEnv(
+        episode_maps(val, WorldMaps(args.world), "val_unseen"), val, batch_size=12, max_steps=500
+    )
+    sub, coll = rollout_continuous(make_continuous_baseline("random", env, 0), env, val)
+    return score_rollouts(sub, coll, val, env), {"iterations": 0}
+
+
+def row_command(args: argparse.Namespace, name: str) -> str:
+    return (
+        f"python experiments/intuit_world.py --world {args.world} --out {args.out} --iterations "
+        f"{args.iterations} --batch-size {args.batch_size} --lr {args.lr} --decay {args.decay} --rows {name}"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    torch.set_num_threads(1)
+    ensure_world(args.world)
+    args.out.mkdir(parents=True, exist_ok=True)
+    depth = args.out / "depth_encoder.safetensors"
+    if not depth.is_file():
+        from vlnkit.envs.depth_encoder import pretrain_depth_encoder, save_depth_encoder
+
+        train_scans = sorted({e.scan for e in read_ce_episodes(args.world / "r2r_ce/train/train.json.gz")})
+        maps = WorldMaps(args.world)
+        enc, err = pretrain_depth_encoder([maps.house(s) for s in train_scans])
+        save_depth_encoder(enc, depth, {"objective": "depth auto-encoding", "l1": err, "size": 96})
+    val = read_ce_episodes(args.world / "r2r_ce/val_unseen/val_unseen.json.gz")[:: args.eval_every]
+    data = load_results(args)
+    data["settings"] = {
+        "iterations_per_row": args.iterations,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "decay": args.decay,
+        "val_unseen_episodes": len(val),
+        "max_steps": 500,
+        "observations": EgocentricConfig().approximation(),
+        "dagger_p": 0.5,
+        "world": f"procedural, 10 houses, seed 0 ({args.world})",
+    }
+    done = {r["name"] for r in data["rows"]}
+    wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
+    for name in wanted:
+        if name in done:
+            continue
+        print(f"=== {name}", flush=True)
+        spec = next((g for g in GRID if g[0] == name), None)
+        if name == "random":
+            metrics, budget = random_row(args, val)
+        elif spec is not None:
+            metrics, budget = train_row(args, spec, val)
+        else:
+            sys.exit(f"unknown row {name!r}; known: random, {', '.join(g[0] for g in GRID)}")
+        note = (
+            "uniform random actions"
+            if spec is None
+            else (
+                f"{spec[1]}, {spec[2]} oracle, {spec[3]}, I={spec[4]}, {spec[5]} weights; PM alpha 1, "
+                f"IW omega "
+                f"{OMEGAS.get(spec[2])} (oracle on the first 60 training episodes)"
+            )
+        )
+        data["rows"] = [r for r in data["rows"] if r["name"] != name] + [
+            {
+                "name": name,
+                "split": "val_unseen",
+                "world": "procedural-10-seed0",
+                "metrics": {k: round(metrics[k], 4) for k in METRICS},
+                "command": row_command(args, name),
+                "budget": budget,
+                "notes": note,
+            }
+        ]
+        data["settings"]["omega"] = OMEGAS
+        write_json(args.results, data, indent=1)
+        write_table(args.results, data)
+        print({k: round(metrics[k], 3) for k in METRICS}, budget, flush=True)
+
+
+def write_table(path: Path, data: dict[str, Any]) -> None:
+    lines = [
+        f"# {data['experiment']}",
+        "",
+        f"Settings: {data['settings']}",
+        "",
+        "| row | SR | SPL | nDTW | WA | NE | steps | collisions | updates | train s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in data["rows"]:
+        m, b = r["metrics"], r["budget"]
+        lines.append(
+            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ndtw']:.3f} | {m['wa']:.3f} | "
+            f"{m['ne']:.2f} | {m['steps']:.1f} | {m['collisions']:.1f} | {b.get('iterations', 0)} | "
+            f"{b.get('wall_s', '')} |"
+        )
+    from vlnkit.io import atomic_open
+
+    with atomic_open(path.with_suffix(".md")) as handle:
+        handle.write("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

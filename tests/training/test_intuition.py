@@ -1,0 +1,155 @@
+"""INTUIT-VLNCE: the Geist's look-ahead targets, intuition weights and losses, oracles, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vlnkit.agents.cma import CMAConfig
+from vlnkit.datasets import read_r2r_ce
+from vlnkit.envs.continuous import ContinuousEnv, episode_floors
+from vlnkit.envs.oracles import LAW_REACH, NO_TARGET, STOP, ContinuousOracle, geist_targets, oracle_waypoints
+from vlnkit.errors import ConfigError, DataFormatError
+from vlnkit.scenes.procedural.coords import habitat_to_matterport
+from vlnkit.scenes.procedural.worldmaps import WorldMaps
+from vlnkit.training.continuous import ContinuousTrainConfig, intuition_loss, intuition_weights
+from vlnkit.training.continuous_runs import episode_maps
+
+
+class CountingBuilder:
+    """An observation builder that only counts how often the env asks it for an observation."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def spec(self, targets):
+        return {}
+
+    def build(self, state):
+        self.calls += 1
+        return {}
+
+
+@pytest.fixture(scope="module")
+def episodes(small_ce_world: Path) -> list:
+    return read_r2r_ce(small_ce_world / "r2r_ce" / "train" / "train.json.gz")
+
+
+@pytest.fixture(scope="module")
+def floors(small_ce_world: Path, episodes: list) -> dict:
+    maps = WorldMaps(small_ce_world)
+    return {k: maps[k] for k in episode_floors(episodes)}
+
+
+@pytest.mark.parametrize("kind", ["shortest", "law"])
+def test_geist_targets_walk_the_oracle_path_without_moving_the_agent_or_rendering(
+    kind, episodes, floors
+) -> None:
+    builder = CountingBuilder()
+    env = ContinuousEnv(floors, episodes, batch_size=3, max_steps=300, builders=[builder])
+    eps = episodes[:3]
+    obs, _ = env.reset(options={"episodes": eps})
+    oracle = ContinuousOracle(kind, env.backend, env.keys)
+    progress = oracle.start(eps)
+    for _ in range(6):  # a recorded pose a few oracle steps in
+        a, _ = oracle.actions(obs["scan"], obs["position"][:, :2], obs["heading"], progress, ~obs["done"])
+        obs, *_ = env.step(a)
+        progress = oracle.advance(obs["position"][:, :2], progress)
+    pose = (obs["position"].copy(), obs["heading"].copy(), obs["step"].copy())
+    calls = builder.calls
+    steps = 12
+    targets = geist_targets(env, oracle, obs, progress, steps)  # (B, I)
+    assert targets.shape == (3, steps)
+    now = env.observe()
+    assert builder.calls == calls  # nothing rendered (no observation built)
+    np.testing.assert_array_equal(now["position"], pose[0])  # the real agent did not move
+    np.testing.assert_array_equal(now["heading"], pose[1])
+    np.testing.assert_array_equal(now["step"], pose[2])
+    # the real agent, executing the oracle step by step from here, takes exactly the I targets
+    for i in range(steps):
+        a, _ = oracle.actions(obs["scan"], obs["position"][:, :2], obs["heading"], progress, ~obs["done"])
+        live = targets[:, i] != NO_TARGET
+        np.testing.assert_array_equal(a[live], targets[live, i])
+        assert np.all(obs["done"][~live] | (targets[~live, max(i - 1, 0)] == STOP) | (i == 0))
+        obs, *_ = env.step(np.where(live, targets[:, i], STOP))
+        progress = oracle.advance(obs["position"][:, :2], progress)
+
+
+def test_law_waypoints_lead_through_the_reference_path(episodes, floors) -> None:
+    ep = next(e for e in episodes if len(e.continuous.reference_path) >= 3)
+    pts = oracle_waypoints("law", ep)
+    assert len(pts) == len(ep.continuous.reference_path) - 1
+    np.testing.assert_allclose(pts[-1], habitat_to_matterport(ep.continuous.goal_position)[:2])
+    assert len(oracle_waypoints("shortest", ep)) == 1
+    env = ContinuousEnv(floors, [ep], batch_size=1, max_steps=400)
+    obs, _ = env.reset(options={"episodes": [ep]})
+    oracle = ContinuousOracle("law", env.backend, env.keys)
+    progress, closest = oracle.start([ep]), np.full(len(pts), np.inf)
+    while not obs["done"].all():
+        closest = np.minimum(closest, np.hypot(*(pts - obs["position"][0, :2]).T))
+        a, _ = oracle.actions(obs["scan"], obs["position"][:, :2], obs["heading"], progress, ~obs["done"])
+        obs, *_ = env.step(a)
+        progress = oracle.advance(obs["position"][:, :2], progress)
+    reached = closest < LAW_REACH + 0.3  # every waypoint passed near (skipped ones aside)
+    assert reached.mean() >= 0.5 and progress[0] == len(pts) - 1
+
+
+def test_intuition_weights_uniform_and_decaying() -> None:
+    u = intuition_weights(15, "uniform", 0.5)
+    torch.testing.assert_close(u, torch.full((15,), 1 / 15))
+    d = intuition_weights(5, "decay", 0.5)
+    assert torch.isclose(d.sum(), torch.tensor(1.0)) and torch.all(d[1:] < d[:-1])
+    torch.testing.assert_close(d[1:] / d[:-1], torch.full((4,), 0.5))
+    with pytest.raises(ConfigError, match="I >= 1"):
+        intuition_weights(0, "uniform", 0.5)
+
+
+def test_intuition_loss_is_inflection_weighted_ce_and_skips_missing_targets() -> None:
+    torch.manual_seed(0)
+    logits = torch.randn(4, 2, 3, 4)  # (T, B, I, 4)
+    targets = torch.tensor(
+        [
+            [[1, 1, 2]] * 2,
+            [[1, 2, NO_TARGET]] * 2,
+            [[2, NO_TARGET, NO_TARGET]] * 2,
+            [[0, NO_TARGET, NO_TARGET]] * 2,
+        ]
+    )  # (T, B, I)
+    mask = torch.ones(4, 2, dtype=torch.bool)
+    m = torch.tensor([1.0, 0.0, 0.0])  # only the current action counts
+    got = intuition_loss(logits, targets, mask, m, omega=1.0)
+    ce = torch.nn.functional.cross_entropy(
+        logits[:, :, 0].flatten(0, 1), targets[..., 0].flatten(), reduction="sum"
+    )
+    torch.testing.assert_close(got, ce / 4)  # each episode's steps weighted 1/T
+    # NO_TARGET entries contribute nothing: changing their logits leaves the loss unchanged
+    other = logits.clone()
+    other[1:, :, 2] += 5.0
+    m3 = torch.full((3,), 1 / 3)
+    torch.testing.assert_close(
+        intuition_loss(logits, targets, mask, m3, 3.2), intuition_loss(other, targets, mask, m3, 3.2)
+    )
+
+
+def test_bad_input_is_refused_before_training(small_ce_world: Path, episodes) -> None:
+    with pytest.raises(ConfigError, match="intuition_steps"):
+        CMAConfig(intuition_steps=0)
+    for p in (0.0, 1.5, -0.1):
+        with pytest.raises(ConfigError, match="dagger_p"):
+            ContinuousTrainConfig(dagger_p=p)
+    ContinuousTrainConfig(dagger_p=1.0)  # P = 1 is allowed (beta stays 1)
+    maps = WorldMaps(small_ce_world)
+    ep = episodes[0]
+    info = ep.continuous
+    wall = dataclasses.replace(ep, continuous=dataclasses.replace(info, start_position=(-50.0, 0.0, 50.0)))
+    with pytest.raises(DataFormatError, match="inside a wall") as err:
+        episode_maps([wall], maps, "train.json.gz")
+    assert ep.instr_id in str(err.value) and "start_position" in str(err.value)
+    ghost = dataclasses.replace(ep, scan="no_such_scan")
+    with pytest.raises(DataFormatError, match="no occupancy map") as err:
+        episode_maps([ghost], maps, "train.json.gz")
+    assert "scene_id" in str(err.value)
