@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import torch
 
@@ -99,3 +101,28 @@ def test_objects_change_the_scores_and_off_means_no_object_parameters(
         blind = on.step(blank, on.start(blank)).logits
     seen = batch["object_mask"].any(1)
     assert seen.any() and not torch.allclose(scores[seen], blind[seen])  # the agent reads its objects
+
+
+@pytest.mark.realdata
+def test_object_pretraining_task_trains_the_object_head(real_scenes: Scenes, real_episodes: list[Episode],
+                                                        real_vocab: Vocabulary, real_panorama: Any,
+                                                        tmp_path: Path) -> None:
+    from vlnkit.errors import ConfigError
+    from vlnkit.training.pretrain import PretrainConfig, Pretrainer
+
+    config = PretrainConfig(iterations=30, batch_size=4, mlm_weight=0.0, sap_weight=0.0, obj_weight=1.0,
+                            lr=3e-3, checkpoint_every=30, device="cpu", progress_bar=False)
+    objects = ObjectModuleConfig(enabled=True, max_objects=8, object_weight=1.0)
+    trainer = Pretrainer(config, agent(real_vocab, objects), real_scenes, real_episodes[:4], tmp_path / "run",
+                         builders=[real_panorama])
+    trainer.fit()
+    trainer.close()
+    obj = [json.loads(line)["obj"] for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert len(obj) == 30 and np.mean(obj[-5:]) < 0.5 * np.mean(obj[:5]), obj
+    blind = Pretrainer(PretrainConfig(iterations=1, batch_size=4, mlm_weight=0.0, sap_weight=0.0,
+                                      obj_weight=1.0, device="cpu", progress_bar=False),
+                       agent(real_vocab, ObjectModuleConfig(enabled=True)), real_scenes, real_episodes[:4],
+                       tmp_path / "blind", builders=[real_panorama])
+    with pytest.raises(ConfigError, match="object losses"):
+        blind.fit()
+    blind.close()

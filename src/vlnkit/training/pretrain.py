@@ -13,6 +13,10 @@ and a batch of episodes, and walks the batch's shortest-path teacher trajectorie
   equal), binary cross-entropy.
 - ``sap``: at one step per episode, drawn uniformly over its teacher trajectory, the agent's
   action logits (after the teacher prefix) are scored against the teacher's next action.
+- ``obj`` (optional, weight 0 by default; Ossandón 2023 sec. 4.6.2): the agent walks the path
+  with its object tokens on (``--objects-enabled``) and its object/room classification losses
+  (``objects.object_weight`` / ``objects.room_weight``, computed on the object tokens' outputs)
+  are the task's loss, averaged over the walked steps.
 
 Run folder: ``config.json`` ("pretrain", "agent" = ``transformer-pretrain``, "model", "data"),
 ``log.jsonl`` and ``checkpoints/`` as :mod:`vlnkit.training.checkpoint` writes them, and
@@ -54,7 +58,7 @@ from vlnkit.training.runlog import RunLog
 from vlnkit.training.runs import scenes_at, training_episodes
 from vlnkit.training.sampler import EpisodeOrder
 
-TASKS = ("mlm", "sap", "itm")
+TASKS = ("mlm", "sap", "itm", "obj")
 PRETRAIN_SUFFIX = "-pretrain"  # model.json name of a pretrain checkpoint: "transformer-pretrain"
 RESUMABLE = frozenset({"iterations", "progress_bar"})
 IGNORE = -100  # label of the tokens MLM does not predict
@@ -73,6 +77,9 @@ class PretrainConfig(ConfigBase):
     itm_weight: float = option(
         0.0, help="sampling weight of instruction-trajectory matching (each path against its own and "
         "another episode's instruction); 0 turns it off")
+    obj_weight: float = option(
+        0.0, help="sampling weight of object and room classification on the object tokens (needs "
+        "--objects-enabled and --objects-object-weight or --objects-room-weight > 0); 0 turns it off")
     mask_prob: float = option(
         0.15, help="MLM: chance that a real instruction token is chosen (80% masked, 10% random, 10% kept)")
     lr: float = option(1e-4, help="learning rate of AdamW")
@@ -88,8 +95,8 @@ class PretrainConfig(ConfigBase):
 
     def validate(self) -> None:
         self.check_positive("iterations", "batch_size", "checkpoint_every", "keep_checkpoints")
-        for name in ("mlm_weight", "sap_weight", "itm_weight", "weight_decay", "grad_clip", "max_steps",
-                     "cpu_threads"):
+        for name in ("mlm_weight", "sap_weight", "itm_weight", "obj_weight", "weight_decay", "grad_clip",
+                     "max_steps", "cpu_threads"):
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 self.fail(name, "a finite number >= 0", value)
@@ -97,14 +104,15 @@ class PretrainConfig(ConfigBase):
             self.fail("lr", "a finite number > 0", self.lr)
         if not 0 < self.mask_prob <= 1:
             self.fail("mask_prob", "a number in (0, 1]", self.mask_prob)
-        if self.mlm_weight + self.sap_weight + self.itm_weight <= 0:
-            raise ConfigError("PretrainConfig: mlm_weight, sap_weight and itm_weight are all 0; no task to "
-                              "train")
+        if self.mlm_weight + self.sap_weight + self.itm_weight + self.obj_weight <= 0:
+            raise ConfigError("PretrainConfig: mlm_weight, sap_weight, itm_weight and obj_weight are all 0; "
+                              "no task to train")
         check_device(self.device, "PretrainConfig.device")
 
     def weights(self) -> np.ndarray:
         """(len(TASKS),) sampling probabilities of the tasks."""
-        w = np.asarray([self.mlm_weight, self.sap_weight, self.itm_weight], dtype=np.float64)  # (3,)
+        w = np.asarray([self.mlm_weight, self.sap_weight, self.itm_weight, self.obj_weight],
+                       dtype=np.float64)  # (4,)
         return w / w.sum()
 
 
@@ -206,6 +214,7 @@ class Walk:
     targets: torch.Tensor  # (T, B) long, the teacher's action (policy indices)
     mask: torch.Tensor  # (T, B) bool, the agent was running at the step's start
     state: TransformerState  # after the last step
+    aux: torch.Tensor | None = None  # (T, B) the agent's own auxiliary (object/room) losses
 
 
 def teacher_walk(agent: TransformerAgent, env: BatchedNavEnv, episodes: Sequence[Episode],
@@ -219,6 +228,7 @@ def teacher_walk(agent: TransformerAgent, env: BatchedNavEnv, episodes: Sequence
     logits: list[torch.Tensor] = []
     targets: list[torch.Tensor] = []
     masks: list[torch.Tensor] = []
+    aux: list[torch.Tensor | None] = []
     while not obs["done"].all():
         if logits:
             batch = agent.prepare(obs, device)
@@ -226,12 +236,14 @@ def teacher_walk(agent: TransformerAgent, env: BatchedNavEnv, episodes: Sequence
         targets.append(agent.from_env(teacher, obs).to(device))  # (B,)
         out = agent.step(batch, state)
         logits.append(out.logits)  # (B, K+1)
+        aux.append(out.aux_loss)  # (B,) or None
         masks.append(torch.from_numpy(~obs["done"]).to(device))  # (B,)
         obs, *_ = env.step(teacher)
         state = out.state
     width = max(x.shape[-1] for x in logits)  # K varies by step: pad with -inf
     padded = [nn.functional.pad(x, (0, width - x.shape[-1]), value=float("-inf")) for x in logits]
-    return Walk(torch.stack(padded), torch.stack(targets), torch.stack(masks), state)
+    stacked = None if any(a is None for a in aux) else torch.stack([a for a in aux if a is not None])
+    return Walk(torch.stack(padded), torch.stack(targets), torch.stack(masks), state, stacked)
 
 
 def mlm_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episode], prob: float,
@@ -279,6 +291,18 @@ def itm_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episod
     loss = nn.functional.binary_cross_entropy_with_logits(logits, labels)
     acc = ((logits > 0).float() == labels).float().mean()
     return loss, {"loss": float(loss.detach()), "itm": float(loss.detach()), "itm_acc": float(acc)}
+
+
+def obj_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episode],
+             device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
+    """The agent's weighted object/room classification losses over the walked steps (mean per step)."""
+    walk = teacher_walk(model.agent, env, episodes, device)
+    if walk.aux is None:
+        raise ConfigError("PretrainConfig.obj_weight > 0, but the agent returns no object losses: give "
+                          "--objects-enabled and --objects-object-weight (or --objects-room-weight) > 0")
+    mask = walk.mask.to(walk.aux.dtype)  # (T, B)
+    loss = (walk.aux * mask).sum() / mask.sum().clamp(min=1)
+    return loss, {"loss": float(loss.detach()), "obj": float(loss.detach())}
 
 
 # ----------------------------------------------------------------- the loop
@@ -340,6 +364,8 @@ class Pretrainer:
             loss, stats = mlm_loss(self.model, self.env, episodes, self.config.mask_prob, gen, self.device)
         elif task == "sap":
             loss, stats = sap_loss(self.model, self.env, episodes, gen, self.device)
+        elif task == "obj":
+            loss, stats = obj_loss(self.model, self.env, episodes, self.device)
         else:
             loss, stats = itm_loss(self.model, self.env, episodes, self.device)
         self.optimizer.zero_grad(set_to_none=True)
