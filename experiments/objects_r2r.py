@@ -19,6 +19,9 @@ Rows (names as issue 10 asks):
 * ``follower+olc+aux``: OLC + object classification (mpcat40, weight 0.1 as in the thesis).
   Room classification is not in it: the real Matterport region labels (``house_segmentations``)
   are not in the data here.
+* ``follower+olc+augment``: OLC + object augmentation (the thesis's future work): in training,
+  each object's feature is replaced with probability 0.5 by that of another object of the same
+  mpcat40 category in the batch.
 
 Objects: REVERIE BBox, up to 32 per viewpoint (largest box first), each a 50-d GloVe name
 vector, its box-centre heading/elevation relative to the agent and its box size.
@@ -74,6 +77,9 @@ ROWS = (
     Row("follower+olc", {**OLC}, "OLC with summary, heading similarity and object attention"),
     Row("follower+olc-summary", {**OLC, "summary": False}, "OLC without the object summary"),
     Row("follower+olc+aux", {**OLC, "object_weight": 0.1}, "OLC + object classification (weight 0.1)"),
+    Row("follower+olc+augment", {**OLC, "augment": 0.5},
+        "OLC + object augmentation: in training each object's feature is swapped, with probability 0.5 "
+        "per step, with another same-category object's of the batch"),
 )
 
 
