@@ -52,8 +52,8 @@ class LLMNavigatorConfig(ConfigBase):
     )
     loop_angle_deg: float = option(30.0, help="theta_th, degrees: ... and its heading is this close too.")
     history_steps: int = option(4, help="Past decisions quoted in each prompt.")
-    max_candidates: int = option(6, help="Most waypoints offered per decision.")
-    max_objects: int = option(4, help="Most objects named per candidate direction.")
+    max_candidates: int = option(5, help="Most waypoints offered per decision.")
+    max_objects: int = option(3, help="Most objects named per candidate direction.")
     view_features: str = option(
         "efficientnet",
         help="Image features for LDR's view similarity: "

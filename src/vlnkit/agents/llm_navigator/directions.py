@@ -11,19 +11,19 @@ from __future__ import annotations
 import math
 
 SECTOR_TEXT: dict[int, str] = {
-    1: "slight front-left: veer gently left while moving forward",
-    2: "front-left: bear left, about 45 degrees",
-    3: "left: turn left, about 75 degrees",
-    4: "back-left: turn sharply left, about 105 degrees",
-    5: "behind on the left: turn most of the way round by the left",
-    6: "behind: turn around by the left",
-    7: "behind: turn around by the right",
-    8: "behind on the right: turn most of the way round by the right",
-    9: "back-right: turn sharply right, about 105 degrees",
-    10: "right: turn right, about 75 degrees",
-    11: "front-right: bear right, about 45 degrees",
-    12: "slight front-right: veer gently right while moving forward",
-}
+    1: "slight front-left",
+    2: "front-left",
+    3: "left",
+    4: "back-left",
+    5: "behind-left",
+    6: "behind, by the left",
+    7: "behind, by the right",
+    8: "behind-right",
+    9: "back-right",
+    10: "right",
+    11: "front-right",
+    12: "slight front-right",
+}  # short on purpose: every word is prompt tokens, paid at every decision
 
 
 def wrap(angle: float) -> float:

@@ -35,6 +35,7 @@ class StepMemory:
     reason: str = ""
     confidence: float = 0.0
     feature: np.ndarray | None = None  # (F,) the chosen candidate's view feature
+    angle: float = 0.0  # the chosen candidate's relative heading (radians, + right)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -57,14 +58,28 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def most_similar(reference: np.ndarray | None, features: Sequence[np.ndarray | None]) -> tuple[int, float]:
-    """(index, similarity) of the feature most similar to ``reference``; (-1, 0) when none can be compared."""
-    best, score = -1, -2.0
+    """(index, similarity) of the feature most similar to ``reference``; (-1, 0) when none tells apart."""
     if reference is None:
         return -1, 0.0
-    for k, f in enumerate(features):
-        if f is not None and (s := cosine(reference, f)) > score:
-            best, score = k, s
-    return best, (score if best >= 0 else 0.0)
+    scores = [cosine(reference, f) if f is not None else -2.0 for f in features]
+    best = int(np.argmax(scores)) if scores else -1
+    if best < 0 or scores[best] <= 0 or scores.count(scores[best]) > 1:
+        return -1, 0.0  # no view information (e.g. no objects seen) or a tie: similarity cannot say
+    return best, scores[best]
+
+
+def looped_candidate(past: StepMemory, features: Sequence[np.ndarray | None],
+                     angles: Sequence[float]) -> tuple[int, float]:
+    """(index, similarity) of the candidate likely to repeat the loop from ``past``.
+
+    By view similarity (Eq. 7) where the features tell candidates apart; else by direction: the
+    pose repeats, so the candidate nearest the relative heading taken then repeats that move.
+    """
+    best, score = most_similar(past.feature, features)
+    if best >= 0 or not angles:
+        return best, score
+    gaps = [abs(wrap(a - past.angle)) for a in angles]
+    return int(np.argmin(gaps)), 0.0
 
 
 def name_feature(names: Sequence[str]) -> np.ndarray:

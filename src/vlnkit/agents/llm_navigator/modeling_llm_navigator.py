@@ -25,7 +25,7 @@ import numpy as np
 from vlnkit.agents.base import Observations
 from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
 from vlnkit.agents.llm_navigator.directions import plain_direction
-from vlnkit.agents.llm_navigator.ldr import StepMemory, find_loop, most_similar
+from vlnkit.agents.llm_navigator.ldr import StepMemory, find_loop, looped_candidate
 from vlnkit.agents.llm_navigator.perception import Candidate
 from vlnkit.agents.llm_navigator.prompting import comprehension_schema, decision_schema, messages, render
 from vlnkit.llm.client import ChatClient
@@ -199,7 +199,7 @@ class LLMNavigator:
         similar, score = -1, 0.0
         if loop is not None and cfg.ldr:
             s.recoveries += 1
-            similar, score = most_similar(loop.feature, [c.feature for c in cands])
+            similar, score = looped_candidate(loop, [c.feature for c in cands], [c.angle for c in cands])
         choices = [k + 1 for k in range(len(cands)) if k != similar or len(cands) == 1]
         if cfg.done_signal:
             choices = [0, *choices]
@@ -226,6 +226,7 @@ class LLMNavigator:
                 str(answer.value.get("reason", "")) if answer.value else "(fallback)",
                 float(conf[choice - 1]) if len(conf) >= choice else 0.0,
                 chosen.feature,
+                chosen.angle,
             )
         )
         s.motion = (

@@ -33,12 +33,12 @@ class SeenObject:
     """One object in a candidate's view: its name, side of the view, near or far."""
 
     name: str
-    side: str  # "on the left", "in front", "on the right"
+    side: str  # "left", "ahead", "right"
     near: bool
 
     def text(self) -> str:
-        """``"a blue sofa, near, on the left"``."""
-        return f"{self.name} ({'near' if self.near else 'far'}, {self.side})"
+        """``"blue sofa (near left)"``."""
+        return f"{self.name} ({'near' if self.near else 'far'} {self.side})"
 
 
 @dataclass
@@ -59,14 +59,14 @@ class Candidate:
             where = self.label
         else:
             where = describe_direction(self.angle) if direction_text else plain_direction(self.angle)
-            where += f"; {self.distance:.2f} m"
+            where += f", {self.distance:.2f} m"
         seen = ", ".join(o.text() for o in self.objects[:max_objects]) or "nothing recognisable"
-        room = f"; looks into the {self.room}" if self.room else ""
-        return f"[{number}] {where}; sees: {seen}{room}"
+        room = f"; room: {self.room}" if self.room else ""
+        return f"[{number}] {where}; sees {seen}{room}"
 
 
 def _side(x_fraction: float) -> str:
-    return "on the left" if x_fraction < 1 / 3 else ("on the right" if x_fraction > 2 / 3 else "in front")
+    return "left" if x_fraction < 1 / 3 else ("right" if x_fraction > 2 / 3 else "ahead")
 
 
 def frame_objects(frame: Frame, house: House) -> list[SeenObject]:
@@ -119,11 +119,7 @@ def noisy(objects: list[SeenObject], rng: np.random.Generator, p: float) -> list
     kept = [o for o in objects if rng.random() >= p]
     if rng.random() < p / 2:
         name = str(FALSE_NAMES[int(rng.integers(len(FALSE_NAMES)))])
-        kept.append(
-            SeenObject(
-                name, str(rng.choice(["on the left", "in front", "on the right"])), bool(rng.random() < 0.5)
-            )
-        )
+        kept.append(SeenObject(name, str(rng.choice(["left", "ahead", "right"])), bool(rng.random() < 0.5)))
     return kept
 
 

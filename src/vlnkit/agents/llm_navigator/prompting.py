@@ -8,7 +8,7 @@ from typing import Any
 from vlnkit.llm.prompts import fill, load_template
 
 PACKAGE = "vlnkit.agents.llm_navigator"
-TEXT = 60  # longest free-text field of an answer (bounded, or answers get cut at max_tokens)
+TEXT = 40  # longest free-text field of an answer (bounded, or answers get cut at max_tokens)
 
 
 def _string(limit: int = TEXT) -> dict[str, Any]:

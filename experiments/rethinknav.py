@@ -1,0 +1,227 @@
+"""ReThinkNav's ablations (Table III/IV) as switches of the LLM navigator, against a real local server.
+
+Starts SmolLM2-135M-Instruct on 127.0.0.1 with xllamacpp (or uses ``--base-url``/``--model``), then
+evaluates one navigator configuration per row with :func:`vlnkit.agents.llm_navigator.evaluate.evaluate`:
+on a small procedural world (continuous, VLN-CE episodes in procedural houses, val_unseen) and on
+the real Matterport nav-graphs (discrete, R2R val_seen, candidates described by REVERIE objects).
+Rows are budgeted in episodes and LLM decisions (``--episodes``, ``--max-steps``), never in
+wall-clock; ``wall_s`` is recorded, taken while other jobs shared the machine's 2 cores.
+
+Extra metrics per row (besides `vlnkit score`'s sr, spl, osr, ne, tl): ``decisions`` (LLM decision
+calls), ``tokens`` (prompt + completion tokens per call), ``latency_s`` / ``latency_p95_s`` (p50 /
+p95 seconds per live call, cache hits excluded), ``loops`` (decisions whose pose repeated an
+earlier one, Eq. 6 with the row's thresholds, counted whether LDR acts or not), ``fallbacks``
+(calls with no usable answer), ``parsed`` (calls valid as they came). Rows share one response
+cache (each row's cache seeds the next): a request repeated across rows is answered once.
+
+    python experiments/rethinknav.py --out runs/rethinknav            # the rows below
+    python experiments/rethinknav.py --out runs/rethinknav --rows sweep  # LDR thresholds 3 x 3
+
+The results file is rewritten atomically after every row; a rerun skips rows already in it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch
+
+from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
+from vlnkit.agents.llm_navigator.evaluate import evaluate
+from vlnkit.io import read_json, write_json
+from vlnkit.llm.config import LLMConfig
+
+WORLD = {"houses": 5, "seed": 14, "paths_per_house": 6}
+OFF = {
+    "done_signal": False,
+    "direction_text": False,
+    "instruction_comprehension": False,
+    "progress_estimation": False,
+    "ldr": False,
+}
+# name -> (world, navigator switches); Table III's rows, Table IV's CR parts, robot mode, real graphs.
+ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the most telling first)
+    "rethinknav": ("procedural", {}),
+    "no-ldr": ("procedural", {"ldr": False}),  # Table III row 8: S_d + CR, no LDR
+    "r2r-rethinknav": ("r2r", {}),
+    "r2r-no-ldr": ("r2r", {"ldr": False}),
+    "opennav-6or8": ("procedural", {**OFF, "steps_from_actions": True}),  # row 1
+    "max+done": ("procedural", {**OFF, "done_signal": True}),  # row 2
+    "max+done+cr": (  # row 4
+        "procedural",
+        {**OFF, "done_signal": True, "instruction_comprehension": True, "progress_estimation": True},
+    ),
+    "rethinknav-robot": ("procedural", {"mode": "robot"}),
+}
+SWEEP = {
+    f"ldr-{d:g}m-{a:g}deg": ("procedural", {"loop_distance": d, "loop_angle_deg": a})
+    for d in (0.25, 0.5, 0.75)
+    for a in (15.0, 30.0, 45.0)
+}
+
+
+def build_world(path: Path) -> Path:
+    """The small procedural world of the continuous rows (built once, then reused)."""
+    from vlnkit.worlds.build import build_world as build
+    from vlnkit.worlds.config import WorldConfig
+
+    if not (path / "world.json").is_file():
+        build(WorldConfig(**WORLD, features=False), path, progress=False)
+    return path
+
+
+def row_record(
+    name: str,
+    world_name: str,
+    summary: dict[str, Any],
+    command: str,
+    args: argparse.Namespace,
+    nav: LLMNavigatorConfig,
+) -> dict[str, Any]:
+    """One RESULTS.md row from an evaluation's summary."""
+    s = summary["scores"]
+    calls = max(1, summary["decisions"])
+    metrics = {k: round(float(s[k]), 4) for k in ("sr", "spl", "osr", "ne", "tl") if k in s}
+    metrics.update(
+        decisions=summary["decisions"],
+        loops=summary["loops"],
+        tokens=round(summary["prompt_tokens_per_decision"] + summary["completion_tokens_per_decision"], 1),
+        latency_s=round(summary["latency_p50_s"], 2),
+        latency_p95_s=round(summary["latency_p95_s"], 2),
+        fallbacks=summary["paths"]["fallback"],
+        parsed=round(summary["paths"]["parsed"] / calls, 3),
+    )
+    split = summary["split"]
+    world = (
+        f"procedural (houses {WORLD['houses']}, seed {WORLD['seed']}), continuous"
+        if world_name == "procedural"
+        else "r2r (real nav-graphs, REVERIE objects), discrete"
+    )
+    return {
+        "name": name,
+        "split": split,
+        "world": world,
+        "metrics": metrics,
+        "command": command,
+        "budget": {
+            "episodes": summary["episodes"],
+            "max_decisions": nav.max_steps,
+            "llm_calls": summary["decisions"],
+            "server_calls": summary["server_calls"],
+            "wall_s": summary["wall_s"],
+        },
+        "notes": f"{args.model} on 2 loaded CPU cores; recoveries {summary['recoveries']}; "
+        f"answer paths {summary['paths']}",
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/rethinknav"))
+    parser.add_argument("--results", type=Path, default=Path("experiments/results/rethinknav.json"))
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get("VLNKIT_DATA", "../shared/data")))
+    parser.add_argument("--rows", default="table", help="table, sweep, or comma-separated row names")
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per row")
+    parser.add_argument("--max-steps", type=int, default=8, help="LLM decisions per episode (paper: 20)")
+    parser.add_argument(
+        "--base-url", default=None, help="an OpenAI-compatible server (default: start SmolLM2)"
+    )
+    parser.add_argument("--model", default="smollm2-135m")
+    parser.add_argument("--max-tokens", type=int, default=200)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = (
+        ROWS
+        if args.rows == "table"
+        else SWEEP
+        if args.rows == "sweep"
+        else {n: {**ROWS, **SWEEP}[n] for n in args.rows.split(",")}
+    )
+    world = build_world(args.out / "world")
+    server = None
+    if args.base_url is None:
+        from vlnkit.llm.server import LocalServer
+
+        server = LocalServer(log=args.out / "server.log").start()
+    base_url = args.base_url or server.base_url  # type: ignore[union-attr]
+    results = read_json(args.results) if args.results.is_file() else None
+    done = {r["name"]: r for r in (results or {}).get("rows", [])}
+    cache_from: Path | None = None
+    try:
+        for name, (world_name, switches) in rows.items():
+            row_out = args.out / name
+            if name in done:
+                print(f"{name}: already in {args.results}, skipped", file=sys.stderr)
+                cache_from = row_out if (row_out / "llm_cache.jsonl").is_file() else cache_from
+                continue
+            nav = LLMNavigatorConfig(
+                **{
+                    "max_steps": args.max_steps,
+                    "view_features": "histogram" if world_name == "procedural" else "objects",
+                    **switches,
+                }
+            )
+            llm = LLMConfig(
+                base_url=base_url, model=args.model, timeout_s=180.0, retries=1, max_tokens=args.max_tokens
+            )
+            place = world if world_name == "procedural" else args.data
+            split = "val_unseen" if world_name == "procedural" else "val_seen"
+            summary = evaluate(
+                place,
+                row_out,
+                llm,
+                nav,
+                split=split,
+                limit=args.episodes,
+                task="continuous" if world_name == "procedural" else "discrete",
+                cache_from=cache_from,
+            )
+            cache_from = row_out
+            command = (
+                f"python experiments/rethinknav.py --out {args.out} --rows {name} "
+                f"--episodes {args.episodes} --max-steps {args.max_steps}"
+            )
+            done[name] = row_record(name, world_name, summary, command, args, nav)
+            write_json(
+                args.results,
+                {
+                    "experiment": "rethinknav",
+                    "command": f"python experiments/rethinknav.py --out {args.out} "
+                    f"--episodes {args.episodes} "
+                    f"--max-steps {args.max_steps}",
+                    "machine": {
+                        "python": platform.python_version(),
+                        "torch": torch.__version__,
+                        "threads": 1,
+                        "device": "cpu",
+                        "llm_server": "xllamacpp, 1 thread",
+                    },
+                    "settings": {
+                        "episodes_per_row": args.episodes,
+                        "max_decisions": args.max_steps,
+                        "model": args.model,
+                        "max_tokens": args.max_tokens,
+                        "temperature": 0.0,
+                        "world": WORLD,
+                        "timing_note": "wall_s and latency were measured while "
+                        "other jobs shared the 2 CPU cores (load ~10): not figures of the method",
+                    },
+                    "rows": list(done.values()),
+                },
+                indent=1,
+            )
+            print(f"{name}: {done[name]['metrics']}", file=sys.stderr, flush=True)
+    finally:
+        if server is not None:
+            server.stop()
+
+
+if __name__ == "__main__":
+    main()
