@@ -15,9 +15,12 @@ Rows (RESULTS.md's shape), each on a procedural world's ``val_unseen`` houses an
 Budget: every trained row gets the same number of optimizer updates (``--iterations``, batch
 ``--batch-size``); a VIM-Net row spends ``--matcher-iterations`` of them on the matchers stage
 (``--stage matchers``: the action scores are the matchers' alone, trained with the imitation
-loss) and the rest on the joint stage (``--init-from`` the first). Checkpoints are picked by SPL
-on validation (procedural: ``val_seen``; R2R: the first ``--select-episodes`` of ``val_seen``) every
-``--eval-every`` iterations, self-tuning off during training (it acts only in greedy evaluation).
+loss) and the rest on the joint stage (``--init-from`` the first). Every row is scored with its
+run's *last* checkpoint (no checkpoint selection, so every row saw exactly the same number of
+updates); the runs still validate every ``--eval-every`` iterations (procedural: ``val_seen``;
+R2R: the first ``--select-episodes`` of ``val_seen``) for their logs. Self-tuning is off during
+training (it acts only in greedy evaluation). ``wall_s`` is the training runs' time (config.json
+to last checkpoint, validation included).
 
 ``heldout_train_scans``: the R2R train scans in :data:`HELDOUT_SCANS` (8 scans drawn once with
 ``numpy.random.default_rng(13)`` from the 61 sorted train scans) are removed from training;
@@ -81,8 +84,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     p.add_argument("--out", type=Path, default=REPO / "runs" / "vimnet")
     p.add_argument("--worlds", nargs="+", default=["procedural", "r2r"], choices=["procedural", "r2r"])
-    p.add_argument("--iterations", type=int, default=600, help="optimizer updates per trained row")
-    p.add_argument("--matcher-iterations", type=int, default=150, help="of them, the matchers stage's")
+    p.add_argument("--iterations", type=int, default=300, help="optimizer updates per trained row")
+    p.add_argument("--matcher-iterations", type=int, default=75, help="of them, the matchers stage's")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--eval-every", type=int, default=150)
     p.add_argument("--select-episodes", type=int, default=200)
@@ -148,15 +151,14 @@ def done(run: Path, iterations: int) -> bool:
 
 
 def train(args: argparse.Namespace, w: dict[str, Any], name: str, root: Path) -> tuple[Path, float]:
-    """Train row ``name``'s model (resuming); its checkpoint and training seconds."""
-    t0 = time.perf_counter()
+    """Train row ``name``'s model (resuming); its final checkpoint and training seconds."""
     common = {"connectivity": w["connectivity"], "sources": w["sources"], "val_episodes": w["select"]}
     if name == "follower":
         run = root / "follower"
         if not done(run, args.iterations):
             run_train("follower", w["train"], run, config=train_config(args, w, args.iterations, True),
                       model=FollowerConfig(), **common)
-        return run / "checkpoint", time.perf_counter() - t0
+        return final(run), span(run)
     switches = MODULES[name]
     first, second = root / f"{name}-matchers", root / f"{name}-joint"
     if not done(first, args.matcher_iterations):
@@ -167,7 +169,20 @@ def train(args: argparse.Namespace, w: dict[str, Any], name: str, root: Path) ->
         init = str(ckpt.latest_checkpoint(first / "checkpoints"))
         run_train("vimnet", w["train"], second, config=train_config(args, w, rest, True, init),
                   model=VimNetConfig(stage="joint", self_tuning=False, **switches), **common)
-    return second / "checkpoint", time.perf_counter() - t0
+    return final(second), span(first) + span(second)
+
+
+def final(run: Path) -> Path:
+    """The run's last checkpoint: every row is scored after the same number of updates (no selection)."""
+    latest = ckpt.latest_checkpoint(run / "checkpoints")
+    if latest is None:
+        raise RuntimeError(f"{run}: no checkpoint")
+    return latest
+
+
+def span(run: Path) -> float:
+    """Seconds from the run's config.json to its last checkpoint (its training and validation time)."""
+    return final(run).stat().st_mtime - (run / "config.json").stat().st_mtime
 
 
 def command(args: argparse.Namespace, world: str, name: str) -> str:
