@@ -9,6 +9,14 @@ was vectorized (a placement recomputed every agent's distance: O(B^2) per full r
 per batch size, agent-steps/s of both, a full reset's milliseconds, and their ratios.
 
     python benchmarks/bench_continuous.py [--houses 4] [--batch 1 8 64 256] [--steps 200] [--repeats 3]
+
+With ``--egocentric`` it times INTUIT-VLNCE's observation side instead, side by side in one run
+at one batch size: agent-steps/s with observations off, with egocentric RGB-D rendered and
+encoded every step (exact poses), and through the pose-lattice cache cold (first visit) and warm
+(the same walk again); render and encode milliseconds per view; and the Geist's look-ahead (I
+oracle steps of a blind copy, nothing rendered) per batch step as a fraction of a rendered step.
+
+    python benchmarks/bench_continuous.py --egocentric [--houses 2] [--batch 8] [--steps 30] [--lookahead 15]
 """
 
 from __future__ import annotations
@@ -97,13 +105,77 @@ def run(env: ContinuousEnv, steps: int, seed: int) -> tuple[float, float]:
     return rate, 1000 * (time.perf_counter() - start)
 
 
+def walk(env: ContinuousEnv, episodes: list[Episode], steps: int, seed: int) -> float:
+    """Agent-steps/s of ``steps`` random steps (no STOP) from the first B episodes' starts."""
+    actions = np.random.default_rng(seed).integers(ContinuousEnv.FORWARD, ContinuousEnv.RIGHT + 1,
+                                                   (steps, env.batch_size))
+    start = time.perf_counter()
+    env.reset(options={"episodes": episodes[: env.batch_size]})
+    for a in actions:
+        env.step(a)
+    return steps * env.batch_size / (time.perf_counter() - start)
+
+
+def bench_egocentric(args: argparse.Namespace) -> None:
+    """Observations off / exact / lattice cold / lattice warm, per-view costs, and the Geist's share."""
+    import torch
+
+    from vlnkit.envs.depth_encoder import DepthEncoder
+    from vlnkit.envs.egocentric import EgocentricConfig, EgocentricObservation, RgbEncoder
+    from vlnkit.envs.oracles import ContinuousOracle, geist_targets
+
+    torch.set_num_threads(1)
+    maps, episodes = world(args.houses)
+    houses = {h.scan: h for h in (generate_house(seed) for seed in range(args.houses))}
+    episodes = episodes[::8] + [e for k, e in enumerate(episodes) if k % 8]  # one per house first
+    b, rgb, depth = args.batch[0], RgbEncoder(), DepthEncoder()
+    plain = ContinuousEnv(maps, episodes, batch_size=b, max_steps=500)
+    walk(plain, episodes, args.steps, 0)  # warm-up: the goals' geodesic fields
+    off = walk(plain, episodes, args.steps, 0)
+    exact = EgocentricObservation(houses, depth, EgocentricConfig(lattice=0.0), rgb=rgb)
+    on = walk(ContinuousEnv(maps, episodes, batch_size=b, max_steps=500, builders=[exact]), episodes,
+              args.steps, 0)
+    cached = EgocentricObservation(houses, depth, EgocentricConfig(), rgb=rgb)
+    env = ContinuousEnv(maps, episodes, batch_size=b, max_steps=500, builders=[cached])
+    cold = walk(env, episodes, args.steps, 0)
+    warm = walk(env, episodes, args.steps, 0)
+    poses = [(e.scan, np.array([e.continuous.start_position[0], -e.continuous.start_position[2], 1.25]), 0.0)
+             for e in episodes[:b] if e.continuous is not None]  # Habitat -> Matterport, camera 1.25 m up
+    t = time.perf_counter()
+    exact.render_encode(poses)
+    per_view = 1000 * (time.perf_counter() - t) / b
+    obs, _ = env.reset(options={"episodes": episodes[:b]})
+    oracle = ContinuousOracle("shortest", env.backend, env.keys)
+    progress = oracle.start(episodes[:b])
+    t = time.perf_counter()
+    for _ in range(args.steps):
+        geist_targets(env, oracle, obs, progress, args.lookahead)
+        oracle._memo.clear()  # a fresh pose every time: no memo hits, the worst case
+    geist_ms = 1000 * (time.perf_counter() - t) / args.steps
+    rendered_ms = 1000 * b / on
+    print(f"batch {b}, {args.steps} steps, {args.houses} houses, 96x96 px RGB-D")
+    print(f"{'observations':<34} {'agent-steps/s':>14}")
+    for name, rate in (("off", off), ("exact poses (render+encode)", on), ("lattice cache, cold", cold),
+                       ("lattice cache, warm", warm)):
+        print(f"{name:<34} {rate:>14,.1f}")
+    print(f"render + encode one view (batched {b}): {per_view:.1f} ms; lattice renders {cached.renders} "
+          f"of {cached.lookups} lookups")
+    print(f"Geist look-ahead I={args.lookahead} per batch step: {geist_ms:.1f} ms = "
+          f"{geist_ms / rendered_ms:.2f} of a rendered batch step ({rendered_ms:.1f} ms)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--houses", type=int, default=4)
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 64, 256])
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3, help="Runs of each; the best is printed.")
+    parser.add_argument("--egocentric", action="store_true", help="Time observations and the look-ahead.")
+    parser.add_argument("--lookahead", type=int, default=15, help="I, the Geist's steps (with --egocentric).")
     args = parser.parse_args()
+    if args.egocentric:
+        bench_egocentric(args)
+        return
     maps, episodes = world(args.houses)
     for cls in (ContinuousEnv, PerAgentEnv):  # warm-up: every goal's field, every nearest-cell table
         cls(maps, episodes, batch_size=len(episodes)).reset()

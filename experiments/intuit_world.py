@@ -58,16 +58,14 @@ GRID = [
     ("cma/law/tf/i1", "cma", "law", "teacher", 1, "uniform"),
     ("cma/law/tf/i15/uniform", "cma", "law", "teacher", 15, "uniform"),
     ("cma/law/tf/i15/decay", "cma", "law", "teacher", 15, "decay"),
-    ("cma/law/dagger/i1", "cma", "law", "dagger", 1, "uniform"),
     ("cma/law/dagger/i15/uniform", "cma", "law", "dagger", 15, "uniform"),
     ("cma/law/dagger/i15/decay", "cma", "law", "dagger", 15, "decay"),
+    ("cma/law/dagger/i1", "cma", "law", "dagger", 1, "uniform"),
     ("cma/law/tf/i5/uniform", "cma", "law", "teacher", 5, "uniform"),
     ("cma/law/tf/i5/decay", "cma", "law", "teacher", 5, "decay"),
     ("cma/shortest/dagger/i1", "cma", "shortest", "dagger", 1, "uniform"),
     ("cma/shortest/tf/i15/uniform", "cma", "shortest", "teacher", 15, "uniform"),
     ("cma/shortest/tf/i15/decay", "cma", "shortest", "teacher", 15, "decay"),
-    ("cma/law/dagger/i5/uniform", "cma", "law", "dagger", 5, "uniform"),
-    ("cma/law/dagger/i5/decay", "cma", "law", "dagger", 5, "decay"),
 ]
 
 
@@ -82,7 +80,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--out", type=Path, required=True, help="folder of the runs, depth encoder and feature cache"
     )
-    p.add_argument("--iterations", type=int, default=60, help="optimizer updates per trained row")
+    p.add_argument("--iterations", type=int, default=200, help="optimizer updates per trained row")
     p.add_argument("--batch-size", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
