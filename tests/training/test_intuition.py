@@ -153,3 +153,74 @@ def test_bad_input_is_refused_before_training(small_ce_world: Path, episodes) ->
     with pytest.raises(DataFormatError, match="no occupancy map") as err:
         episode_maps([ghost], maps, "train.json.gz")
     assert "scene_id" in str(err.value)
+
+
+class OpenFloors:
+    """A user's backend (as habitat-sim's PathFinder would be): open floors, straight geodesics, a
+    turn-then-walk follower; plus a fake RGB-D builder. Nothing procedural: the seam alone."""
+
+    def __init__(self, heights: dict[tuple[str, int], float]) -> None:
+        self.heights = heights  # (scan, floor) -> height of that floor (the episodes' start heights)
+
+    def floors(self) -> list[tuple[str, int]]:
+        return sorted(self.heights)
+
+    def floor_height(self, floor: tuple[str, int]) -> float:
+        return self.heights[floor]
+
+    def navigable(self, floor, xy):  # type: ignore[no-untyped-def]
+        return np.ones(len(xy), dtype=bool)
+
+    def move(self, floor, xy, heading, distance):  # type: ignore[no-untyped-def]
+        return xy + distance * np.column_stack([np.sin(heading), np.cos(heading)]), np.zeros(len(xy), bool)
+
+    def geodesic_distance(self, floor, xy, goals):  # type: ignore[no-untyped-def]
+        return np.hypot(*(goals - xy).T)
+
+    def random_point(self, floor, rng):  # type: ignore[no-untyped-def]
+        return 0.0, 0.0
+
+    def follower_actions(self, floor, xy, heading, goals):  # type: ignore[no-untyped-def]
+        d = goals - xy  # (N, 2)
+        off = (np.arctan2(d[:, 0], d[:, 1]) - heading + np.pi) % (2 * np.pi) - np.pi  # (N,)
+        turn = np.where(off > 0, 3, 2)  # right is clockwise
+        return np.where(np.hypot(*d.T) < 0.25, 0, np.where(np.abs(off) < np.radians(10), 1, turn))
+
+
+class FakeViews:
+    """Constant RGB-D feature grids with the egocentric builder's keys and shapes."""
+
+    def spec(self, targets):  # type: ignore[no-untyped-def]
+        from vlnkit.envs.core import ArraySpec
+
+        return {"rgb_features": ArraySpec("float32", (1280, 9)),
+                "depth_features": ArraySpec("float32", (32, 9))}
+
+    def build(self, state):  # type: ignore[no-untyped-def]
+        b = len(state.scan)
+        return {"rgb_features": np.ones((b, 1280, 9), np.float32),
+                "depth_features": np.ones((b, 32, 9), np.float32)}
+
+
+def test_the_trainer_runs_real_r2r_ce_episodes_on_a_user_backend(data_root: Path, tmp_path: Path) -> None:
+    from vlnkit.agents import registry
+    from vlnkit.agents.policy import GreedyPolicyAgent
+    from vlnkit.agents.text import Vocabulary
+    from vlnkit.training.continuous_eval import rollout_continuous
+    from vlnkit.training.continuous_runs import read_ce_episodes
+    from vlnkit.training.continuous_trainer import ContinuousTrainer
+
+    eps = read_ce_episodes(data_root / "r2r_ce/R2R_VLNCE_v1-3_preprocessed/val_seen/val_seen.json.gz")[:4]
+    heights = {(e.scan, k): habitat_to_matterport(e.continuous.start_position)[2] for k, e in enumerate(eps)}
+    env = ContinuousEnv(OpenFloors(heights), eps, batch_size=2, max_steps=60, builders=[FakeViews()])
+    words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
+    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
+    policy = registry.make_policy("cma", CMAConfig(intuition_steps=3, hidden_size=32, text=text))
+    config = ContinuousTrainConfig(iterations=2, batch_size=2, oracle="law", mode="dagger", dagger_rounds=2,
+                                   dagger_episodes=2, max_steps=60, progress_bar=False)
+    trainer = ContinuousTrainer(config, policy, env, eps, tmp_path / "run")  # type: ignore[arg-type]
+    stats = trainer.fit()
+    trainer.close()
+    assert np.isfinite(stats["loss"]) and trainer.info["omega"] >= 1.0
+    sub, _ = rollout_continuous(GreedyPolicyAgent(policy, torch.device("cpu")), env, eps)  # type: ignore[arg-type]
+    assert sorted(sub) == sorted(e.instr_id for e in eps)
