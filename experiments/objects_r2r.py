@@ -96,6 +96,9 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
     p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
+    p.add_argument("--merge", nargs="*", type=Path, default=None,
+                   help="results files of rows run elsewhere (e.g. in parallel under another --out): "
+                        "their rows replace the same-named rows of --results; nothing is trained")
     return p.parse_args()
 
 
@@ -304,6 +307,16 @@ def main() -> None:
         kept = [r for r in json.loads(args.results.read_text())["rows"]
                 if r["name"] not in (args.only or []) and "@drop" not in r["name"]]
     rows = list(kept)
+    if args.merge is not None:
+        merged = {(r["name"], r["split"]): r for r in json.loads(args.results.read_text())["rows"]}
+        for path in args.merge:
+            merged.update({(r["name"], r["split"]): r for r in json.loads(path.read_text())["rows"]})
+        order = [r.name for r in ROWS]
+        rows = sorted(merged.values(), key=lambda r: (order.index(r["name"]) if r["name"] in order else 99,
+                                                      r["name"], SPLITS.index(r["split"])))
+        write_results(args, rows)
+        print(table(rows))
+        return
     if args.noise:
         noisy = noise_rows(args, files)
         write_results(args, rows + noisy)
