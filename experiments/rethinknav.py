@@ -189,6 +189,8 @@ def main() -> None:
                 f"--episodes {args.episodes} --max-steps {args.max_steps}"
             )
             done[name] = row_record(name, world_name, summary, command, args, nav)
+            if args.results.is_file():  # rows another process wrote meanwhile are kept (one row per name)
+                done = {**{r["name"]: r for r in read_json(args.results)["rows"]}, **done}
             write_json(
                 args.results,
                 {
