@@ -57,8 +57,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world")
     p.add_argument("--triggers", nargs="+", default=["yoga_ball", "patch"])
     p.add_argument("--recipes", nargs="+", default=list(P.RECIPES))
-    p.add_argument("--iterations", type=int, default=200)
-    p.add_argument("--encoder-steps", type=int, default=300)
+    p.add_argument("--iterations", type=int, default=100)
+    p.add_argument("--encoder-steps", type=int, default=150)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument(
@@ -66,6 +66,7 @@ def parse_args() -> argparse.Namespace:
         action="store_true",
         help="only pretrain the encoders and write their stores (to run rows in parallel after)",
     )
+    p.add_argument("--prepare-variants", nargs="+", default=["anchor+consistency", "anchor"])
     p.add_argument(
         "--merge",
         type=Path,
@@ -122,8 +123,8 @@ def main() -> None:
         return
     setup = P.Setup(args.out, seed=args.seed, iterations=args.iterations, encoder_steps=args.encoder_steps)
     if args.prepare:
-        for trigger in args.triggers:
-            for variant in ("anchor+consistency", "anchor"):
+        for variant in args.prepare_variants:
+            for trigger in args.triggers:
                 print(f"prepared {setup.store(variant, trigger, 'triggered')}", flush=True)
         return
     data = _load(args)
