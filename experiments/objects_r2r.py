@@ -57,7 +57,8 @@ from typing import Any
 
 import torch
 
-# Seven of R2R's 61 train scans (every 10th in sorted order): 571 paths, 1,713 instructions.
+# Seven of R2R's 61 train scans (every 10th in sorted order): 571 paths, 1,714 instructions;
+# training keeps the other 54 scans (4,104 paths, 12,325 instructions).
 HELDOUT_TRAIN_SCANS: tuple[str, ...] = ("17DRP5sb8fy", "8WUmhLawc2A", "JmbYfDe2QKZ", "VLzqgDo317F",
                                         "cV4RVeZvu5T", "pRbA3pwrgk9", "vyrNrziPKCB")
 SPLITS = ("val_seen", "heldout_train_scans")
