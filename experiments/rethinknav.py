@@ -15,7 +15,7 @@ earlier one, Eq. 6 with the row's thresholds, counted whether LDR acts or not), 
 cache (each row's cache seeds the next): a request repeated across rows is answered once.
 
     python experiments/rethinknav.py --out runs/rethinknav            # the rows below
-    python experiments/rethinknav.py --out runs/rethinknav --rows sweep  # LDR thresholds 3 x 3
+    python experiments/rethinknav.py --out runs/rethinknav --rows sweep  # LDR thresholds 3 x 3, on and off
 
 The results file is rewritten atomically after every row; a rerun skips rows already in it.
 """
@@ -60,10 +60,12 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
     ),
     "rethinknav-robot": ("procedural", {"mode": "robot"}),
 }
+# LDR's thresholds (Fig. 7), each beside the same thresholds with LDR off (loops counted, not acted on)
 SWEEP = {
-    f"ldr-{d:g}m-{a:g}deg": ("procedural", {"loop_distance": d, "loop_angle_deg": a})
+    f"{tag}-{d:g}m-{a:g}deg": ("procedural", {"ldr": tag == "ldr", "loop_distance": d, "loop_angle_deg": a})
     for d in (0.25, 0.5, 0.75)
     for a in (15.0, 30.0, 45.0)
+    for tag in ("noldr", "ldr")
 }
 
 
