@@ -137,6 +137,7 @@ def main() -> None:
     )
     parser.add_argument("--model", default="smollm2-135m")
     parser.add_argument("--max-tokens", type=int, default=200)
+    parser.add_argument("--cache-from", type=Path, default=None, help="a row folder seeding the cache")
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = (
@@ -155,7 +156,7 @@ def main() -> None:
     base_url = args.base_url or server.base_url  # type: ignore[union-attr]
     results = read_json(args.results) if args.results.is_file() else None
     done = {r["name"]: r for r in (results or {}).get("rows", [])}
-    cache_from: Path | None = None
+    cache_from: Path | None = args.cache_from
     try:
         for name, (world_name, switches) in rows.items():
             row_out = args.out / name
