@@ -6,7 +6,7 @@ relative to the agent, widened to the transformer's ``hidden_size``) plus an obj
 embedding. The tokens join the cross-modal layers' sequence beside the view tokens, so every
 layer updates them and every other token attends to them; padding objects are masked out.
 On their outputs ``q'``: object classification (two linear layers, mpcat40) and room
-classification (two linear layers over the mean token), as :mod:`vlnkit.agents.objects.aux`.
+classification (two linear layers over the mean token), as :mod:`vlnkit.agents.objects.heads`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from vlnkit.agents.objects.aux import ObjectClassifier, RoomClassifier
+from vlnkit.agents.objects.heads import ObjectClassifier, RoomClassifier
 from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
 from vlnkit.agents.objects.olc import ObjectReducer, angle_vector
 from vlnkit.envs.object_instances import ROOM_CLASSES
