@@ -15,8 +15,8 @@ import torch
 from torch import nn
 
 from vlnkit.agents.objects.augment import swap_same_category
-from vlnkit.agents.objects.heads import ObjectClassifier, RoomClassifier
 from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
+from vlnkit.agents.objects.heads import ObjectClassifier, RoomClassifier
 from vlnkit.agents.objects.olc import OLC, angle_vector
 from vlnkit.envs.object_instances import ROOM_CLASSES
 from vlnkit.errors import ConfigError

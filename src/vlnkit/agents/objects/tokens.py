@@ -14,8 +14,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from vlnkit.agents.objects.heads import ObjectClassifier, RoomClassifier
 from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
+from vlnkit.agents.objects.heads import ObjectClassifier, RoomClassifier
 from vlnkit.agents.objects.olc import ObjectReducer, angle_vector
 from vlnkit.envs.object_instances import ROOM_CLASSES
 from vlnkit.errors import ConfigError
