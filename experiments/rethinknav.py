@@ -59,6 +59,9 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
         {**OFF, "done_signal": True, "instruction_comprehension": True, "progress_estimation": True},
     ),
     "rethinknav-robot": ("procedural", {"mode": "robot"}),
+    # Without the Done signal the agent walks its whole budget: where revisits (and LDR) can show.
+    "r2r-nodone-noldr": ("r2r", {"done_signal": False, "ldr": False}),
+    "r2r-nodone-ldr": ("r2r", {"done_signal": False}),
 }
 # LDR's thresholds (Fig. 7), each beside the same thresholds with LDR off (loops counted, not acted on)
 SWEEP = {
