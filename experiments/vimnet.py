@@ -76,6 +76,7 @@ HELDOUT_SCANS = ("2n8kARJN3HM", "EDJbREhghzL", "i5noydFURQK", "kEZ7cmS4wCh", "mJ
 MODULES = {"+vmat": {"vmat": True, "tmat": False}, "+tmat": {"vmat": False, "tmat": True},
            "vmat+tmat": {"vmat": True, "tmat": True}}
 LAMBDAS = (0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9)
+THRESHOLDS = (0.0, 0.05, 0.15, 0.3)  # step-back thresholds tried on the selection episodes (0: never)
 
 
 def parse_args() -> argparse.Namespace:
@@ -195,8 +196,29 @@ def command(args: argparse.Namespace, world: str, name: str) -> str:
 # ----------------------------------------------------------------------------- evaluation
 
 
-def policy_for(name: str, checkpoints: dict[str, Path], lam: float = 0.75) -> torch.nn.Module:
-    """The evaluated policy of row ``name`` (self-tuning and lambda set here)."""
+def policy_for(name: str, checkpoints: dict[str, Path], lam: float = 0.75,
+               threshold: float | None = None) -> torch.nn.Module:
+    """The evaluated policy of row ``name`` (self-tuning, its threshold and lambda set here)."""
+    model = _policy_for(name, checkpoints, lam)
+    if threshold is not None:
+        model.config = dataclasses.replace(model.config, backtrack_threshold=threshold,  # type: ignore[attr-defined]
+                                           self_tuning=threshold > 0)
+    return model
+
+
+def tuned_threshold(name: str, checkpoints: dict[str, Path], w: dict[str, Any], root: Path
+                    ) -> tuple[float, dict[str, float]]:
+    """The step-back threshold of row ``name`` with the best SPL on the selection episodes (0: off)."""
+    trial = {**w, "splits": {"select": w["select"]}}
+    spl: dict[str, float] = {}
+    for threshold in THRESHOLDS:
+        model = policy_for(name, checkpoints, threshold=threshold)
+        metrics, _ = evaluate(model, trial, "select", root / "select.json", w["select_episodes"])
+        spl[str(threshold)] = metrics["spl"]
+    return float(max(spl, key=lambda k: spl[k])), spl
+
+
+def _policy_for(name: str, checkpoints: dict[str, Path], lam: float) -> torch.nn.Module:
     if name == "follower":
         return load_policy(checkpoints["follower"])[0]  # type: ignore[return-value]
     if name == "+selftune":  # the follower's weights; V-mat and T-mat off, so val is 0
@@ -217,10 +239,11 @@ def policy_for(name: str, checkpoints: dict[str, Path], lam: float = 0.75) -> to
     return model  # type: ignore[return-value]
 
 
-def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path
+def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path, first: int = 0
              ) -> tuple[dict[str, float], list[Any]]:
     scenes = Scenes(w["connectivity"])
     episodes = load_episodes(w["splits"][split])
+    episodes = episodes[:first] if first else episodes
     env = make_env(model, scenes, sorted({e.scan for e in episodes}), min(64, len(episodes)),  # type: ignore[arg-type]
                    max_steps=w["max_steps"], builders=builders_for(w["sources"]))
     records = greedy_trajectories(model, env, episodes, torch.device("cpu"))  # type: ignore[arg-type]
@@ -261,7 +284,7 @@ def main() -> None:
     old = json.loads(args.results.read_text()) if args.results.is_file() else {}
     rows: list[dict[str, Any]] = old.get("rows", [])
     extra: dict[str, Any] = {k: old[k] for k in ("backtrack_map",) if k in old}
-    names = ["follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
+    names = ["follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet", "vimnet-thr0.3",
              *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75]]
     for world in args.worlds:
         w = procedural(args) if world == "procedural" else real_r2r(args)
@@ -270,13 +293,20 @@ def main() -> None:
         walls: dict[str, float] = {}
         for name in ["follower", *MODULES]:
             checkpoints[name], walls[name] = train(args, w, name, root)
+        tuned: dict[str, tuple[float, dict[str, float]]] = {}
         for name in names if args.rows is None else args.rows:
             lam = float(name.removeprefix("vimnet-lam")) if "-lam" in name else 0.75
+            threshold = None  # the trained config's (self-tuning as _policy_for sets it)
+            if name in ("+selftune", "vimnet") or "-lam" in name:
+                key = "+selftune" if name == "+selftune" else "vimnet"
+                if key not in tuned:
+                    tuned[key] = tuned_threshold(key, checkpoints, w, root)
+                threshold = tuned[key][0]
             for split in w["splits"]:
                 if "-lam" in name and split == "val_seen":
                     continue  # the sweep is on the unseen splits (the paper's is on test unseen)
                 t0 = time.perf_counter()
-                model = policy_for(name, checkpoints, lam)
+                model = policy_for(name, checkpoints, lam, threshold)
                 metrics, scores = evaluate(model, w, split, root / f"{name}_{split}.json")
                 trained = "follower" if name in ("follower", "+selftune") else (
                     "vmat+tmat" if name.startswith("vimnet") else name)
@@ -284,23 +314,28 @@ def main() -> None:
                        "command": command(args, world, name),
                        "budget": {"iterations": args.iterations, "wall_s": round(walls[trained], 1),
                                   "eval_wall_s": round(time.perf_counter() - t0, 1)},
-                       "notes": note(name, lam)}
+                       "notes": note(name, lam, tuned.get(name if name == "+selftune" else "vimnet"))}
                 rows = [r for r in rows if (r["name"], r["split"], r["world"]) != (name, split, w["world"])]
                 rows.append(row)
-                if name == "vimnet" and not extra.get("backtrack_map", {}).get("found"):
+                if name in ("vimnet", "vimnet-thr0.3") and not extra.get("backtrack_map", {}).get("found"):
                     extra["backtrack_map"] = plot_backtrack(root, w, split, scores, REPO / "experiments"
-                                                            / "results" / "vimnet_backtrack.png")
+                                                            / "results" / "vimnet_backtrack.png", name)
                 save(args, rows, extra)
                 print(json.dumps(row), flush=True)
 
 
-def note(name: str, lam: float) -> str:
+def note(name: str, lam: float, tuned: tuple[float, dict[str, float]] | None) -> str:
+    picked = "" if tuned is None else (f"; step-back threshold {tuned[0]} picked by SPL on the selection "
+                                       f"episodes among {tuned[1]} (0 = never step back)")
     if name == "follower":
         return "the follower agent itself"
     if name == "+selftune":
-        return "the follower's weights inside VIM-Net, matchers off, self-tuning on (no extra training)"
+        return ("the follower's weights inside VIM-Net, matchers off, self-tuning on (no extra training)"
+                + picked)
+    if name == "vimnet-thr0.3":
+        return "vmat+tmat checkpoint, self-tuning on with the config's default threshold 0.3 (not tuned)"
     if name.startswith("vimnet"):
-        return f"vmat+tmat checkpoint, self-tuning on, lambda {lam} at evaluation (trained with 0.75)"
+        return f"vmat+tmat checkpoint, self-tuning, lambda {lam} at evaluation (trained with 0.75)" + picked
     return "self-tuning off"
 
 

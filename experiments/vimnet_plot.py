@@ -31,20 +31,20 @@ def pick(with_tuning: dict[str, list], without: dict[str, list], scores: Sequenc
     return (failed_without or found or [None])[0]
 
 
-def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[Any], out: Path
-                   ) -> dict[str, Any]:
-    """Draw the picked episode (nav-graph, reference, VIM-Net with and without self-tuning) to ``out``."""
+def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[Any], out: Path,
+                   row: str = "vimnet") -> dict[str, Any]:
+    """Draw the picked episode of ``row`` (nav-graph, reference, with and without self-tuning) to ``out``."""
     load = lambda f: {r["instr_id"]: r["trajectory"] for r in json.loads(f.read_text())}  # noqa: E731
-    tuned, plain = load(root / f"vimnet_{split}.json"), load(root / f"vmat+tmat_{split}.json")
+    tuned, plain = load(root / f"{row}_{split}.json"), load(root / f"vmat+tmat_{split}.json")
     instr = pick(tuned, plain, scores)
     if instr is None:
-        return {"found": False, "split": split, "note": "no successful episode with a step back"}
+        return {"found": False, "row": row, "split": split, "note": "no successful episode with a step back"}
     episode = next(e for e in load_episodes(w["splits"][split]) if e.instr_id == instr)
     graph = Scenes(w["connectivity"])[episode.scan]
     walked = [p[0] for p in tuned[instr]]
     draw_map(graph, episode, walked, [p[0] for p in plain[instr]], out)
-    return {"found": True, "split": split, "instr_id": instr, "scan": episode.scan, "png": out.name,
-            "instruction": episode.instruction, "trajectory": walked}
+    return {"found": True, "row": row, "split": split, "instr_id": instr, "scan": episode.scan,
+            "png": out.name, "instruction": episode.instruction, "trajectory": walked}
 
 
 def draw_map(graph: Any, episode: Any, walked: list[str], plain: list[str], out: Path) -> None:

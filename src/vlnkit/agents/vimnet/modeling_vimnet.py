@@ -18,7 +18,7 @@ usual. Beside it, each step:
    added to the follower's scores with a learned weight (stage ``joint``), or alone makes the
    scores (stage ``matchers``, to pretrain the matchers with the imitation loss);
 6. in greedy evaluation, self-tuning (:mod:`.selftune`) steps back when ``val`` of the moves
-   stays low.
+   stays low, restoring the decoder and matching state it had there, and chooses again.
 """
 
 from __future__ import annotations
@@ -43,6 +43,8 @@ from vlnkit.agents.vimnet.vmat import VisualMatcher
 from vlnkit.errors import ConfigError
 
 NEG_INF = float("-inf")
+# What a step back restores: the decoder's state and the matching state the agent had at the place.
+RESTORED = ("h", "c", "sub_index", "seg_points", "seg_valid", "seg_heading", "seg_steps", "pos")
 
 
 @dataclass(kw_only=True)
@@ -261,6 +263,7 @@ class VimNet(Follower):
         state = self._advance(batch, state, psi_here, phi_here)
         moves = self._moves(batch)  # (B, K, 2)
         vals = self._values(batch, state, h_prev, psi_here, phi_here, moves)  # (B, K+1)
+        before = state  # this place's input state: what a step back here restores
         out = super().step(batch, state)
         invalid = ~batch["action_mask"]  # (B, K+1)
         if c.stage == "matchers":
@@ -274,24 +277,27 @@ class VimNet(Follower):
                       seg_valid=state.seg_valid, seg_heading=state.seg_heading, seg_steps=state.seg_steps,
                       pos=state.pos, prev_moves=moves, prev_scores=norm[:, :-1].detach(), tuning=state.tuning)
         if new.tuning is not None:
-            logits = self._self_tune(batch, new, logits)
+            logits = self._self_tune(batch, before, logits)
         return replace(out, logits=logits, state=new)
 
     # ------------------------------------------------------------------ self-tuning
 
     def _snapshot(self, state: VimNetState, b: int, viewpoint: int) -> dict[str, Any]:
-        keys = ("sub_index", "seg_points", "seg_valid", "seg_heading", "seg_steps", "pos")
-        return {"viewpoint": viewpoint, **{k: getattr(state, k)[b].clone() for k in keys}}
+        """Agent ``b``'s state at a place, as it chose there: decoder state h, c and the matching state."""
+        return {"viewpoint": viewpoint, **{k: getattr(state, k)[b].clone() for k in RESTORED}}
 
     def _restore(self, batch: Batch, state: VimNetState, moved: torch.Tensor, taken: torch.Tensor
                  ) -> VimNetState:
-        """Self-tuning on arrival: restore a place stepped back to, or record a forward move."""
+        """Self-tuning on arrival: restore the state of a place stepped back to, or record a forward move.
+
+        The decoder state is rolled back too, so the agent chooses again at the place as it did
+        the first time (with the abandoned candidate masked), not as one that walked further.
+        """
         tuning = state.tuning
         if tuning is None:
             return state
         vps = batch["viewpoint"].tolist()
-        fields = {k: getattr(state, k).clone() for k in ("sub_index", "seg_points", "seg_valid",
-                                                          "seg_heading", "seg_steps", "pos")}
+        fields = {k: getattr(state, k).clone() for k in RESTORED}
         for b in np.flatnonzero(moved.cpu().numpy()).tolist():
             snap = tuning.arrived_back(b, vps[b])
             if snap is not None:
