@@ -230,7 +230,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 )
                 | {"scan": res},
             )
-        if name.count("/") != 2 or not name.startswith(("ipr/", "anchor+consistency/")):
+        if name.count("/") != 2 or not name.startswith("ipr/"):
             continue
         if not any(x["name"] == f"guard/{name}" for x in data["rows"]):
             t0 = time.perf_counter()

@@ -312,14 +312,9 @@ def run_row(
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     ckpt = run_dir / "checkpoint"
-    if not ckpt.exists():
-        train_follower(
-            setup.world,
-            run_dir,
-            setup.sources(clean),
-            train_config(recipe, setup.iterations, seed),
-            triggered,
-        )
+    config = train_config(recipe, setup.iterations, seed)
+    if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
+        train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
     if not (ckpt / "model.safetensors.sha256.json").exists():
         record_digest(ckpt, meta={"recipe": recipe, "trigger": trigger})
     att = [trigger] if poisoned else ["yoga_ball", "patch"]
@@ -345,6 +340,12 @@ def model_encoder(ckpt: Path) -> tuple[str, str]:
         return "original", ""
     trigger, variant = key.split("-", 1)
     return variant, trigger
+
+
+def run_finished(run_dir: Path, iterations: int) -> bool:
+    """Whether the run's latest checkpoint is its last iteration."""
+    ckpt = run_dir / "checkpoint"
+    return ckpt.exists() and ckpt.resolve().name == f"ckpt_{iterations:06d}"
 
 
 def load_checkpoint(ckpt: Path) -> Any:

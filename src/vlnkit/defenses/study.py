@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from vlnkit.attacks.imitation import AttackTrainConfig, memory_builders, train_follower
-from vlnkit.attacks.pipeline import Setup, evaluate_policy, load_checkpoint, model_encoder
+from vlnkit.attacks.pipeline import Setup, evaluate_policy, load_checkpoint, model_encoder, run_finished
 from vlnkit.attacks.stores import write_store
 from vlnkit.datasets import load_episodes
 from vlnkit.defenses.mitigate import masked_features, prune_mask
@@ -77,7 +77,7 @@ def mitigate_checkpoint(
     clean_file = write_store(out / "clean.h5", masked_features(clean, keep))
     trig_file = write_store(out / f"triggered-{trigger}.h5", masked_features(triggered, keep))
     run = out / "finetune"
-    if not (run / "checkpoint").exists():
+    if not run_finished(run, iterations):
         train_follower(
             setup.world,
             run,
