@@ -9,7 +9,10 @@ Rows (RESULTS.md's shape), each on a procedural world's ``val_unseen`` houses an
     +selftune    the follower's own weights inside VIM-Net with both matchers off and
                  self-tuning on (the step-back score is then the follower's softmax of the move)
     vmat+tmat    VIM-Net with both matchers, self-tuning off
-    vimnet       VIM-Net with both matchers and self-tuning (all)
+    joint-only   (``--rows joint-only``) vmat+tmat trained jointly for all updates, no matchers stage
+    vimnet       VIM-Net with both matchers and self-tuning (all), the step-back threshold picked
+                 by SPL on the selection episodes among THRESHOLDS (0 = never step back)
+    vimnet-thr0.3  the same with the config's default threshold 0.3, not tuned
     vimnet-lam0.4 ... vimnet-lam0.9   the ``vimnet`` checkpoint evaluated with another lambda
 
 Budget: every trained row gets the same number of optimizer updates (``--iterations``, batch
@@ -160,6 +163,12 @@ def train(args: argparse.Namespace, w: dict[str, Any], name: str, root: Path) ->
             run_train("follower", w["train"], run, config=train_config(args, w, args.iterations, True),
                       model=FollowerConfig(), **common)
         return final(run), span(run)
+    if name == "joint-only":  # vmat+tmat without the matchers stage: all updates joint
+        run = root / "joint-only"
+        if not done(run, args.iterations):
+            run_train("vimnet", w["train"], run, config=train_config(args, w, args.iterations, True),
+                      model=VimNetConfig(stage="joint", self_tuning=False), **common)
+        return final(run), span(run)
     switches = MODULES[name]
     first, second = root / f"{name}-matchers", root / f"{name}-joint"
     if not done(first, args.matcher_iterations):
@@ -233,7 +242,7 @@ def _policy_for(name: str, checkpoints: dict[str, Path], lam: float) -> torch.nn
             raise RuntimeError(f"follower weights do not fit VimNet: {loaded}")
         return model
     trained = "vmat+tmat" if name.startswith("vimnet") else name
-    model, _ = load_policy(checkpoints[trained])
+    model, _ = load_policy(checkpoints[trained])  # joint-only: its own run
     tuned = name.startswith("vimnet")
     model.config = dataclasses.replace(model.config, self_tuning=tuned, lam=lam)  # type: ignore[attr-defined]
     return model  # type: ignore[return-value]
@@ -291,7 +300,7 @@ def main() -> None:
         root = args.out / world
         checkpoints: dict[str, Path] = {}
         walls: dict[str, float] = {}
-        for name in ["follower", *MODULES]:
+        for name in ["follower", *MODULES, *(["joint-only"] if "joint-only" in (args.rows or []) else [])]:
             checkpoints[name], walls[name] = train(args, w, name, root)
         tuned: dict[str, tuple[float, dict[str, float]]] = {}
         for name in names if args.rows is None else args.rows:
@@ -332,6 +341,9 @@ def note(name: str, lam: float, tuned: tuple[float, dict[str, float]] | None) ->
     if name == "+selftune":
         return ("the follower's weights inside VIM-Net, matchers off, self-tuning on (no extra training)"
                 + picked)
+    if name == "joint-only":
+        return ("vmat+tmat trained jointly for all the updates (no matchers stage), self-tuning off: "
+                "isolates the cost of spending updates on the matchers stage")
     if name == "vimnet-thr0.3":
         return "vmat+tmat checkpoint, self-tuning on with the config's default threshold 0.3 (not tuned)"
     if name.startswith("vimnet"):
