@@ -7,9 +7,10 @@ the real Matterport nav-graphs (discrete, R2R val_seen, candidates described by 
 Rows are budgeted in episodes and LLM decisions (``--episodes``, ``--max-steps``), never in
 wall-clock; ``wall_s`` is recorded, taken while other jobs shared the machine's 2 cores.
 
-Extra metrics per row (besides `vlnkit score`'s sr, spl, osr, ne, tl): ``decisions`` (LLM decision
-calls), ``tokens`` (prompt + completion tokens per call), ``latency_s`` / ``latency_p95_s`` (p50 /
-p95 seconds per live call, cache hits excluded), ``loops`` (decisions whose pose repeated an
+Extra metrics per row (besides `vlnkit score`'s sr, spl, osr, ne, tl): ``decisions`` (LLM calls:
+one comprehension per episode, then one per decision or reflection), ``tokens`` (prompt +
+completion tokens per call), ``latency_s`` / ``latency_p95_s`` (p50 / p95 seconds per live call,
+cache hits excluded: 0 when every answer came from the cache), ``loops`` (decisions whose pose repeated an
 earlier one, Eq. 6 with the row's thresholds, counted whether LDR acts or not), ``fallbacks``
 (calls with no usable answer), ``parsed`` (calls valid as they came). Rows share one response
 cache (each row's cache seeds the next): a request repeated across rows is answered once.
