@@ -100,6 +100,9 @@ def merge(args: argparse.Namespace) -> None:
     """Rows of several results files (one per parallel process) into one, later files winning."""
     data = _load(args)
     for part in args.merge:
+        if not part.exists():
+            print(f"{part}: not there yet, skipped", flush=True)
+            continue
         other = read_json(part)
         names = {r["name"] for r in other["rows"]}
         data["rows"] = [r for r in data["rows"] if r["name"] not in names] + other["rows"]
