@@ -12,7 +12,6 @@ and the ledger says which path each decision took.
 
 from __future__ import annotations
 
-import math
 import re
 from collections import Counter
 from collections.abc import Sequence
@@ -306,7 +305,3 @@ class LLMNavigator:
             task=task,
         )
 
-
-def turn_steps(angle: float, turn: float) -> int:
-    """Signed number of ``turn``-radian turns (+ right) that face a relative heading."""
-    return round(angle / turn) if math.isfinite(angle) else 0

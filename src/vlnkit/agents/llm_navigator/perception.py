@@ -10,7 +10,6 @@ views). :func:`noisy` models a detector: missed objects and false ones.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -122,7 +121,3 @@ def noisy(objects: list[SeenObject], rng: np.random.Generator, p: float) -> list
         kept.append(SeenObject(name, str(rng.choice(["left", "ahead", "right"])), bool(rng.random() < 0.5)))
     return kept
 
-
-def view_index_of(angle: float, heading_index: int) -> int:
-    """The level discretized view (12..23) that looks along a relative heading from ``heading_index``."""
-    return 12 + (heading_index + round(math.degrees(angle) / 30)) % 12
