@@ -1,4 +1,9 @@
-"""The map of one episode where VIM-Net's self-tuning stepped back and then reached the goal."""
+"""The map of one episode where VIM-Net's self-tuning stepped back and then reached the goal.
+
+The episode is one that succeeded with self-tuning, failed without it (the same checkpoint with
+self-tuning off), and has more step backs (A -> B -> A) than the walk without self-tuning, so
+the step back shown is self-tuning's, not the agent's own wandering.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from vlnkit.datasets import load_episodes
+from vlnkit.evaluation import score_submission
 from vlnkit.scenes import Scenes
 
 SIZE, MARGIN = 720, 40
@@ -22,13 +28,15 @@ def step_backs(path: Sequence[str]) -> list[int]:
     return [i for i in range(len(vps) - 2) if vps[i] == vps[i + 2]]
 
 
-def pick(with_tuning: dict[str, list], without: dict[str, list], scores: Sequence[Any]) -> str | None:
-    """A success with self-tuning after a step back (preferably one whose path differs without it)."""
+def pick(with_tuning: dict[str, list], without: dict[str, list], scores: Sequence[Any],
+         plain_scores: Sequence[Any]) -> str | None:
+    """An episode that self-tuning recovered: a step back, success, and failure without self-tuning."""
     ok = {s.instr_id for s in scores if s.sr}
-    found = [i for i in with_tuning if i in ok and step_backs([p[0] for p in with_tuning[i]])]
+    plain_ok = {s.instr_id for s in plain_scores if s.sr}
     walked = lambda t: [p[0] for p in t]  # noqa: E731
-    failed_without = [i for i in found if walked(without.get(i, [])) != walked(with_tuning[i])]
-    return (failed_without or found or [None])[0]
+    found = [i for i in with_tuning if i in ok and i not in plain_ok
+             and len(step_backs(walked(with_tuning[i]))) > len(step_backs(walked(without.get(i, []))))]
+    return found[0] if found else None
 
 
 def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[Any], out: Path,
@@ -36,11 +44,15 @@ def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[A
     """Draw the picked episode of ``row`` (nav-graph, reference, with and without self-tuning) to ``out``."""
     load = lambda f: {r["instr_id"]: r["trajectory"] for r in json.loads(f.read_text())}  # noqa: E731
     tuned, plain = load(root / f"{row}_{split}.json"), load(root / f"vmat+tmat_{split}.json")
-    instr = pick(tuned, plain, scores)
+    episodes = load_episodes(w["splits"][split])
+    scenes = Scenes(w["connectivity"])
+    plain_scores, _ = score_submission(plain, [e for e in episodes if e.instr_id in plain], scenes)
+    instr = pick(tuned, plain, scores, plain_scores)
     if instr is None:
-        return {"found": False, "row": row, "split": split, "note": "no successful episode with a step back"}
-    episode = next(e for e in load_episodes(w["splits"][split]) if e.instr_id == instr)
-    graph = Scenes(w["connectivity"])[episode.scan]
+        return {"found": False, "row": row, "split": split,
+                "note": "no episode that succeeded after a step back and failed without self-tuning"}
+    episode = next(e for e in episodes if e.instr_id == instr)
+    graph = scenes[episode.scan]
     walked = [p[0] for p in tuned[instr]]
     draw_map(graph, episode, walked, [p[0] for p in plain[instr]], out)
     return {"found": True, "row": row, "split": split, "instr_id": instr, "scan": episode.scan,
