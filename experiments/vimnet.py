@@ -31,7 +31,8 @@ their first ``--heldout-paths`` paths of ``R2R_train.json`` are the unseen set, 
 episodes on those scans are dropped from ``val_seen``. The lambda sweep re-scores the ``vimnet``
 checkpoint (trained with lambda 0.75) at each lambda; it does not retrain (the paper retrains).
 
-Reproduce (one thread; each world takes about 40 minutes under load):
+Reproduce (one thread, while other jobs shared the 2 cores: per world about 45 minutes of training
+- the follower 8, each VIM-Net row 12-15 - and 10-20 minutes of evaluation):
 
     . .venv/bin/activate
     python experiments/vimnet.py --data ../shared/data --out runs/vimnet
