@@ -90,6 +90,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument(
         "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
     )
+    p.add_argument("--transforms", nargs="+", default=["hue", "brightness", "contrast", "saturation"])
     p.add_argument(
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
     )
@@ -290,6 +291,8 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
     base = next(r for r in data["rows"] if r["name"] == name)
     trigger = name.split("/")[2]
     for transform, strengths in STRENGTHS.items():
+        if transform not in args.transforms:
+            continue
         for s in strengths:
             row_name = f"robust/{transform}-{s:g}/{name}"
             if any(x["name"] == row_name for x in data["rows"]):
