@@ -60,6 +60,7 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
         {**OFF, "done_signal": True, "instruction_comprehension": True, "progress_estimation": True},
     ),
     "rethinknav-robot": ("procedural", {"mode": "robot"}),
+    "robot-no-ldr": ("procedural", {"mode": "robot", "ldr": False}),
     # Without the Done signal the agent walks its whole budget: where revisits (and LDR) can show.
     "r2r-nodone-noldr": ("r2r", {"done_signal": False, "ldr": False}),
     "r2r-nodone-ldr": ("r2r", {"done_signal": False}),
