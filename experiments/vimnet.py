@@ -279,13 +279,23 @@ def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, 
                      "heldout_train_scans": list(HELDOUT_SCANS), "heldout_paths": args.heldout_paths,
                      "max_steps_r2r": args.max_steps},
         **extra, "rows": rows}, indent=1)
+    write_markdown(args.results.with_suffix(".md"), rows)
+
+
+ORDER = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "joint-only", "vimnet", "vimnet-thr0.3")
+
+
+def write_markdown(path: Path, rows: list[dict[str, Any]]) -> None:
+    """The rows as a markdown table, by world, split and the ablation's order (the JSON is the source)."""
+    rank = lambda r: (r["world"], r["split"], ORDER.index(r["name"]) if r["name"] in ORDER  # noqa: E731
+                      else len(ORDER), r["name"])
     md = ["| row | world | split | SR | NE | OSR | SPL | TL | iterations |",
           "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
+    for r in sorted(rows, key=rank):
         m = r["metrics"]
         md.append(f"| {r['name']} | {r['world']} | {r['split']} | {m['sr']:.3f} | {m['ne']:.2f} | "
                   f"{m['osr']:.3f} | {m['spl']:.3f} | {m['tl']:.2f} | {r['budget']['iterations']} |")
-    args.results.with_suffix(".md").write_text("\n".join(md) + "\n")
+    path.write_text("\n".join(md) + "\n")
 
 
 def main() -> None:
