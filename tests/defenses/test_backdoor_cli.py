@@ -1,0 +1,42 @@
+"""``vlnkit defend`` / ``vlnkit attack`` refuse a model whose hash does not match before loading it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from safetensors.torch import save_file
+from typer.testing import CliRunner
+
+from vlnkit.cli.main import app
+from vlnkit.defenses.loading import record_digest
+
+runner = CliRunner()
+
+
+def _model(tmp_path: Path) -> Path:
+    ckpt = tmp_path / "run" / "checkpoint"
+    ckpt.mkdir(parents=True)
+    save_file({"w": torch.zeros(3)}, str(ckpt / "model.safetensors"))
+    return ckpt
+
+
+def test_defend_scan_refuses_a_hash_mismatch(tmp_path: Path) -> None:
+    ckpt = _model(tmp_path)
+    result = runner.invoke(
+        app, ["defend", "scan", str(ckpt), "--study", str(tmp_path / "s"), "--sha256", "0" * 64]
+    )
+    assert result.exit_code == 2
+    assert "does not match the recorded" in result.output
+
+
+def test_attack_eval_refuses_a_model_changed_after_recording(tmp_path: Path) -> None:
+    ckpt = _model(tmp_path)
+    record_digest(ckpt)
+    save_file({"w": torch.ones(3)}, str(ckpt / "model.safetensors"))  # swapped after it was vetted
+    result = runner.invoke(app, ["attack", "eval", str(ckpt), "--study", str(tmp_path / "s")])
+    assert result.exit_code == 2 and "SHA-256" in result.output
+    result = runner.invoke(
+        app, ["attack", "eval", str(ckpt), "--study", str(tmp_path / "s"), "--trigger", "ball"]
+    )
+    assert result.exit_code == 2 and "yoga_ball" in result.output  # unknown trigger: a hint
