@@ -73,3 +73,32 @@ def test_an_evaluation_with_malformed_and_empty_answers_finishes(
     assert set(json.loads((tmp_path / "o" / "submission.json").read_text())) == {
         e["instr_id"] for e in episodes
     }
+
+
+def test_a_server_refusing_schemas_is_asked_in_json_mode(stub) -> None:
+    def reply(body: dict) -> tuple[int, str]:
+        if body.get("response_format", {}).get("type") == "json_schema":
+            return 400, ""
+        return 200, '{"choice": 1}'
+
+    stub.reply = reply
+    client = _client(stub)
+    first = ask_json(client, ASK, SCHEMA)
+    second = ask_json(client, [{"role": "user", "content": "again"}], SCHEMA)
+    assert first.path == second.path == "parsed" and client.schema_refused
+    kinds = [r.get("response_format", {}).get("type") for r in stub.requests]
+    assert kinds == ["json_schema", "json_object", "json_object"]  # refused once, then JSON mode
+
+
+def test_replay_follows_a_refused_schema(stub, tmp_path) -> None:
+    from vlnkit.llm import ResponseCache
+
+    stub.reply = lambda body: (
+        (400, "") if body["response_format"]["type"] == "json_schema" else (200, '{"choice": 0}')
+    )
+    ask_json(ChatClient(LLMConfig(base_url=stub.base_url), ResponseCache(tmp_path)), ASK, SCHEMA)
+    replay = ChatClient(
+        LLMConfig(base_url=stub.base_url), ResponseCache(tmp_path, read_only=True), replay=True
+    )
+    answer = ask_json(replay, ASK, SCHEMA)
+    assert answer.value == {"choice": 0} and replay.server_calls == 0 and len(stub.requests) == 2

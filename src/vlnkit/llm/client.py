@@ -3,7 +3,8 @@
 Built on the ``openai`` package (rather than raw ``httpx``): every target server - Ollama,
 vLLM, llama.cpp, xllamacpp, hosted APIs - speaks its API, and it parses usage and
 ``response_format`` for us; the SDK's own retries are switched off (``max_retries=0``) so
-that each attempt is ours, counted and written to the ledger. A request that fails (server
+that each attempt is ours, counted and written to the ledger. A server that refuses a JSON
+schema (HTTP 400) is asked again, and from then on, in plain JSON mode. A request that fails (server
 down, timeout, HTTP error) is returned as a :class:`Completion` with ``error`` set, never
 raised: an episode must not crash on its LLM. In replay mode the server is never contacted;
 a request missing from the cache comes back with an error, and the caller falls back.
@@ -81,6 +82,7 @@ class ChatClient:
         self.cache = cache
         self.replay = replay
         self.server_calls = 0  # requests actually sent (tests check replay sends none)
+        self.schema_refused = False  # the server answered HTTP 400 to a JSON schema: JSON mode from then on
         self._lock = threading.Lock()
         self._sdk: Any = None
 
@@ -110,7 +112,7 @@ class ChatClient:
             "seed": c.seed + attempt,
             "max_tokens": c.max_tokens if max_tokens is None else max_tokens,
         }
-        fmt = response_format(c.structured, schema)
+        fmt = response_format("json_object" if self.schema_refused else c.structured, schema)
         if fmt is not None:
             out["response_format"] = fmt
         return out
@@ -127,19 +129,18 @@ class ChatClient:
         key = request_key(self.config.model, messages, params)
         hit = self.cache.get(key) if self.cache is not None else None
         if hit is not None and (self.replay or hit.get("error") is None):
-            return Completion(
-                text=hit.get("text") or "",
-                prompt_tokens=int(hit.get("prompt_tokens") or 0),
-                completion_tokens=int(hit.get("completion_tokens") or 0),
-                finish_reason=hit.get("finish_reason"),
-                error=hit.get("error"),
-                cached=True,
-            )
-        if self.replay:
+            done = Completion(text=hit.get("text") or "", prompt_tokens=int(hit.get("prompt_tokens") or 0),
+                              completion_tokens=int(hit.get("completion_tokens") or 0),
+                              finish_reason=hit.get("finish_reason"), error=hit.get("error"), cached=True)
+        elif self.replay:
             return Completion(text="", error="replay miss")
-        done = self._call(messages, params)
-        if self.cache is not None:
-            self.cache.put(key, self.config.model, done.record())
+        else:
+            done = self._call(messages, params)
+            if self.cache is not None:
+                self.cache.put(key, self.config.model, done.record())
+        if done.error == "http 400" and params.get("response_format", {}).get("type") == "json_schema":
+            self.schema_refused = True  # e.g. a server without schemas: plain JSON mode from now on
+            return self.complete(messages, schema, attempt, max_tokens)
         return done
 
     def _call(self, messages: Messages, params: Mapping[str, Any]) -> Completion:
