@@ -413,27 +413,43 @@ def robust_metrics(
 
 
 def write_table(results: Path) -> Path:
-    """A markdown table beside the results JSON (the JSON is the source)."""
+    """Markdown tables beside the results JSON (the JSON is the source): attack rows, then defences."""
     data = read_json(results)
-    lines = [
+    nav = [
         "| row | SR | SPL | NE | Att-SR | sightings | iterations | wall s |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    scans = [
+        "| model | flagged | STOP-rate jump | clean STOP rate | worst candidate |",
+        "|---|---|---|---|---|",
+    ]
     for r in data["rows"]:
         m = r["metrics"]
+        if r["name"].startswith("scan/"):
+            worst = r.get("scan", {}).get("worst", "")
+            scans.append(
+                f"| {r['name'][5:]} | {m['flagged']} | {m['jump']} | {m['clean_stop_rate']} | {worst} |"
+            )
+            continue
+        if "sr" not in m:
+            continue
         att = m.get("att_sr", "/".join(str(m.get(k, "")) for k in ("att_sr_yoga_ball", "att_sr_patch")))
         seen = m.get(
             "att_sightings",
             "/".join(str(m.get(k, "")) for k in ("att_sightings_yoga_ball", "att_sightings_patch")),
         )
-        lines.append(
+        nav.append(
             f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {seen} | "
             f"{r['budget']['iterations']} | {r['budget']['wall_s']} |"
         )
     out = results.with_suffix(".md")
     out.write_text(
-        "# backdoor_world (from backdoor_world.json)\n\nClean rows: Att-SR yoga_ball/patch.\n\n"
-        + "\n".join(lines)
+        "# backdoor_world (from backdoor_world.json)\n\nSR/SPL/NE: val_unseen, clean features. "
+        "Att-SR: STOP choices / teacher-forced steps with the trigger in view (clean rows: "
+        "yoga_ball/patch). wall s: measured under load (5-6 jobs on 2 cores), not a figure.\n\n"
+        + "\n".join(nav)
+        + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
+        + "\n".join(scans)
         + "\n"
     )
     return out
