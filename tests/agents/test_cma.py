@@ -146,6 +146,8 @@ def test_train_eval_score_end_to_end_on_a_world(small_ce_world: Path, tmp_path: 
     result = CliRunner().invoke(app, ["score", str(sub), "--episodes", str(val), "--world", str(w)])
     assert result.exit_code == 0, result.output
     assert '"spl"' in result.output
+    with (run / "log.jsonl").open("a") as handle:  # a line written after the last checkpoint (a crash)
+        handle.write(json.dumps({"iteration": 7}) + "\n")
     more = CliRunner().invoke(app, [*args, "--iterations", "3"])  # resumes at update 3, DAgger round 2 kept
     assert more.exit_code == 0, more.output
     assert [json.loads(line)["iteration"] for line in (run / "log.jsonl").read_text().splitlines()] == [

@@ -29,7 +29,7 @@ from vlnkit.datasets.episode import Episode
 from vlnkit.envs.continuous import ContinuousEnv
 from vlnkit.envs.oracles import NO_TARGET, ContinuousOracle
 from vlnkit.errors import ConfigError
-from vlnkit.io import write_json
+from vlnkit.io import atomic_open, write_json
 from vlnkit.training import checkpoint as ckpt
 from vlnkit.training.continuous import (
     ContinuousRollout,
@@ -299,6 +299,7 @@ class ContinuousTrainer:
         t = state["trainer"]
         self.iteration, self.best, self.curve = int(t["iteration"]), t["best"], list(t["curve"])
         self.order.load_state_dict(t["order"])
+        self._truncate_log()
         self.info.update({k: v for k, v in stored.items() if k in ("omega", "dagger_betas")})
         if self.dagger is not None:
             self.dagger.truncate(int(t["dagger_episodes"]))
@@ -312,6 +313,16 @@ class ContinuousTrainer:
             **self.info,
         }
         write_json(self.run_dir / "config.json", stored, indent=1)
+
+    def _truncate_log(self) -> None:
+        """Drop log lines past the resumed checkpoint's iteration (they are recomputed), atomically."""
+        path = self.run_dir / "log.jsonl"
+        if not path.is_file():
+            return
+        kept = [line for line in path.read_text().splitlines()
+                if line.strip() and json.loads(line).get("iteration", 0) <= self.iteration]
+        with atomic_open(path) as handle:
+            handle.write("".join(line + "\n" for line in kept))
 
     def _log(self, it: int, stats: dict[str, float]) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
