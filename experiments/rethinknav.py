@@ -55,6 +55,9 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
     "r2r-no-ldr": ("r2r", {"ldr": False}),
     "opennav-6or8": ("procedural", {**OFF, "steps_from_actions": True}),  # row 1
     "max+done": ("procedural", {**OFF, "done_signal": True}),  # row 2
+    "max+done+ldr": ("procedural", {**OFF, "done_signal": True, "ldr": True}),  # row 5
+    "max+done+sd+ldr": ("procedural", {**OFF, "done_signal": True, "direction_text": True, "ldr": True}),  # 6
+    "max+done+sd": ("procedural", {**OFF, "done_signal": True, "direction_text": True}),  # row 3
     "max+done+cr": (  # row 4
         "procedural",
         {**OFF, "done_signal": True, "instruction_comprehension": True, "progress_estimation": True},
