@@ -58,7 +58,9 @@ def test_help_lists_agents_and_documents_options(app: typer.Typer) -> None:
 
 def test_unknown_agent_and_bad_values_are_refused(app: typer.Typer, tmp_path: Path) -> None:
     out = runner.invoke(app, ["train", "folower", "--episodes", "x", "--out", "y"])
-    assert out.exit_code == 2 and "known: follower" in out.output and "did you mean 'follower'" in out.output
+    said = " ".join(out.output.replace("│", " ").split())  # the error box wraps long lines
+    assert out.exit_code == 2 and "unknown agent 'folower'" in said and "did you mean 'follower'" in said
+    assert "follower," in said.split("known:")[1]  # the known agents are listed
     out = runner.invoke(app, ["train", "tiny", "--episodes", "x", "--out", str(tmp_path), "--lr", "-1"])
     assert "TrainConfig.lr: expected a positive number, got -1.0" in str(out.exception)
 
