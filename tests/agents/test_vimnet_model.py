@@ -111,7 +111,8 @@ def test_a_panorama_without_objects_leaves_v_mat_silent(world: World) -> None:
 
 def test_a_step_back_returns_to_the_previous_viewpoint_and_is_valid_for_the_scorer(world: World) -> None:
     # threshold 0.99: every forward move scores low, so the first is undone at once (one step back allowed)
-    model = _model(world, backtrack_threshold=0.99, backtrack_patience=1, max_backtracks=1).eval()
+    model = _model(world, self_tuning=True, backtrack_threshold=0.99, backtrack_patience=1,
+                   max_backtracks=1).eval()
     episodes = world.episodes[:8]
     env = _env(world, model, 8)
     records = greedy_trajectories(model, env, episodes, CPU)
@@ -130,7 +131,7 @@ def test_a_step_back_returns_to_the_previous_viewpoint_and_is_valid_for_the_scor
 
 
 def test_a_step_back_restores_the_matching_state_of_the_place(world: World) -> None:
-    model = _model(world, backtrack_threshold=0.99, max_backtracks=1).eval()
+    model = _model(world, self_tuning=True, backtrack_threshold=0.99, max_backtracks=1).eval()
     env = _env(world, model, 4)
     agent = GreedyPolicyAgent(model, CPU)
     obs, _ = env.reset(options={"episodes": world.episodes[:4]})

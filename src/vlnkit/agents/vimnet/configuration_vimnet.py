@@ -25,7 +25,8 @@ class VimNetConfig(FollowerConfig):
     tmat: bool = option(True, help="T-mat: match the trajectory image since the last landmark against the "
                                    "sub-instruction's direction words")
     self_tuning: bool = option(
-        True, help="evaluation only: step back to the previous viewpoint when the match score stays low")
+        False, help="evaluation only: step back to the previous viewpoint when the match score stays low "
+                    "(off by default: it lowered SPL at every threshold tried, experiments/results/vimnet)")
     lam: float = option(0.75, help="val = lam * Psi + phi, the matchers' combined score (paper: 0.75)")
     stage: str = option(
         "joint", help="'matchers': the action scores are the matchers' alone (pretrain them with the "
