@@ -80,6 +80,8 @@ HELDOUT_SCANS = ("2n8kARJN3HM", "EDJbREhghzL", "i5noydFURQK", "kEZ7cmS4wCh", "mJ
 MODULES = {"+vmat": {"vmat": True, "tmat": False}, "+tmat": {"vmat": False, "tmat": True},
            "vmat+tmat": {"vmat": True, "tmat": True}}
 LAMBDAS = (0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9)
+FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet && "
+                "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --rows joint-only")
 THRESHOLDS = (0.0, 0.05, 0.15, 0.3)  # step-back thresholds tried on the selection episodes (0: never)
 
 
@@ -271,7 +273,8 @@ def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, 
     extra = {**{k: on_disk[k] for k in ("backtrack_map",) if k in on_disk}, **extra}
     write_json(args.results, {
         "experiment": "vimnet",
-        "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "command": FULL_COMMAND,
+        "last_invocation": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
                     "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
         "settings": {"iterations": args.iterations, "matcher_iterations": args.matcher_iterations,
