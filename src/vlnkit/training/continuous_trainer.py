@@ -214,6 +214,7 @@ class ContinuousTrainer:
             self.module.train()
         self.dagger.append(records[: self.config.dagger_episodes], round_index=n)
         self.info.setdefault("dagger_betas", []).append(beta)
+        self._write_config()  # config.json records the betas of the rounds so far
 
     def _draw_records(self, it: int) -> list[dict[str, torch.Tensor]]:
         assert self.dagger is not None
