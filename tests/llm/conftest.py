@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import threading
 from collections.abc import Callable, Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -11,7 +12,8 @@ from typing import Any
 
 import pytest
 
-from vlnkit.llm.server import LocalServer
+from vlnkit.llm.client import LLMCallError
+from vlnkit.llm.server import LocalServer, smollm2_path
 from vlnkit.scenes.procedural.generator import GeneratorConfig
 from vlnkit.worlds.build import build_world
 from vlnkit.worlds.config import WorldConfig
@@ -105,7 +107,22 @@ def stub() -> Iterator[StubServer]:
 
 
 @pytest.fixture(scope="session")
-def llm_server() -> Iterator[LocalServer]:
+def local_model() -> Path:
+    """The embedded SmolLM2-135M GGUF.
+
+    Without it the tests that need it skip, saying how to install it; with
+    ``VLNKIT_REQUIRE_LLM=1`` (set by ``.ci/run``, which installs it) they fail instead.
+    """
+    try:
+        return smollm2_path()
+    except LLMCallError as err:
+        if os.environ.get("VLNKIT_REQUIRE_LLM") == "1":
+            raise
+        pytest.skip(f"the local LLM server's model is missing: {err}")
+
+
+@pytest.fixture(scope="session")
+def llm_server(local_model: Path) -> Iterator[LocalServer]:
     """SmolLM2-135M served by xllamacpp on 127.0.0.1 for the session (stopped after)."""
     with LocalServer() as server:
         yield server

@@ -40,7 +40,8 @@ def test_a_timeout_is_recorded_and_the_evaluation_finishes(
     assert summary["paths"]["fallback"] == summary["decisions"] and "timeout" in episode["failures"]
 
 
-def test_a_killed_server_is_recorded_per_episode(tiny_world: Path, tmp_path: Path, monkeypatch) -> None:
+def test_a_killed_server_is_recorded_per_episode(local_model: Path, tiny_world: Path, tmp_path: Path,
+                                                  monkeypatch) -> None:
     server = LocalServer().start()
     real = ChatClient._call
 
@@ -60,7 +61,8 @@ def test_a_killed_server_is_recorded_per_episode(tiny_world: Path, tmp_path: Pat
     assert len(json.loads((tmp_path / "submission.json").read_text())) == 2
 
 
-def test_replay_gives_the_same_trajectories_without_a_server(tiny_world: Path, tmp_path: Path) -> None:
+def test_replay_gives_the_same_trajectories_without_a_server(local_model: Path, tiny_world: Path,
+                                                            tmp_path: Path) -> None:
     with LocalServer() as server:
         first = evaluate(tiny_world, tmp_path / "o", _llm(server.base_url), NAV, limit=1, progress=False)
     assert first["server_calls"] > 0 and not server.alive()
