@@ -9,14 +9,14 @@ answer paths, failures). Progress shows on stderr with tqdm.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from tqdm import tqdm
 
 from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
-from vlnkit.agents.llm_navigator.modeling_llm_navigator import LLMNavigator
+from vlnkit.agents.llm_navigator.modeling_llm_navigator import EpisodeState, LLMNavigator
 from vlnkit.agents.llm_navigator.world_views import GraphWorld, HouseWorld
 from vlnkit.datasets.episode import Episode
 from vlnkit.envs.continuous import ContinuousEnv, episode_floors, vlnce_entries
@@ -48,6 +48,27 @@ def _batches(episodes: Sequence[Episode], b: int) -> list[tuple[list[Episode], l
     return out
 
 
+def _drive(env: ContinuousEnv | PanoramicEnv, nav: LLMNavigator, episodes: Sequence[Episode], b: int,
+           progress: bool) -> Iterator[tuple[dict[str, Any], EpisodeState]]:
+    """Run ``nav`` over every episode in batches of ``b``; yield each live episode's (record, state).
+
+    The navigator is closed when the episodes end or the caller stops early.
+    """
+    try:
+        for batch, live in tqdm(
+            _batches(episodes, b), disable=not progress, desc="llm episodes", unit="batch"
+        ):
+            obs, _ = env.reset(options={"episodes": batch})
+            nav.begin(obs, live)
+            while not obs["done"].all():
+                obs, *_ = env.step(nav.act(obs))
+            for record, state in zip(env.trajectories(), nav.states, strict=True):
+                if state.live:
+                    yield record, state
+    finally:
+        nav.close()
+
+
 def run_continuous(
     episodes: Sequence[Episode],
     maps: Callable[[tuple[str, int]], OccupancyMap],
@@ -64,20 +85,9 @@ def run_continuous(
     nav = LLMNavigator(config, client, HouseWorld(env, house, config), ledger)
     submission: dict[str, Any] = {}
     summaries: list[dict[str, Any]] = []
-    try:
-        for batch, live in tqdm(
-            _batches(episodes, b), disable=not progress, desc="llm episodes", unit="batch"
-        ):
-            obs, _ = env.reset(options={"episodes": batch})
-            nav.begin(obs, live)
-            while not obs["done"].all():
-                obs, *_ = env.step(nav.act(obs))
-            for record, state in zip(env.trajectories(), nav.states, strict=True):
-                if state.live:
-                    submission[record["instr_id"]] = vlnce_entries(record["trajectory"], state.stopped)
-                    summaries.append(state.summary())
-    finally:
-        nav.close()
+    for record, state in _drive(env, nav, episodes, b, progress):
+        submission[record["instr_id"]] = vlnce_entries(record["trajectory"], state.stopped)
+        summaries.append(state.summary())
     return NavigatorRun(submission, summaries)
 
 
@@ -96,18 +106,7 @@ def run_discrete(
     nav = LLMNavigator(config, client, GraphWorld(env, annotations, config), ledger)
     submission: list[dict[str, Any]] = []
     summaries: list[dict[str, Any]] = []
-    try:
-        for batch, live in tqdm(
-            _batches(episodes, b), disable=not progress, desc="llm episodes", unit="batch"
-        ):
-            obs, _ = env.reset(options={"episodes": batch})
-            nav.begin(obs, live)
-            while not obs["done"].all():
-                obs, *_ = env.step(nav.act(obs))
-            for record, state in zip(env.trajectories(), nav.states, strict=True):
-                if state.live:
-                    submission.append(record)
-                    summaries.append(state.summary())
-    finally:
-        nav.close()
+    for record, state in _drive(env, nav, episodes, b, progress):
+        submission.append(record)
+        summaries.append(state.summary())
     return NavigatorRun(submission, summaries)
