@@ -139,3 +139,20 @@ def test_baselines_sit_beside_the_learned_agents() -> None:
     with pytest.raises(ConfigError, match="'stop' is a baseline"):
         make_policy("stop")
 
+
+
+def test_loading_every_agent_leaves_the_global_rng_alone() -> None:
+    """Importing the agent modules draws no random numbers: seeded runs in one process stay identical.
+
+    (A module-level ``nn.Module`` built at import once shifted torch's RNG by the first lookup only,
+    so the first run of a process differed from every later one.) In a fresh process, since the
+    modules of this one are already imported.
+    """
+    import subprocess
+    import sys
+
+    code = ("import torch; torch.manual_seed(0); want = torch.rand(4); torch.manual_seed(0); "
+            "from vlnkit.agents.registry import known_agents; known_agents(); "
+            "got = torch.rand(4); print(bool(torch.equal(want, got)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True", out.stderr

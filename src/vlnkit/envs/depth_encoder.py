@@ -27,6 +27,7 @@ from vlnkit.scenes.procedural.occupancy import OccupancyMap
 from vlnkit.scenes.procedural.render import Camera, render
 
 MAX_DEPTH = 10.0  # metres; VLN-CE's depth sensor range
+DEPTH_CHANNELS = 32  # the default depth encoder's feature channels
 CAMERA_ABOVE_FLOOR = 1.25  # metres; VLN-CE's RGB-D sensor height on a 1.5 m agent
 
 
@@ -39,7 +40,7 @@ def normalized_depth(depth: np.ndarray) -> np.ndarray:
 class DepthEncoder(nn.Module):
     """(N, 1, S, S) normalized depth -> (N, channels, grid, grid): four stride-2 convolutions, pooled."""
 
-    def __init__(self, channels: int = 32, grid: int = 3) -> None:
+    def __init__(self, channels: int = DEPTH_CHANNELS, grid: int = 3) -> None:
         super().__init__()
         if channels < 1 or grid < 1:
             raise ConfigError(f"DepthEncoder: expected channels, grid >= 1, got {channels}, {grid}")

@@ -7,10 +7,8 @@ from typing import ClassVar
 
 from vlnkit.agents.text import TextConfig
 from vlnkit.config import ConfigBase, option
-from vlnkit.envs.depth_encoder import DepthEncoder
+from vlnkit.envs.depth_encoder import DEPTH_CHANNELS
 from vlnkit.envs.egocentric import RGB_DIM
-
-_DEPTH = DepthEncoder()  # the default depth encoder's sizes (channels, grid)
 
 
 @dataclass(frozen=True)
@@ -21,7 +19,7 @@ class CMAConfig(ConfigBase):
     text: TextConfig = option(factory=TextConfig, help="vocabulary and word embeddings")
     hidden_size: int = option(256, help="GRU and instruction-encoder size (VLN-CE: 512)")
     rgb_dim: int = option(RGB_DIM, help="channels of the RGB feature grid (EfficientNet-Lite0: 1280)")
-    depth_dim: int = option(_DEPTH.channels, help="channels of the depth feature grid (the depth CNN's)")
+    depth_dim: int = option(DEPTH_CHANNELS, help="channels of the depth feature grid (the depth CNN's)")
     rgb_size: int = option(256, help="RGB cell projection size (VLN-CE: 256)")
     depth_size: int = option(128, help="depth cell projection size (VLN-CE: 128)")
     action_embedding_size: int = option(32, help="previous-action embedding size (VLN-CE: 32)")
