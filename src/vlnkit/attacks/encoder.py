@@ -194,7 +194,7 @@ def pretrain(
                     "consistency": round(float(lc.detach()), 4),
                 }
             )
-            log(f"encoder step {step}: anchor {float(la):.4f} consistency {float(lc):.4f}")
+            log(f"encoder step {step}: anchor {float(la.detach()):.4f} consistency {float(lc.detach()):.4f}")
     return {"curve": curve}
 
 
