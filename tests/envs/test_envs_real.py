@@ -260,3 +260,23 @@ def test_batch_of_one_steps_like_the_batched_path(
             for x, y in zip(a, b, strict=True):
                 assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=np.asarray(x).dtype.kind == "f")
         assert one.trajectories()[0] == three.trajectories()[0]
+
+
+
+class TestPanoramaObjectsRealConformance(TestPanoramicRealConformance):
+    """The per-object builder over REVERIE boxes (a fixed name feature: no GloVe needed here)."""
+
+    @pytest.fixture(autouse=True)
+    def _objects(self, data_root: Path) -> None:
+        self.annotations = ObjectAnnotations(data_root / "reverie" / "BBox")
+
+    def builder(self) -> Any:
+        from vlnkit.envs.object_instances import PanoramaObjectObservation
+
+        def vectors(names: Any) -> np.ndarray:
+            return np.stack([np.full(4, len(n), dtype=np.float32) for n in names])
+
+        return PanoramaObjectObservation(self.annotations, max_objects=8, name_vectors=vectors)
+
+    def make_env(self) -> PanoramicEnv:
+        return PanoramicEnv(self.scenes, self.episodes, 6, max_steps=6, builders=[self.builder()])
