@@ -88,6 +88,13 @@ def test_train_then_eval_writes_a_submission_that_scores(app: typer.Typer, grid:
     _, summary = score_submission(read_submission(sub), episodes[60:], grid)
     assert summary["num_episodes"] == 12
     assert json.loads(out.output[out.output.index("{"):])["sr"] == summary["sr"]
+    steps = tmp_path / "steps.json"  # --world gives the connectivity (WORLD/connectivity); steps recorded
+    out = runner.invoke(app, ["eval", str(run / "checkpoint"), "--episodes", str(val_file), "--out",
+                              str(steps), "--world", str(grid.directory.parent), "--record-steps"])
+    assert out.exit_code == 0, out.output
+    records = json.loads(steps.read_text())
+    assert read_submission(steps) == read_submission(sub)
+    assert all(len(r["steps"]) == len(r["trajectory"]) and r["steps"][0]["scores"] for r in records)
     out = runner.invoke(app, args)  # the same command again: the finished run is resumed, nothing to do
     assert out.exit_code == 0, out.output
     out = runner.invoke(app, [*args[:-2], "--mode", "teacher"])

@@ -251,6 +251,12 @@ def eval_command(
     batch_size: Annotated[int, typer.Option(help="Agents rolled out together.")] = 64,
     device: Annotated[str, typer.Option(help="auto, cpu, cuda, cuda:N or mps.")] = "auto",
     score: Annotated[bool, typer.Option(help="Also print the scores (episodes with known goals).")] = False,
+    world: Annotated[Path | None, typer.Option(
+        "--world", help="A built procedural world: a continuous run's world (instead of the one in its "
+                        "config.json), or a graph run's --connectivity (WORLD/connectivity).")] = None,
+    record_steps: Annotated[bool, typer.Option(
+        "--record-steps", help="Add each decision's action probabilities to the submission as 'steps' "
+                               "records (graph runs), shown per step by `vlnkit view`.")] = False,
 ) -> None:
     """Greedy rollout of a trained checkpoint; writes a submission that `vlnkit score` reads."""
     from vlnkit.training.agents import DataSources
@@ -258,7 +264,7 @@ def eval_command(
 
     summary = run_eval(checkpoint, episodes, out, connectivity=connectivity,
                        sources=DataSources(features, objects, regions), batch_size=batch_size, device=device,
-                       score=score)
+                       score=score, world=world, record_steps=record_steps)
     if summary is not None:
         print(json.dumps(summary, indent=2))
 

@@ -135,12 +135,14 @@ def run_train(
 def run_eval(
     checkpoint: Path, episodes: Path, out: Path, *, connectivity: Path | None = None,
     sources: DataSources | None = None, batch_size: int = 64, device: str = "auto", score: bool = False,
-    log: Log = print,
+    world: Path | None = None, record_steps: bool = False, log: Log = print,
 ) -> dict[str, float] | None:
     """Roll a checkpoint's policy out greedily over ``episodes``, write the submission; scores if ``score``.
 
     Observation sources not given in ``sources`` are the run's (its config.json), and torch
-    runs on the run's ``cpu_threads``.
+    runs on the run's ``cpu_threads``. ``world`` (a built procedural world) replaces a continuous
+    run's recorded world, and gives a graph run its ``connectivity`` when that is not given.
+    ``record_steps`` adds the policy's per-step action probabilities to every record (graph runs).
     """
     import torch
 
@@ -158,7 +160,12 @@ def run_eval(
     if run.get("kind") == "continuous":  # a VLN-CE run (vlnkit train cma): its world is in config.json
         from vlnkit.training.continuous_runs import run_eval_continuous
 
-        return run_eval_continuous(checkpoint, episodes, out, batch_size=batch_size, score=score, log=log)
+        if record_steps:
+            raise ConfigError("--record-steps: continuous (VLN-CE) runs have no step records yet")
+        return run_eval_continuous(checkpoint, episodes, out, world=world, batch_size=batch_size, score=score,
+                                   log=log)
+    if connectivity is None and world is not None:
+        connectivity = world / "connectivity"
     sources = run_sources(checkpoint, sources or DataSources())
     threads = run.get("train", {}).get("cpu_threads")
     if isinstance(threads, int) and threads > 0:
@@ -170,7 +177,7 @@ def run_eval(
     eps = episodes_at(episodes, scenes)
     env = make_env(policy, scenes, sorted({e.scan for e in eps}), min(batch_size, len(eps)),
                    max_steps=int(run.get("train", {}).get("max_steps", 0)), builders=builders_for(sources))
-    records = greedy_trajectories(policy, env, eps, torch_device, progress=True)
+    records = greedy_trajectories(policy, env, eps, torch_device, progress=True, record_steps=record_steps)
     write_submission(out, records)
     log(f"wrote {len(records)} trajectories of {checkpoint} to {out}")
     if not score:
