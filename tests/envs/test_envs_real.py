@@ -280,3 +280,13 @@ class TestPanoramaObjectsRealConformance(TestPanoramicRealConformance):
 
     def make_env(self) -> PanoramicEnv:
         return PanoramicEnv(self.scenes, self.episodes, 6, max_steps=6, builders=[self.builder()])
+
+
+class TestNoisyPanoramaObjectsRealConformance(TestPanoramaObjectsRealConformance):
+    """The noisy-detector transform over the per-object builder (drop, confuse and jitter all on)."""
+
+    def builder(self) -> Any:
+        from vlnkit.envs.object_noise import DetectorNoiseConfig, NoisyObjectObservation
+
+        noise = DetectorNoiseConfig(drop=0.3, confuse=0.3, jitter=0.2, seed=1)
+        return NoisyObjectObservation(super().builder(), noise)
