@@ -181,3 +181,30 @@ def test_noise_config_is_validated() -> None:
         DetectorNoiseConfig(drop=1.5)
     with pytest.raises(ConfigError, match="jitter"):
         DetectorNoiseConfig(jitter=-1.0)
+
+
+def test_noise_is_a_pure_function_of_seed_and_viewpoint(line3: Scenes, boxes: Path) -> None:
+    rates = {"drop": 0.5, "confuse": 0.5, "jitter": 0.3}
+    builder = noisy(boxes, seed=4, **rates)
+    env = PanoramicEnv(line3, [], 3, scans=["s"], builders=[builder])
+    first, _ = env.reset(options={"starts": [0, 1, 0], "headings": [0.0, 0.0, 0.0]})
+    for _ in range(3):  # more builds, other batch neighbours and a partial reset change nothing
+        env.reset(options={"starts": [2, 0, 1]})
+    env.reset(options={"starts": [0], "headings": [0.0], "mask": np.array([False, True, False])})
+    later = env.observe()
+    alone = observe(line3, noisy(boxes, seed=4, **rates), [0], headings=[0.0])
+    for key in first:
+        if key.startswith("object_"):
+            np.testing.assert_array_equal(first[key][0], first[key][2], err_msg=key)  # same place, same view
+            np.testing.assert_array_equal(later[key][1], first[key][0], err_msg=key)
+            np.testing.assert_array_equal(alone[key][0], first[key][0], err_msg=key)
+    assert first["object_count"][1] == 0 and not first["object_names"][1].any()  # zero objects stay zero
+    other = [observe(line3, noisy(boxes, seed=s, **rates), [0], headings=[0.0]) for s in range(5, 15)]
+    assert any(not np.array_equal(o["object_heading"], alone["object_heading"]) for o in other)  # seeded
+
+
+def test_confuse_never_reports_the_objects_own_name(line3: Scenes, boxes: Path) -> None:
+    clean = observe(line3, noisy(boxes), [0])["object_names"][0, :3]
+    for seed in range(20):
+        names = observe(line3, noisy(boxes, confuse=1.0, seed=seed), [0])["object_names"][0, :3]
+        assert (names != clean).all() and (names >= 2).all()
