@@ -60,7 +60,8 @@ def _mix(x: np.ndarray) -> np.ndarray:
 def keyed_uniform(keys: np.ndarray, seed: int, stream: int, slots: int) -> np.ndarray:
     """(B, slots) uniforms in [0, 1), each a pure function of (key, seed, stream, slot)."""
     with np.errstate(over="ignore"):
-        base = _mix(keys.astype(np.uint64) ^ _mix(np.uint64(seed) * _GOLDEN + np.uint64(stream)))  # (B,)
+        salt = _mix(np.asarray(np.uint64(seed) * _GOLDEN + np.uint64(stream)))  # () the seed and stream
+        base = _mix(keys.astype(np.uint64) ^ salt)  # (B,)
         x = _mix(base[:, None] + (np.arange(1, slots + 1, dtype=np.uint64) * _GOLDEN)[None, :])  # (B, S)
     return (x >> np.uint64(11)).astype(np.float64) / float(1 << 53)  # (B, S)
 
