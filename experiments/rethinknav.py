@@ -62,6 +62,10 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
         "procedural",
         {**OFF, "done_signal": True, "instruction_comprehension": True, "progress_estimation": True},
     ),
+    # row 7 (the paper prints it with row 9's marks: read as CR + LDR without S_d)
+    "cr+ldr": ("procedural", {"direction_text": False}),
+    "ic-only": ("procedural", {**OFF, "done_signal": True, "instruction_comprehension": True}),  # Table IV 2
+    "pe-only": ("procedural", {**OFF, "done_signal": True, "progress_estimation": True}),  # Table IV 3
     "rethinknav-robot": ("procedural", {"mode": "robot"}),
     "robot-no-ldr": ("procedural", {"mode": "robot", "ldr": False}),
     # Without the Done signal the agent walks its whole budget: where revisits (and LDR) can show.

@@ -1,4 +1,4 @@
-"""``vlnkit llm serve`` (a local OpenAI-compatible server), ``vlnkit llm eval`` (the LLM navigator).
+"""``vlnkit llm serve`` (a local OpenAI-compatible server), ``eval`` (the LLM navigator), ``train-waypoints``.
 
 ``eval``'s options are generated from :class:`~vlnkit.llm.config.LLMConfig` (``--base-url``,
 ``--model``, ``--timeout-s``, ...) and :class:`~vlnkit.agents.llm_navigator.LLMNavigatorConfig`
@@ -137,6 +137,43 @@ def _eval_command() -> Any:
 llm_app.command("eval")(_eval_command())
 
 
+def _train_waypoints_base(
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="Folder for model.safetensors, config.json, report.json and the rendered "
+            "panoramas (panoramas_*.npz, reused by a rerun).",
+        ),
+    ],
+    generated: dict[str, dict[tuple[str, ...], Any]] | None = None,
+) -> None:
+    import torch
+
+    from vlnkit.agents.llm_navigator.waypoint_training import WaypointTrainConfig, train
+
+    torch.set_num_threads(1)
+    config = WaypointTrainConfig.from_dict(nest((generated or {}).get("training", {})))
+    report = train(config, out, log=lambda line: typer.echo(line, err=True))
+    keep = ("threshold", "train_samples", "train_s", "test")
+    typer.echo(json.dumps({k: report[k] for k in keep}, indent=1))
+
+
+def _train_waypoints_command() -> Any:
+    from vlnkit.agents.llm_navigator.waypoint_training import WaypointTrainConfig
+
+    fn = generated_command(_train_waypoints_base, {"training": dataclass_options(WaypointTrainConfig)})
+    fn.__doc__ = (
+        "Train the learned waypoint predictor on procedural houses' nav-graph neighbours; "
+        "measure it and the geometric one on held-out houses (use it: vlnkit llm eval "
+        "--waypoint-predictor learned --waypoint-checkpoint OUT)."
+    )
+    return fn
+
+
+llm_app.command("train-waypoints")(_train_waypoints_command())
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``vlnkit llm serve`` and ``vlnkit llm eval`` to the main app."""
+    """Add ``vlnkit llm serve``, ``eval`` and ``train-waypoints`` to the main app."""
     app.add_typer(llm_app, name="llm")

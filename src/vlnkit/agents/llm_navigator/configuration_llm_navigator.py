@@ -9,6 +9,7 @@ from vlnkit.config import ConfigBase, option
 
 MODES = ("waypoint", "robot")
 VIEW_FEATURES = ("efficientnet", "histogram", "objects")
+WAYPOINT_PREDICTORS = ("geometric", "learned")
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,12 @@ class LLMNavigatorConfig(ConfigBase):
     )
     loop_angle_deg: float = option(30.0, help="theta_th, degrees: ... and its heading is this close too.")
     history_steps: int = option(4, help="Past decisions quoted in each prompt.")
+    waypoint_predictor: str = option(
+        "geometric",
+        help="Continuous worlds' waypoints: geometric (free range from "
+        "depth) or learned (a heatmap network, vlnkit llm train-waypoints; needs --waypoint-checkpoint).",
+    )
+    waypoint_checkpoint: str = option("", help="Folder of the learned waypoint predictor.")
     max_candidates: int = option(5, help="Most waypoints offered per decision.")
     max_objects: int = option(3, help="Most objects named per candidate direction.")
     view_features: str = option(
@@ -70,6 +77,9 @@ class LLMNavigatorConfig(ConfigBase):
     def validate(self) -> None:
         self.check_choice("mode", MODES)
         self.check_choice("view_features", VIEW_FEATURES)
+        self.check_choice("waypoint_predictor", WAYPOINT_PREDICTORS)
+        if self.waypoint_predictor == "learned" and not self.waypoint_checkpoint:
+            self.fail("waypoint_checkpoint", "a folder (waypoint_predictor='learned')", "")
         self.check_positive("max_steps", "max_candidates", "max_objects")
         if self.history_steps < 0:
             self.fail("history_steps", "an integer >= 0", self.history_steps)

@@ -19,6 +19,7 @@ import numpy as np
 from vlnkit.agents.base import Observations
 from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
 from vlnkit.agents.llm_navigator.ldr import EfficientNetFeatures, histogram_feature, name_feature
+from vlnkit.agents.llm_navigator.learned_waypoints import LearnedWaypointPredictor
 from vlnkit.agents.llm_navigator.perception import (
     Candidate,
     frame_objects,
@@ -59,6 +60,11 @@ class HouseWorld:
         self.waypoints = waypoints if waypoints is not None else WaypointConfig(camera_height=CAMERA_HEIGHT)
         self.camera = camera
         self._features = EfficientNetFeatures() if config.view_features == "efficientnet" else None
+        self._learned = (
+            LearnedWaypointPredictor.load(config.waypoint_checkpoint)
+            if config.waypoint_predictor == "learned"
+            else None
+        )
 
     def pose(self, obs: Observations, b: int) -> tuple[np.ndarray, float]:
         """Position (3,) and heading of agent ``b``."""
@@ -98,11 +104,13 @@ class HouseWorld:
                 (label, a, d, round(math.degrees(a) / 30) % 12) for label, a, d in ROBOT_ACTIONS
             ]
         else:
-            found = predict_waypoints(
-                [f.depth for f in frames],
-                self.camera.fov_degrees[0],
-                self.waypoints,
-                max_count=config.max_candidates,
+            depths = [f.depth for f in frames]
+            found = (
+                self._learned.predict(depths, max_count=config.max_candidates)
+                if self._learned is not None
+                else predict_waypoints(
+                    depths, self.camera.fov_degrees[0], self.waypoints, max_count=config.max_candidates
+                )
             )
             picks = [("", w.angle, w.distance, w.view) for w in found]
         views = sorted({view for *_, view in picks})
