@@ -79,3 +79,10 @@ class UnknownNameError(VlnkitError, KeyError):
 
 class NonFiniteLossError(VlnkitError, ArithmeticError):
     """Training produced a NaN or infinite loss (or gradient norm); the run stops before saving."""
+
+
+class LLMCallError(VlnkitError):
+    """The ``llm`` extra or a local model is missing, or an LLM client was misused.
+
+    Not raised for a failed request: :class:`vlnkit.llm.client.ChatClient` records those.
+    """
