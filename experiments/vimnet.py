@@ -58,8 +58,9 @@ from vimnet_plot import plot_backtrack
 
 from vlnkit.agents.follower import FollowerConfig
 from vlnkit.agents.vimnet import VimNet, VimNetConfig
+from vlnkit.agents.vimnet.signals import SIGNALS, record_moves, signal_quality
 from vlnkit.datasets import load_episodes
-from vlnkit.datasets.r2r import write_r2r
+from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, split_heldout
 from vlnkit.datasets.submission import write_submission
 from vlnkit.evaluation import score_submission
 from vlnkit.io import write_json
@@ -75,14 +76,21 @@ from vlnkit.worlds.config import WorldConfig
 
 REPO = Path(__file__).resolve().parents[1]
 KEYS = ("sr", "ne", "osr", "spl", "tl", "ndtw")
-HELDOUT_SCANS = ("2n8kARJN3HM", "EDJbREhghzL", "i5noydFURQK", "kEZ7cmS4wCh", "mJXqzFtmKg4",
-                 "sKLMLpTHeUy", "uNb9QFRL6hY", "ur6pFq6Qu1A")  # 710 train paths' scans; 45 val_seen paths
-MODULES = {"+vmat": {"vmat": True, "tmat": False}, "+tmat": {"vmat": False, "tmat": True},
-           "vmat+tmat": {"vmat": True, "tmat": True}}
+MODULES: dict[str, dict[str, Any]] = {"+vmat": {"vmat": True, "tmat": False},
+                                      "+tmat": {"vmat": False, "tmat": True},
+                                      "vmat+tmat": {"vmat": True, "tmat": True}}
+# Run folders of the models trained before the recipe changed (procedural world, seed 0), kept.
+RUN_DIRS = {"vmat+tmat": "joint-only", "+vmat": "+vmat-jointonly", "+tmat": "+tmat-jointonly",
+            "+vmat-pretrain": "+vmat", "+tmat-pretrain": "+tmat", "vmat+tmat-pretrain": "vmat+tmat"}
 LAMBDAS = (0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9)
-FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet && "
-                "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --rows joint-only")
-THRESHOLDS = (0.0, 0.05, 0.15, 0.3)  # step-back thresholds tried on the selection episodes (0: never)
+ROWS = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
+        *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75])
+PRETRAIN_ROWS = ("+vmat-pretrain", "+tmat-pretrain", "vmat+tmat-pretrain")  # the old recipe, on request
+FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet --measure-signal && "
+                "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --seed 1 "
+                "--rows follower vmat+tmat vimnet")
+# Step-back thresholds tried on the selection episodes, per signal (0: never step back).
+THRESHOLDS = {"val": (0.0, 0.05, 0.15, 0.3), "margin": (0.0, 0.3, 0.4, 0.45), "prob": (0.0, 0.1, 0.2, 0.3)}
 
 
 def parse_args() -> argparse.Namespace:
@@ -96,9 +104,13 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--eval-every", type=int, default=150)
     p.add_argument("--select-episodes", type=int, default=200)
-    p.add_argument("--heldout-paths", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="training seed (a seed s > 0 names rows NAME-seeds)")
     p.add_argument("--max-steps", type=int, default=20, help="env steps per episode (room for step-backs)")
-    p.add_argument("--rows", nargs="+", default=None, help="only these rows (default: all)")
+    p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS],
+                   help="only these rows (default: all but the -pretrain ones)")
+    p.add_argument("--signal", default="margin", choices=SIGNALS, help="self-tuning's step-back signal")
+    p.add_argument("--measure-signal", action="store_true",
+                   help="first record every signal's precision at predicting off-path moves")
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "vimnet.json")
     return p.parse_args()
 
@@ -119,20 +131,17 @@ def procedural(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def real_r2r(args: argparse.Namespace) -> dict[str, Any]:
-    """R2R train without the held-out scans, val_seen without them, and the held-out paths."""
-    folder = args.out / "r2r_data"
+    """The shared held-out split (:mod:`vlnkit.datasets.heldout`): train, val_seen and heldout files."""
+    folder = args.out / "r2r_split"
     folder.mkdir(parents=True, exist_ok=True)
-    train = load_episodes(args.data / "r2r" / "R2R_train.json")
-    held = set(HELDOUT_SCANS)
     files = {"train": folder / "R2R_train_minus_heldout.json", "val_seen": folder / "R2R_val_seen_seen.json",
              "heldout_train_scans": folder / "R2R_train_heldout_scans.json"}
     if not all(f.is_file() for f in files.values()):
-        write_r2r(files["train"], [e for e in train if e.scan not in held])
-        val = load_episodes(args.data / "r2r" / "R2R_val_seen.json")
-        write_r2r(files["val_seen"], [e for e in val if e.scan not in held])
-        paths = sorted({e.path_id for e in train if e.scan in held})[: args.heldout_paths]
-        keep = set(paths)
-        write_r2r(files["heldout_train_scans"], [e for e in train if e.path_id in keep])
+        load = lambda name: json.loads((args.data / "r2r" / name).read_text())  # noqa: E731
+        split = split_heldout(load("R2R_train.json"), load("R2R_val_seen.json"))
+        for key, records in (("train", split.train), ("val_seen", split.val_seen),
+                             ("heldout_train_scans", split.heldout)):
+            write_json(files[key], records)
     return {"world": "r2r", "connectivity": args.data / "mp3d" / "connectivity", "train": files["train"],
             "select": files["val_seen"],
             "splits": {"val_seen": files["val_seen"], "heldout_train_scans": files["heldout_train_scans"]},
@@ -145,11 +154,11 @@ def real_r2r(args: argparse.Namespace) -> dict[str, Any]:
 
 def train_config(args: argparse.Namespace, w: dict[str, Any], iterations: int, evaluate: bool,
                  init_from: str = "") -> TrainConfig:
-    return TrainConfig(iterations=iterations, batch_size=args.batch_size, lr=1e-3, mode="teacher", seed=0,
-                       eval_every=args.eval_every if evaluate else 0, eval_episodes=w["select_episodes"],
-                       select_metric="spl", checkpoint_every=args.eval_every, progress_bar=False,
-                       tensorboard=False, device="cpu", cpu_threads=1, max_steps=w["max_steps"],
-                       init_from=init_from)
+    return TrainConfig(iterations=iterations, batch_size=args.batch_size, lr=1e-3, mode="teacher",
+                       seed=args.seed, eval_every=args.eval_every if evaluate else 0,
+                       eval_episodes=w["select_episodes"], select_metric="spl",
+                       checkpoint_every=args.eval_every, progress_bar=False, tensorboard=False, device="cpu",
+                       cpu_threads=1, max_steps=w["max_steps"], init_from=init_from)
 
 
 def done(run: Path, iterations: int) -> bool:
@@ -157,23 +166,32 @@ def done(run: Path, iterations: int) -> bool:
     return latest is not None and json.loads((latest / "trainer.json").read_text())["iteration"] >= iterations
 
 
-def train(args: argparse.Namespace, w: dict[str, Any], name: str, root: Path) -> tuple[Path, float]:
-    """Train row ``name``'s model (resuming); its final checkpoint and training seconds."""
+def run_dir(root: Path, model: str, seed: int) -> Path:
+    """Where model ``model``'s run lives (the names of the runs made before the seed option kept)."""
+    name = RUN_DIRS.get(model, model)
+    return root / (name if seed == 0 else f"{name}-s{seed}")
+
+
+def train(args: argparse.Namespace, w: dict[str, Any], model: str, root: Path) -> tuple[Path, float]:
+    """Train ``model`` (resuming): its final checkpoint and training seconds.
+
+    ``follower``; ``+vmat``/``+tmat``/``vmat+tmat`` trained jointly for all the updates (the
+    default recipe); ``<module>-pretrain``: the matchers stage first, then joint (the old recipe).
+    """
     common = {"connectivity": w["connectivity"], "sources": w["sources"], "val_episodes": w["select"]}
-    if name == "follower":
-        run = root / "follower"
+    run = run_dir(root, model, args.seed)
+    if model == "follower":
         if not done(run, args.iterations):
             run_train("follower", w["train"], run, config=train_config(args, w, args.iterations, True),
                       model=FollowerConfig(), **common)
         return final(run), span(run)
-    if name == "joint-only":  # vmat+tmat without the matchers stage: all updates joint
-        run = root / "joint-only"
+    if model in MODULES:
         if not done(run, args.iterations):
             run_train("vimnet", w["train"], run, config=train_config(args, w, args.iterations, True),
-                      model=VimNetConfig(stage="joint", self_tuning=False), **common)
+                      model=VimNetConfig(stage="joint", self_tuning=False, **MODULES[model]), **common)
         return final(run), span(run)
-    switches = MODULES[name]
-    first, second = root / f"{name}-matchers", root / f"{name}-joint"
+    switches = MODULES[model.removesuffix("-pretrain")]
+    first, second = run.with_name(run.name + "-matchers"), run.with_name(run.name + "-joint")
     if not done(first, args.matcher_iterations):
         run_train("vimnet", w["train"], first, config=train_config(args, w, args.matcher_iterations, False),
                   model=VimNetConfig(stage="matchers", self_tuning=False, **switches), **common)
@@ -201,67 +219,84 @@ def span(run: Path) -> float:
 def command(args: argparse.Namespace, world: str, name: str) -> str:
     base = ("python experiments/vimnet.py --data " + shlex.quote(str(args.data)) + " --out "
             + shlex.quote(str(args.out)) + f" --worlds {world} --iterations {args.iterations} "
-            f"--matcher-iterations {args.matcher_iterations} --batch-size {args.batch_size}")
-    return f"{base} --rows {name}"
+            f"--batch-size {args.batch_size} --signal {args.signal}")
+    seed = f" --seed {args.seed}" if args.seed else ""
+    pretrain = f" --matcher-iterations {args.matcher_iterations}" if name.endswith("-pretrain") else ""
+    return f"{base}{seed}{pretrain} --rows {name}"
+
+
+def model_of(row: str) -> str:
+    """The trained model a row evaluates."""
+    if row in ("follower", "+selftune"):
+        return "follower"
+    return "vmat+tmat" if row.startswith("vimnet") else row
 
 
 # ----------------------------------------------------------------------------- evaluation
 
 
-def policy_for(name: str, checkpoints: dict[str, Path], lam: float = 0.75,
-               threshold: float | None = None) -> torch.nn.Module:
-    """The evaluated policy of row ``name`` (self-tuning, its threshold and lambda set here)."""
-    model = _policy_for(name, checkpoints, lam)
-    if threshold is not None:
-        model.config = dataclasses.replace(model.config, backtrack_threshold=threshold,  # type: ignore[attr-defined]
-                                           self_tuning=threshold > 0)
+def policy_for(row: str, checkpoint: Path, signal: str, lam: float = 0.75, threshold: float = 0.0
+               ) -> torch.nn.Module:
+    """Row ``row``'s policy: self-tuning on with ``signal`` where ``threshold`` > 0, lambda ``lam``."""
+    if row == "+selftune":  # the follower's weights; V-mat and T-mat off, so val is 0
+        follower, _ = load_policy(checkpoint)
+        fc = follower.config  # type: ignore[attr-defined]
+        fields = {f.name: getattr(fc, f.name) for f in dataclasses.fields(FollowerConfig)}
+        model = VimNet(VimNetConfig(**fields, vmat=False, tmat=False))
+        loaded = model.load_state_dict(follower.state_dict(), strict=False)  # type: ignore[attr-defined]
+        extra = ("vmatcher.", "tmatcher.", "val_weight", "stop_bias")
+        if loaded.unexpected_keys or not all(k.startswith(extra) for k in loaded.missing_keys):
+            raise RuntimeError(f"follower weights do not fit VimNet: {loaded}")
+    else:
+        model, _ = load_policy(checkpoint)  # type: ignore[assignment]
+        if row == "follower":
+            return model
+    model.config = dataclasses.replace(model.config, self_tuning=threshold > 0, backtrack_threshold=threshold,
+                                       backtrack_signal=signal, lam=lam)
     return model
 
 
-def tuned_threshold(name: str, checkpoints: dict[str, Path], w: dict[str, Any], root: Path
+def tuned_threshold(row: str, checkpoint: Path, w: dict[str, Any], root: Path, signal: str
                     ) -> tuple[float, dict[str, float]]:
-    """The step-back threshold of row ``name`` with the best SPL on the selection episodes (0: off)."""
+    """The step-back threshold of ``row`` with the best SPL on the selection episodes (0: off)."""
     trial = {**w, "splits": {"select": w["select"]}}
     spl: dict[str, float] = {}
-    for threshold in THRESHOLDS:
-        model = policy_for(name, checkpoints, threshold=threshold)
+    for threshold in THRESHOLDS[signal]:
+        model = policy_for(row, checkpoint, signal, threshold=threshold)
         metrics, _ = evaluate(model, trial, "select", root / "select.json", w["select_episodes"])
         spl[str(threshold)] = metrics["spl"]
     return float(max(spl, key=lambda k: spl[k])), spl
 
 
-def _policy_for(name: str, checkpoints: dict[str, Path], lam: float) -> torch.nn.Module:
-    if name == "follower":
-        return load_policy(checkpoints["follower"])[0]  # type: ignore[return-value]
-    if name == "+selftune":  # the follower's weights; V-mat and T-mat off, so val is 0
-        follower, _ = load_policy(checkpoints["follower"])
-        fc = follower.config  # type: ignore[attr-defined]
-        config = VimNetConfig(**{f.name: getattr(fc, f.name) for f in dataclasses.fields(FollowerConfig)},
-                              vmat=False, tmat=False, self_tuning=True)
-        model = VimNet(config)
-        loaded = model.load_state_dict(follower.state_dict(), strict=False)  # type: ignore[attr-defined]
-        extra = ("vmatcher.", "tmatcher.", "val_weight", "stop_bias")
-        if loaded.unexpected_keys or not all(k.startswith(extra) for k in loaded.missing_keys):
-            raise RuntimeError(f"follower weights do not fit VimNet: {loaded}")
-        return model
-    trained = "vmat+tmat" if name.startswith("vimnet") else name
-    model, _ = load_policy(checkpoints[trained])  # joint-only: its own run
-    tuned = name.startswith("vimnet")
-    model.config = dataclasses.replace(model.config, self_tuning=tuned, lam=lam)  # type: ignore[attr-defined]
-    return model  # type: ignore[return-value]
-
-
-def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path, first: int = 0
-             ) -> tuple[dict[str, float], list[Any]]:
+def episodes_env(model: torch.nn.Module, w: dict[str, Any], split: str, first: int = 0) -> tuple[Any, ...]:
     scenes = Scenes(w["connectivity"])
     episodes = load_episodes(w["splits"][split])
     episodes = episodes[:first] if first else episodes
     env = make_env(model, scenes, sorted({e.scan for e in episodes}), min(64, len(episodes)),  # type: ignore[arg-type]
                    max_steps=w["max_steps"], builders=builders_for(w["sources"]))
+    return scenes, episodes, env
+
+
+def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path, first: int = 0
+             ) -> tuple[dict[str, float], list[Any]]:
+    scenes, episodes, env = episodes_env(model, w, split, first)
     records = greedy_trajectories(model, env, episodes, torch.device("cpu"))  # type: ignore[arg-type]
     write_submission(out, records)
     scores, summary = score_submission(submission_of(records), episodes, scenes, source=str(out))
     return {k: round(float(summary[k]), 4) for k in KEYS}, scores
+
+
+def measure_signals(checkpoint: Path, w: dict[str, Any]) -> dict[str, Any]:
+    """Each step-back signal's AUC / precision at predicting off-path moves, on the selection episodes."""
+    model = policy_for("vmat+tmat", checkpoint, "val")
+    trial = {**w, "splits": {"select": w["select"]}}
+    scenes, episodes, env = episodes_env(model, trial, "select", w["select_episodes"])
+    moves = record_moves(model, env, episodes, scenes, torch.device("cpu"))
+    off = moves["off"]
+    return {"model": "vmat+tmat", "episodes": len(episodes), "off_path": "the move did not bring the agent "
+            "closer to the goal (shortest-path metres)",
+            "next_best_on_path_when_off": round(float(moves["alt_on"][off].mean()), 4) if off.any() else None,
+            **{name: signal_quality(moves[name], off, THRESHOLDS[name][1:]) for name in SIGNALS}}
 
 
 def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, Any]) -> None:
@@ -270,22 +305,24 @@ def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, 
     mine = {key(r) for r in rows}
     on_disk = json.loads(args.results.read_text()) if args.results.is_file() else {}
     rows = [r for r in on_disk.get("rows", []) if key(r) not in mine] + rows
-    extra = {**{k: on_disk[k] for k in ("backtrack_map",) if k in on_disk}, **extra}
+    extra = {**{k: on_disk[k] for k in KEPT if k in on_disk}, **extra}
     write_json(args.results, {
         "experiment": "vimnet",
         "command": FULL_COMMAND,
         "last_invocation": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
                     "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
-        "settings": {"iterations": args.iterations, "matcher_iterations": args.matcher_iterations,
-                     "batch_size": args.batch_size, "eval_every": args.eval_every, "seed": 0,
-                     "heldout_train_scans": list(HELDOUT_SCANS), "heldout_paths": args.heldout_paths,
-                     "max_steps_r2r": args.max_steps},
+        "settings": {"iterations": args.iterations, "batch_size": args.batch_size,
+                     "eval_every": args.eval_every,
+                     "matcher_iterations_of_pretrain_rows": args.matcher_iterations, "signal": args.signal,
+                     "heldout": "vlnkit.datasets.heldout.split_heldout, all episodes",
+                     "heldout_train_scans": list(HELDOUT_TRAIN_SCANS), "max_steps_r2r": args.max_steps},
         **extra, "rows": rows}, indent=1)
     write_markdown(args.results.with_suffix(".md"), rows)
 
 
-ORDER = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "joint-only", "vimnet", "vimnet-thr0.3")
+KEPT = ("backtrack_map", "signal")
+ORDER = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet")
 
 
 def write_markdown(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -306,63 +343,76 @@ def main() -> None:
     torch.set_num_threads(1)
     old = json.loads(args.results.read_text()) if args.results.is_file() else {}
     rows: list[dict[str, Any]] = old.get("rows", [])
-    extra: dict[str, Any] = {k: old[k] for k in ("backtrack_map",) if k in old}
-    names = ["follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet", "vimnet-thr0.3",
-             *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75]]
+    extra: dict[str, Any] = {k: old[k] for k in KEPT if k in old}
+    suffix = f"-seed{args.seed}" if args.seed else ""
     for world in args.worlds:
         w = procedural(args) if world == "procedural" else real_r2r(args)
-        root = args.out / world
-        checkpoints: dict[str, Path] = {}
-        walls: dict[str, float] = {}
-        for name in ["follower", *MODULES, *(["joint-only"] if "joint-only" in (args.rows or []) else [])]:
-            checkpoints[name], walls[name] = train(args, w, name, root)
+        root = args.out / ("procedural" if world == "procedural" else "r2r_heldout")
+        wanted = args.rows or list(ROWS)
+        checkpoints, walls = {}, {}
+        for model in dict.fromkeys(model_of(r) for r in wanted):
+            checkpoints[model], walls[model] = train(args, w, model, root)
+        if args.measure_signal:
+            extra.setdefault("signal", {})[w["world"]] = measure_signals(checkpoints["vmat+tmat"], w)
+            save(args, rows, extra)
+            print(json.dumps(extra["signal"][w["world"]]), flush=True)
         tuned: dict[str, tuple[float, dict[str, float]]] = {}
-        for name in names if args.rows is None else args.rows:
-            lam = float(name.removeprefix("vimnet-lam")) if "-lam" in name else 0.75
-            threshold = None  # the trained config's (self-tuning as _policy_for sets it)
-            if name in ("+selftune", "vimnet") or "-lam" in name:
-                key = "+selftune" if name == "+selftune" else "vimnet"
-                if key not in tuned:
-                    tuned[key] = tuned_threshold(key, checkpoints, w, root)
-                threshold = tuned[key][0]
-            for split in w["splits"]:
-                if "-lam" in name and split == "val_seen":
-                    continue  # the sweep is on the unseen splits (the paper's is on test unseen)
-                t0 = time.perf_counter()
-                model = policy_for(name, checkpoints, lam, threshold)
-                metrics, scores = evaluate(model, w, split, root / f"{name}_{split}.json")
-                trained = "follower" if name in ("follower", "+selftune") else (
-                    "vmat+tmat" if name.startswith("vimnet") else name)
-                row = {"name": name, "split": split, "world": w["world"], "metrics": metrics,
-                       "command": command(args, world, name),
-                       "budget": {"iterations": args.iterations, "wall_s": round(walls[trained], 1),
-                                  "eval_wall_s": round(time.perf_counter() - t0, 1)},
-                       "notes": note(name, lam, tuned.get(name if name == "+selftune" else "vimnet"))}
-                rows = [r for r in rows if (r["name"], r["split"], r["world"]) != (name, split, w["world"])]
-                rows.append(row)
-                if name in ("vimnet", "vimnet-thr0.3") and not extra.get("backtrack_map", {}).get("found"):
-                    extra["backtrack_map"] = plot_backtrack(root, w, split, scores, REPO / "experiments"
-                                                            / "results" / "vimnet_backtrack.png", name)
-                save(args, rows, extra)
-                print(json.dumps(row), flush=True)
+        for name in wanted:
+            rows = evaluate_row(args, w, root, name, suffix, checkpoints, walls, tuned, rows, extra)
 
 
-def note(name: str, lam: float, tuned: tuple[float, dict[str, float]] | None) -> str:
-    picked = "" if tuned is None else (f"; step-back threshold {tuned[0]} picked by SPL on the selection "
-                                       f"episodes among {tuned[1]} (0 = never step back)")
+def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: str, suffix: str,
+                 checkpoints: dict[str, Path], walls: dict[str, float],
+                 tuned: dict[str, tuple[float, dict[str, float]]], rows: list[dict[str, Any]],
+                 extra: dict[str, Any]) -> list[dict[str, Any]]:
+    """Score row ``name`` on the world's splits, save the results file after each; the rows out."""
+    model_name = model_of(name)
+    lam = float(name.removeprefix("vimnet-lam")) if "-lam" in name else 0.75
+    threshold = 0.0
+    if name in ("+selftune", "vimnet") or "-lam" in name:
+        key = "+selftune" if name == "+selftune" else "vimnet"
+        if key not in tuned:
+            tuned[key] = tuned_threshold(key, checkpoints[model_name], w, root, args.signal)
+        threshold = tuned[key][0]
+    for split in w["splits"]:
+        if "-lam" in name and split == "val_seen":
+            continue  # the sweep is on the unseen splits (the paper's is on test unseen)
+        t0 = time.perf_counter()
+        model = policy_for(name, checkpoints[model_name], args.signal, lam, threshold)
+        metrics, scores = evaluate(model, w, split, root / f"{name}{suffix}_{split}.json")
+        row = {"name": name + suffix, "split": split, "world": w["world"], "metrics": metrics,
+               "command": command(args, "procedural" if w["world"] != "r2r" else "r2r", name),
+               "budget": {"iterations": args.iterations, "wall_s": round(walls[model_name], 1),
+                          "eval_wall_s": round(time.perf_counter() - t0, 1)},
+               "notes": note(name, args, lam, tuned.get("+selftune" if name == "+selftune" else "vimnet"))}
+        rows = [r for r in rows if (r["name"], r["split"], r["world"]) != (row["name"], split, w["world"])]
+        rows.append(row)
+        fresh = not extra.get("backtrack_map", {}).get("new")
+        if name == "vimnet" and not suffix and threshold > 0 and fresh:
+            png = REPO / "experiments" / "results" / "vimnet_backtrack.png"
+            extra["backtrack_map"] = {**plot_backtrack(root, w, split, scores, png, name), "new": True}
+        save(args, rows, extra)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+def note(name: str, args: argparse.Namespace, lam: float, tuned: tuple[float, dict[str, float]] | None
+         ) -> str:
+    picked = "" if tuned is None else (f"; step-back signal '{args.signal}', threshold {tuned[0]} picked by"
+                                       f" SPL on the selection episodes among {tuned[1]} (0: off)")
+    seed = f"; training seed {args.seed}" if args.seed else ""
     if name == "follower":
-        return "the follower agent itself"
+        return "the follower agent itself" + seed
     if name == "+selftune":
         return ("the follower's weights inside VIM-Net, matchers off, self-tuning on (no extra training)"
                 + picked)
-    if name == "joint-only":
-        return ("vmat+tmat trained jointly for all the updates (no matchers stage), self-tuning off: "
-                "isolates the cost of spending updates on the matchers stage")
-    if name == "vimnet-thr0.3":
-        return "vmat+tmat checkpoint, self-tuning on with the config's default threshold 0.3 (not tuned)"
+    if name.endswith("-pretrain"):
+        return (f"the old recipe: {args.matcher_iterations} updates of the matchers stage, then joint; "
+                "self-tuning off" + seed)
     if name.startswith("vimnet"):
-        return f"vmat+tmat checkpoint, self-tuning, lambda {lam} at evaluation (trained with 0.75)" + picked
-    return "self-tuning off"
+        return (f"vmat+tmat checkpoint (joint from the start), self-tuning, lambda {lam} at evaluation "
+                f"(trained with 0.75){picked}{seed}")
+    return "joint training from the start, self-tuning off" + seed
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from vlnkit.agents.follower import Follower, FollowerConfig
 from vlnkit.agents.policy import GreedyPolicyAgent
 from vlnkit.agents.vimnet import VimNet, VimNetConfig
+from vlnkit.agents.vimnet.signals import record_moves
 from vlnkit.cli.main import app
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
@@ -145,6 +146,25 @@ def test_a_step_back_restores_the_matching_state_of_the_place(world: World) -> N
             assert torch.allclose(agent._state.pos[torch.from_numpy(back)], torch.zeros(1, 2), atol=1e-5)
             assert (agent._state.seg_steps[torch.from_numpy(back)] == 0).all()
         obs, *_ = env.step(actions)
+
+
+def test_recorded_moves_are_the_greedy_trajectories_moves_with_their_off_path_labels(world: World) -> None:
+    model = _model(world, backtrack_signal="val").eval()
+    episodes = world.episodes[:8]
+    moves = record_moves(model, _env(world, model, 8), episodes, world.scenes, CPU)
+    records = greedy_trajectories(model, _env(world, model, 8), episodes, CPU)  # the same greedy walk
+    off = []
+    for record, episode in zip(records, episodes, strict=True):
+        graph = world.scenes[episode.scan]
+        dist = graph.distances[:, graph.idx(episode.path[-1])]
+        vps = [p[0] for p in record["trajectory"]]
+        vps = [graph.idx(v) for k, v in enumerate(vps) if k == 0 or v != vps[k - 1]]
+        off += [not dist[b] < dist[a] - 1e-3 for a, b in itertools.pairwise(vps)]
+    assert sorted(moves["off"].tolist()) == sorted(off) and len(off) > 8
+    assert all(((moves[k] >= 0) & (moves[k] <= 1)).all() for k in ("val", "margin", "prob"))
+    with pytest.raises(ConfigError, match="record_moves"):
+        record_moves(_model(world, backtrack_signal="margin"), _env(world, model, 8), episodes, world.scenes,
+                     CPU)
 
 
 def test_bad_configs_and_states_are_refused(world: World) -> None:

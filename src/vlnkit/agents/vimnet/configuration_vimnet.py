@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from vlnkit.agents.follower.configuration_follower import FollowerConfig
+from vlnkit.agents.vimnet.signals import SIGNALS
 from vlnkit.config import option
 
 STAGES = ("joint", "matchers")
@@ -39,14 +40,18 @@ class VimNetConfig(FollowerConfig):
         0.5, help="Psi (or phi without a landmark) above this: landmark reached")
     glove_threshold: float = option(
         0.75, help="cosine to a listed room/object word for an unlisted noun to count as a landmark; 1 = off")
+    backtrack_signal: str = option(
+        "margin", help="self-tuning: what scores a move (signals.py): 'val' its match score, 'margin' its "
+                       "match score against the best other move's, 'prob' the agent's probability of it")
     backtrack_threshold: float = option(
-        0.3, help="self-tuning: a move whose normalised match score is below this counts as a low step")
+        0.3, help="self-tuning: a move whose signal score (in [0, 1]) is below this counts as a low step")
     backtrack_patience: int = option(1, help="self-tuning: low steps in a row before stepping back")
     max_backtracks: int = option(2, help="self-tuning: step-backs allowed per episode")
 
     def validate(self) -> None:
         super().validate()
         self.check_choice("stage", STAGES)
+        self.check_choice("backtrack_signal", SIGNALS)
         self.check_positive("raster_size", "min_half_extent", "max_segment_steps", "backtrack_patience")
         if self.raster_size % 4:
             self.fail("raster_size", "a multiple of 4 (two 2x poolings)", self.raster_size)

@@ -38,6 +38,7 @@ from vlnkit.agents.text import GLOVE_DIM, glove, phrase_vector
 from vlnkit.agents.vimnet.configuration_vimnet import VimNetConfig
 from vlnkit.agents.vimnet.entities import abstract_instruction
 from vlnkit.agents.vimnet.selftune import SelfTuning, force_action
+from vlnkit.agents.vimnet.signals import move_scores
 from vlnkit.agents.vimnet.tmat import NUM_DIRECTIONS, TrajectoryMatcher, direction_vector, rasterize
 from vlnkit.agents.vimnet.vmat import VisualMatcher
 from vlnkit.errors import ConfigError
@@ -58,7 +59,7 @@ class VimNetState(FollowerState):
     seg_steps: torch.Tensor  # (B,) long, moves since the last landmark
     pos: torch.Tensor  # (B, 2) dead-reckoned position
     prev_moves: torch.Tensor  # (B, K', 2) displacement of each last-step candidate
-    prev_scores: torch.Tensor  # (B, K') normalised match score of each last-step candidate
+    prev_scores: torch.Tensor  # (B, K') the step-back signal of each last-step candidate (signals.py)
     tuning: SelfTuning | None  # greedy evaluation with self-tuning only
 
 
@@ -271,16 +272,27 @@ class VimNet(Follower):
             logits = (self.val_weight * vals + self.stop_bias * stop).masked_fill(invalid, NEG_INF)
         else:
             logits = out.logits + self.val_weight * vals  # (B, K+1), -inf stays -inf
-        scale = c.lam * c.vmat + c.tmat
-        norm = vals / scale if scale > 0 else torch.softmax(out.logits, -1)  # (B, K+1) in [0, 1]
         new = replace(out.state, sub_index=state.sub_index, seg_points=state.seg_points,
                       seg_valid=state.seg_valid, seg_heading=state.seg_heading, seg_steps=state.seg_steps,
-                      pos=state.pos, prev_moves=moves, prev_scores=norm[:, :-1].detach(), tuning=state.tuning)
+                      pos=state.pos, prev_moves=moves, prev_scores=self._signal(batch, vals, logits),
+                      tuning=state.tuning)
         if new.tuning is not None:
             logits = self._self_tune(batch, before, logits)
         return replace(out, logits=logits, state=new)
 
     # ------------------------------------------------------------------ self-tuning
+
+    def _signal(self, batch: Batch, vals: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
+        """(B, K) the configured step-back signal of every move (:mod:`.signals`), from val (B, K+1).
+
+        With both matchers off val is zero, so the match-based signals read the agent's own
+        move probabilities instead (the ``+selftune`` ablation on the follower's scores).
+        """
+        c = self.config
+        scale = c.lam * c.vmat + c.tmat
+        probs = torch.softmax(logits.detach(), -1)[:, :-1]  # (B, K)
+        norm = vals[:, :-1].detach() / scale if scale > 0 else probs  # (B, K) in [0, 1]
+        return move_scores(norm, logits.detach(), batch["action_mask"][:, :-1])[c.backtrack_signal]
 
     def _snapshot(self, state: VimNetState, b: int, viewpoint: int) -> dict[str, Any]:
         """Agent ``b``'s state at a place, as it chose there: decoder state h, c and the matching state."""
