@@ -61,3 +61,12 @@ def test_schema_errors_name_the_field() -> None:
 def test_repair_refuses_text_without_an_object() -> None:
     with pytest.raises(ValueError, match="no JSON object"):
         repair_json("left, then right")
+
+
+def test_llm_call_error_is_a_named_vlnkit_error_importable_from_both_places() -> None:
+    from vlnkit import errors
+    from vlnkit.llm import LLMCallError
+    from vlnkit.llm.client import LLMCallError as from_client
+
+    assert LLMCallError is from_client is errors.LLMCallError
+    assert issubclass(LLMCallError, errors.VlnkitError)

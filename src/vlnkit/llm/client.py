@@ -18,15 +18,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from vlnkit.errors import VlnkitError
+from vlnkit.errors import LLMCallError
 from vlnkit.llm.cache import ResponseCache, request_key
 from vlnkit.llm.config import LLMConfig
 
 Messages = Sequence[Mapping[str, str]]
-
-
-class LLMCallError(VlnkitError):
-    """The ``llm`` extra is missing, or a client was misused (not raised for a failed request)."""
 
 
 @dataclass(frozen=True)

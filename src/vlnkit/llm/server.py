@@ -24,7 +24,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from vlnkit.llm.client import LLMCallError
+from vlnkit.errors import LLMCallError
 from vlnkit.llm.config import DEFAULT_MODEL
 
 SMOLLM2_FILE = "SmolLM2-135M-Instruct.Q4_1.gguf"
