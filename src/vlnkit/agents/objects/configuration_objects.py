@@ -21,6 +21,9 @@ class ObjectModuleConfig(ConfigBase):
     max_objects: int = option(32, help="objects per viewpoint the model reads, largest first (thesis: 32)")
     feature_dim: int = option(OBJECT_FEATURE_DIM, help="size of an object's feature (GloVe name vector: 50)")
     size: int = option(256, help="reduced object feature and module output size (thesis: 256)")
+    angle_repeat: int = option(
+        32, help="OLC: the orientation [sin h, cos h, sin e, cos e] repeated this many times, as the "
+                 "thesis's EnvDrop angle feature (32: 128-d); 1 was this module's first, unlearned encoding")
     summary: bool = option(
         True, help="OLC: object summary W_s flatten(o_red) into the decoder LSTM (eq. 4.12-4.13)")
     heading_similarity: bool = option(
@@ -34,7 +37,7 @@ class ObjectModuleConfig(ConfigBase):
         0.0, help="training only: chance an object's feature is swapped with another same-category object's")
 
     def validate(self) -> None:
-        self.check_positive("max_objects", "feature_dim", "size")
+        self.check_positive("max_objects", "feature_dim", "size", "angle_repeat")
         self.check_fraction("augment")
         for name in ("object_weight", "room_weight"):
             if getattr(self, name) < 0:

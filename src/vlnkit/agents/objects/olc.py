@@ -1,9 +1,18 @@
 """Object and Language Contextualization (OLC, Ossandón 2023 sec. 4.5) for recurrent agents.
 
 Inputs per step: N objects with features ``o`` (B, N, F), box sizes (B, N, 2) and
-orientations ``phi_o`` (B, N, 4) = [sin h, cos h, sin e, cos e] of the box centre relative
-to the agent, a mask (B, N); K candidate orientations ``phi_f`` (B, K, 4); a navigation
-context ``c`` (B, C) (the follower's instruction-aware state ``h_tilde``).
+orientations ``phi_o`` (B, N, A) = [sin h, cos h, sin e, cos e] of the box centre relative
+to the agent, repeated ``angle_repeat`` times (A = 4 r; the thesis builds on EnvDrop, whose
+angle feature is these four values repeated 32 times, 128-d), a mask (B, N); K candidate
+orientations ``phi_f`` (B, K, A); a navigation context ``c`` (B, C) (the follower's
+instruction-aware state ``h_tilde``).
+
+The repetition matters for the heading similarity: ``phi_f^T W_gamma phi_o`` with 128-d
+angles is ``phi4_f^T (sum of W_gamma's 32 x 32 blocks of 4 x 4) phi4_o``, an effective 4 x 4
+matrix whose entries start ~5x larger and move ~1000x faster per optimizer step than a 4 x 4
+``W_gamma``'s. With 4-d angles (``angle_repeat`` 1) ``W_gamma`` stayed at its initial size
+(entries within +-0.5 after 700 iterations at lr 5e-4), so gamma stayed near uniform over the
+objects and no candidate singled out the objects in its direction.
 
 * object feature reducer: ``o' = W_1 o`` (the thesis's 1x1 convolution, a linear map on a
   vector), ``o_red = W_r [o'; phi_o]`` (eq. 4.10-4.11);
@@ -32,9 +41,10 @@ from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
 MASKED = -1e4  # score of padding objects: exp() underflows to exactly 0 beside any real score
 
 
-def angle_vector(heading: torch.Tensor, elevation: torch.Tensor) -> torch.Tensor:
-    """(..., 4) [sin h, cos h, sin e, cos e] of angles (...)."""
-    return torch.stack([heading.sin(), heading.cos(), elevation.sin(), elevation.cos()], dim=-1)
+def angle_vector(heading: torch.Tensor, elevation: torch.Tensor, repeat: int = 1) -> torch.Tensor:
+    """(..., 4 repeat) [sin h, cos h, sin e, cos e] of angles (...), repeated ``repeat`` times."""
+    phi = torch.stack([heading.sin(), heading.cos(), elevation.sin(), elevation.cos()], dim=-1)  # (..., 4)
+    return phi if repeat == 1 else phi.repeat(*([1] * heading.dim()), repeat)  # (..., 4 repeat)
 
 
 def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -44,16 +54,16 @@ def masked_softmax(scores: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 class ObjectReducer(nn.Module):
-    """o_red = W_r [W_1 [o; box size]; phi_o] (B, N, S), zeros on padding."""
+    """o_red = W_r [W_1 [o; box size]; phi_o] (B, N, S), zeros on padding; phi_o is ``angle_dim`` wide."""
 
-    def __init__(self, feature_dim: int, size: int) -> None:
+    def __init__(self, feature_dim: int, size: int, angle_dim: int = 4) -> None:
         super().__init__()
         self.project = nn.Linear(feature_dim + 2, size)  # the 1x1 convolution of eq. 4.10 (+ box size)
-        self.reduce = nn.Linear(size + 4, size)  # W_r of eq. 4.11
+        self.reduce = nn.Linear(size + angle_dim, size)  # W_r of eq. 4.11
 
     def forward(self, features: torch.Tensor, box: torch.Tensor, phi: torch.Tensor,
                 mask: torch.Tensor) -> torch.Tensor:
-        """features (B, N, F), box (B, N, 2), phi (B, N, 4), mask (B, N) -> (B, N, S)."""
+        """features (B, N, F), box (B, N, 2), phi (B, N, A), mask (B, N) -> (B, N, S)."""
         o = torch.relu(self.project(torch.cat([features, box], dim=-1)))  # (B, N, S)
         red = self.reduce(torch.cat([o, phi], dim=-1))  # (B, N, S)
         return red * mask.unsqueeze(-1).to(red.dtype)  # (B, N, S)
@@ -65,10 +75,10 @@ class OLC(nn.Module):
     def __init__(self, config: ObjectModuleConfig, context_dim: int) -> None:
         super().__init__()
         self.config = config
-        n, s = config.max_objects, config.size
-        self.reducer = ObjectReducer(config.feature_dim, s)
+        n, s, a = config.max_objects, config.size, 4 * config.angle_repeat
+        self.reducer = ObjectReducer(config.feature_dim, s, a)
         self.summary = nn.Linear(n * s, s) if config.summary else None  # W_s
-        self.w_gamma = nn.Linear(4, 4, bias=False) if config.heading_similarity else None
+        self.w_gamma = nn.Linear(a, a, bias=False) if config.heading_similarity else None
         self.w_phi = nn.Linear(context_dim, s, bias=False) if config.object_attention else None
 
     def object_summary(self, red: torch.Tensor) -> torch.Tensor:
@@ -81,7 +91,9 @@ class OLC(nn.Module):
 
     def contextualize(self, red: torch.Tensor, phi_o: torch.Tensor, phi_f: torch.Tensor,
                       mask: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-candidate object context (B, K, S) and the weight each candidate gave each object (B, K, N)."""
+        """Per-candidate object context (B, K, S) and the weight each candidate gave each object (B, K, N).
+
+        red (B, N, S), phi_o (B, N, A), phi_f (B, K, A), mask (B, N), context (B, C)."""
         b, k, n = phi_f.shape[0], phi_f.shape[1], red.shape[1]
         m = mask[:, None, :].expand(b, k, n)  # (B, K, N)
         if self.w_gamma is not None:

@@ -58,7 +58,8 @@ class RecurrentOLC(nn.Module):
         feats = batch["object_features"][:, :n]  # (B, n, F)
         if self.training and self.config.augment > 0:
             feats = swap_same_category(feats, category, mask, self.config.augment)
-        phi = angle_vector(batch["object_heading"][:, :n], batch["object_elevation"][:, :n])  # (B, n, 4)
+        r = self.config.angle_repeat
+        phi = angle_vector(batch["object_heading"][:, :n], batch["object_elevation"][:, :n], r)  # (B, n, 4r)
         red = self.olc.reducer(feats, batch["object_box"][:, :n], phi, mask)  # (B, n, S)
         return ReducedObjects(red, phi, mask, category, full.shape[1])
 
@@ -73,7 +74,8 @@ class RecurrentOLC(nn.Module):
     def candidates(self, objects: ReducedObjects, batch: Batch, context: torch.Tensor
                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Object context (B, K, S) of each candidate and its weights over the N object slots (B, K, N)."""
-        phi_f = angle_vector(batch["candidate_rel_heading"], batch["candidate_rel_elevation"])  # (B, K, 4)
+        phi_f = angle_vector(batch["candidate_rel_heading"], batch["candidate_rel_elevation"],
+                             self.config.angle_repeat)  # (B, K, 4r)
         attended, weights = self.olc.contextualize(objects.red, objects.phi, phi_f, objects.mask, context)
         pad = objects.slots - weights.shape[-1]
         return attended, nn.functional.pad(weights, (0, pad))  # (B, K, S), (B, K, N)
