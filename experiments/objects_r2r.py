@@ -1,13 +1,19 @@
 """Objects on real R2R without images: the follower vs the follower + OLC (Ossandón 2023, Tables 6.1 / 6.5).
 
-Every row trains the follower on ``R2R_train.json`` minus the episodes of the
-:data:`HELDOUT_TRAIN_SCANS` (so those scans are unseen by training), with the same number of
-iterations, seed, batch and learning rate, through the library's own code path
-(``vlnkit.training.runs.run_train`` / ``run_eval``, the calls ``vlnkit train`` / ``vlnkit eval``
-make), and scores the checkpoint chosen on 300 val_seen episodes on
+The splits are the shared ones of :func:`vlnkit.datasets.heldout.split_heldout`: every row trains
+the follower on ``R2R_train.json`` minus the episodes of the :data:`HELDOUT_TRAIN_SCANS` (so those
+scans are unseen by training), with the same number of iterations, seed, batch and learning rate,
+through the library's own code path (``vlnkit.training.runs.run_train`` / ``run_eval``, the calls
+``vlnkit train`` / ``vlnkit eval`` make), and scores the checkpoint chosen on the first 300
+``val_seen`` episodes (by SPL) on
 
-* ``val_seen`` (all of R2R val_seen: the houses of training, new paths), and
+* ``val_seen``: R2R val_seen minus the episodes of the held-out scans (922 of 1,021: those 99
+  are in houses training never saw, so they are not "seen"), and
 * ``heldout_train_scans`` (every R2R train episode of the held-out scans: houses never trained on).
+
+The checkpoint is (re)selected here, among the run's kept checkpoints, on those 300 episodes; a
+run trained before the split was fixed (its own validation had the 99 unseen episodes in it) is
+so re-selected and re-scored without retraining.
 
 Rows (names as issue 10 asks):
 
@@ -57,10 +63,10 @@ from typing import Any
 
 import torch
 
-# Seven of R2R's 61 train scans (every 10th in sorted order): 571 paths, 1,714 instructions;
-# training keeps the other 54 scans (4,104 paths, 12,325 instructions).
-HELDOUT_TRAIN_SCANS: tuple[str, ...] = ("17DRP5sb8fy", "8WUmhLawc2A", "JmbYfDe2QKZ", "VLzqgDo317F",
-                                        "cV4RVeZvu5T", "pRbA3pwrgk9", "vyrNrziPKCB")
+from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, split_heldout
+
+# HELDOUT_TRAIN_SCANS: seven of R2R's 61 train scans (every 10th in sorted order), 571 paths,
+# 1,714 instructions; training keeps the other 54 scans (4,104 paths, 12,325 instructions).
 SPLITS = ("val_seen", "heldout_train_scans")
 METRICS = ("sr", "spl", "ne", "osr", "tl", "ndtw")
 OLC = {"enabled": True}
@@ -71,8 +77,10 @@ class Row:
     name: str
     objects: dict[str, Any] = field(default_factory=dict)  # FollowerConfig.objects fields
     notes: str = ""
+    seed: int | None = None  # None: --seed
 
 
+ANGLE1 = {**OLC, "angle_repeat": 1}  # the first, 4-d orientation encoding (see the module docstring)
 ROWS = (
     Row("follower", {}, "pooled object vector per view (features.use_objects), no OLC"),
     Row("follower+olc", {**OLC}, "OLC with summary, heading similarity and object attention"),
@@ -81,6 +89,10 @@ ROWS = (
     Row("follower+olc+augment", {**OLC, "augment": 0.5},
         "OLC + object augmentation: in training each object's feature is swapped, with probability 0.5 "
         "per step, with another same-category object's of the batch"),
+    Row("follower@seed1", {}, "the follower row with seed 1 (training-seed noise)", seed=1),
+    Row("follower+olc@angle1", ANGLE1, "OLC as first built: 4-d orientation [sin h, cos h, sin e, cos e]"),
+    Row("follower+olc-summary@angle1", {**ANGLE1, "summary": False}, "OLC w/o summary, 4-d orientation"),
+    Row("follower+olc+aux@angle1", {**ANGLE1, "object_weight": 0.1}, "OLC + object cls 0.1, 4-d orientation"),
 )
 
 
@@ -107,21 +119,23 @@ def split_files(args: argparse.Namespace) -> dict[str, Path]:
     """Train minus the held-out scans, val_seen, and the held-out scans' train episodes (R2R format)."""
     from vlnkit.io import write_json
 
-    src = json.loads((args.data / "r2r" / "R2R_train.json").read_text())
-    held = set(HELDOUT_TRAIN_SCANS)
+    split = split_heldout(json.loads((args.data / "r2r" / "R2R_train.json").read_text()),
+                          json.loads((args.data / "r2r" / "R2R_val_seen.json").read_text()))
     folder = args.out / "splits"
     folder.mkdir(parents=True, exist_ok=True)
     files = {"train": folder / "R2R_train_minus_heldout.json",
+             "val_seen": folder / "R2R_val_seen_minus_heldout.json",
              "heldout_train_scans": folder / "R2R_heldout.json"}
-    write_json(files["train"], [e for e in src if e["scan"] not in held])
-    write_json(files["heldout_train_scans"], [e for e in src if e["scan"] in held])
-    files["val_seen"] = args.data / "r2r" / "R2R_val_seen.json"
+    write_json(files["train"], split.train)
+    write_json(files["val_seen"], split.val_seen)
+    write_json(files["heldout_train_scans"], split.heldout)
     return files
 
 
-def train_values(args: argparse.Namespace) -> dict[str, Any]:
+def train_values(args: argparse.Namespace, row: Row | None = None) -> dict[str, Any]:
     every = max(1, args.iterations // args.evals)
-    return {"iterations": args.iterations, "batch_size": args.batch_size, "seed": args.seed, "lr": args.lr,
+    seed = args.seed if row is None or row.seed is None else row.seed
+    return {"iterations": args.iterations, "batch_size": args.batch_size, "seed": seed, "lr": args.lr,
             "mode": "teacher", "max_steps": 15, "eval_every": every, "eval_episodes": args.eval_episodes,
             "checkpoint_every": every, "select_metric": "spl", "device": "cpu", "cpu_threads": 1,
             "progress_bar": False}
@@ -140,15 +154,43 @@ def command(row: Row, args: argparse.Namespace, files: dict[str, Path], split: s
     conn = args.data / "mp3d" / "connectivity"
     train = [f"vlnkit train follower --episodes {files['train']} --val-episodes {files['val_seen']}",
              f"--connectivity {conn} --objects {args.data / 'reverie' / 'BBox'} --out {run}"]
-    train += [_flag(k, v) for k, v in train_values(args).items()]
+    train += [_flag(k, v) for k, v in train_values(args, row).items()]
     train += [_flag("objects_" + k, v) for k, v in row.objects.items()]
     evaluate = (f"vlnkit eval {run}/checkpoint --episodes {files[split]} --connectivity {conn} "
                 f"--out {run}/{split}_submission.json --device cpu --score")
     return " ".join(train) + " && " + evaluate
 
 
+def score(checkpoint: Path, episodes: list[Any], scenes: Any, builders: list[Any] | None = None
+          ) -> dict[str, float]:
+    """Greedy scores of ``checkpoint`` on ``episodes`` (the run's own builders unless ``builders``)."""
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_sources
+    from vlnkit.training.evaluate import evaluate_policy
+    from vlnkit.training.rollouts import make_env
+
+    policy, _ = load_policy(checkpoint)
+    if builders is None:
+        builders = builders_for(run_sources(checkpoint, DataSources()))
+    env = make_env(policy, scenes, sorted({e.scan for e in episodes}), 64, max_steps=15, builders=builders)
+    return evaluate_policy(policy, env, episodes, scenes, torch.device("cpu"))[0]
+
+
+def select(run: Path, args: argparse.Namespace, files: dict[str, Path]) -> tuple[Path, dict[int, float]]:
+    """The run's kept checkpoint with the best SPL on the first ``--eval-episodes`` val_seen episodes."""
+    from vlnkit.training.agents import DataSources, builders_for, run_sources
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = episodes_at(files["val_seen"], scenes)[: args.eval_episodes]
+    kept = sorted(p for p in (run / "checkpoints").glob("ckpt_*") if p.is_dir())
+    builders = builders_for(run_sources(kept[-1], DataSources()))  # read the annotations once
+    spl = {int(p.name.split("_")[-1]): float(score(p, episodes, scenes, builders)["spl"]) for p in kept}
+    best = max(spl, key=lambda it: (spl[it], it))
+    return run / "checkpoints" / f"ckpt_{best:06d}", spl
+
+
 def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[dict[str, Any]]:
-    """Train (or resume) one row, evaluate it on both splits; its two result rows."""
+    """Train (or resume) one row, select its checkpoint, evaluate it on both splits; its two result rows."""
     from vlnkit.agents.follower import FollowerConfig
     from vlnkit.training.agents import DataSources
     from vlnkit.training.config import TrainConfig
@@ -158,15 +200,21 @@ def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[
     conn = args.data / "mp3d" / "connectivity"
     sources = DataSources(objects=args.data / "reverie" / "BBox")
     t0 = time.perf_counter()
-    run_train("follower", files["train"], run, config=TrainConfig.from_dict(train_values(args)),
+    run_train("follower", files["train"], run, config=TrainConfig.from_dict(train_values(args, row)),
               model=FollowerConfig.from_dict({"objects": row.objects}), connectivity=conn,
               val_episodes=files["val_seen"], sources=sources)
     train_s = time.perf_counter() - t0
-    best = int((run / "checkpoint").resolve().name.split("_")[-1])
+    previous = {(r["name"], r["split"]): r for r in _results(args)}
+    if (row.name, "val_seen") in previous and "train_wall_s" in previous[(row.name, "val_seen")]["budget"]:
+        train_s = previous[(row.name, "val_seen")]["budget"]["train_wall_s"]  # a rescore keeps its time
+    elif (row.name, "val_seen") in previous and train_s < 60:  # trained before this field existed
+        train_s = previous[(row.name, "val_seen")]["budget"].get("wall_s", train_s)
+    checkpoint, spl = select(run, args, files)
+    picked = ", ".join(f"{it}: {v:.3f}" for it, v in spl.items())
     out = []
     for split in SPLITS:
         t1 = time.perf_counter()
-        scores = run_eval(run / "checkpoint", files[split], run / f"{split}_submission.json",
+        scores = run_eval(checkpoint, files[split], run / f"{split}_submission.json",
                           connectivity=conn, batch_size=64, device="cpu", score=True)
         if scores is None:
             raise RuntimeError("run_eval(score=True) returned no scores")
@@ -174,11 +222,19 @@ def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[
                     "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
                     "command": command(row, args, files, split),
                     "budget": {"iterations": args.iterations, "wall_s": round(train_s, 1),
+                               "train_wall_s": round(train_s, 1),
                                "eval_wall_s": round(time.perf_counter() - t1, 1)},
-                    "notes": f"{row.notes}; checkpoint of iteration {best} (best val_seen-300 SPL); "
+                    "notes": f"{row.notes}; seed {train_values(args, row)['seed']}; checkpoint of iteration "
+                             f"{checkpoint.name.split('_')[-1].lstrip('0')} (best SPL on the first "
+                             f"{args.eval_episodes} val_seen episodes among the kept checkpoints: {picked}); "
                              f"{int(scores['num_episodes'])} episodes"})
         print(json.dumps(out[-1]["metrics"] | {"row": row.name, "split": split}), flush=True)
     return out
+
+
+def _results(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The rows of the results file (none when there is no file yet)."""
+    return json.loads(args.results.read_text())["rows"] if args.results.is_file() else []
 
 
 DROP_RATES = (0.0, 0.25, 0.5, 1.0)
