@@ -4,38 +4,42 @@ Rows (RESULTS.md's shape), each on a procedural world's ``val_unseen`` houses an
 (``val_seen`` and ``heldout_train_scans``):
 
     follower     the EnvDrop-style follower (``vlnkit train follower``)
-    +vmat        VIM-Net with V-mat only        (matchers stage, then joint)
-    +tmat        VIM-Net with T-mat only        (matchers stage, then joint)
+    +vmat        VIM-Net with V-mat only, trained jointly from the start, self-tuning off
+    +tmat        VIM-Net with T-mat only, likewise
     +selftune    the follower's own weights inside VIM-Net with both matchers off and
-                 self-tuning on (the step-back score is then the follower's softmax of the move)
+                 self-tuning on (the match-based signals then read the follower's probabilities)
     vmat+tmat    VIM-Net with both matchers, self-tuning off
-    joint-only   (``--rows joint-only``) vmat+tmat trained jointly for all updates, no matchers stage
-    vimnet       VIM-Net with both matchers and self-tuning (all), the step-back threshold picked
-                 by SPL on the selection episodes among THRESHOLDS (0 = never step back)
-    vimnet-thr0.3  the same with the config's default threshold 0.3, not tuned
+    vimnet       VIM-Net with both matchers and self-tuning (all); the step-back threshold is
+                 picked by SPL on the selection episodes among THRESHOLDS[--signal] (0: off)
     vimnet-lam0.4 ... vimnet-lam0.9   the ``vimnet`` checkpoint evaluated with another lambda
+    <module>-pretrain  (``--rows``, not by default) the old recipe: ``--matcher-iterations`` of
+                 the updates on the matchers stage (``--stage matchers``: the action scores are
+                 the matchers' alone, trained with the imitation loss), then joint (``--init-from``)
 
 Budget: every trained row gets the same number of optimizer updates (``--iterations``, batch
-``--batch-size``); a VIM-Net row spends ``--matcher-iterations`` of them on the matchers stage
-(``--stage matchers``: the action scores are the matchers' alone, trained with the imitation
-loss) and the rest on the joint stage (``--init-from`` the first). Every row is scored with its
-run's *last* checkpoint (no checkpoint selection, so every row saw exactly the same number of
-updates); the runs still validate every ``--eval-every`` iterations (procedural: ``val_seen``;
+``--batch-size``). Every row is scored with its run's *last* checkpoint (no checkpoint
+selection); the runs still validate every ``--eval-every`` iterations (procedural: ``val_seen``;
 R2R: the first ``--select-episodes`` of ``val_seen``) for their logs. Self-tuning is off during
 training (it acts only in greedy evaluation). ``wall_s`` is the training runs' time (config.json
-to last checkpoint, validation included).
+to last checkpoint, validation included). ``--seed s`` (s > 0) trains new runs and names the
+rows ``NAME-seeds``.
 
-``heldout_train_scans``: the R2R train scans in :data:`HELDOUT_SCANS` (8 scans drawn once with
-``numpy.random.default_rng(13)`` from the 61 sorted train scans) are removed from training;
-their first ``--heldout-paths`` paths of ``R2R_train.json`` are the unseen set, and val_seen
-episodes on those scans are dropped from ``val_seen``. The lambda sweep re-scores the ``vimnet``
-checkpoint (trained with lambda 0.75) at each lambda; it does not retrain (the paper retrains).
+``heldout_train_scans``: the project's shared split, :func:`vlnkit.datasets.heldout.split_heldout`
+(the 7 scans of ``HELDOUT_TRAIN_SCANS``): R2R train minus those scans is trained on, val_seen minus
+them stays seen, and all 1,714 train episodes on them are the unseen set.
 
-Reproduce (one thread, while other jobs shared the 2 cores: per world about 45 minutes of training
-- the follower 8, each VIM-Net row 12-15 - and 10-20 minutes of evaluation):
+``--measure-signal`` first records, with the vmat+tmat checkpoint on the selection episodes, every
+self-tuning signal's score of each move taken and whether the move was off-path (did not bring
+the agent closer to the goal), and stores each signal's AUC and precision/recall under
+``signal`` in the results file (:mod:`vlnkit.agents.vimnet.signals`).
+
+The lambda sweep re-scores the ``vimnet`` checkpoint (trained with lambda 0.75) at each lambda:
+lambda is an evaluation-time weight here; the paper's Table 2 trains one model per lambda.
+
+Reproduce (one thread; the top-level ``command`` of the results file is the whole sequence):
 
     . .venv/bin/activate
-    python experiments/vimnet.py --data ../shared/data --out runs/vimnet
+    python experiments/vimnet.py --data ../shared/data --out runs/vimnet --measure-signal
 
 Finished runs in ``--out`` are not retrained; rows already in the results file are kept.
 Timings were taken while other jobs shared the machine's 2 cores.

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from vlnkit.agents.follower import Follower, FollowerConfig
 from vlnkit.agents.policy import GreedyPolicyAgent
 from vlnkit.agents.vimnet import VimNet, VimNetConfig
+from vlnkit.agents.vimnet.retune import retune_checkpoint
 from vlnkit.agents.vimnet.signals import record_moves
 from vlnkit.cli.main import app
 from vlnkit.datasets import load_episodes
@@ -22,7 +23,7 @@ from vlnkit.datasets.episode import Episode
 from vlnkit.errors import ConfigError
 from vlnkit.evaluation import score_submission
 from vlnkit.scenes import Scenes
-from vlnkit.training.agents import DataSources, builders_for, fit_config
+from vlnkit.training.agents import DataSources, builders_for, fit_config, load_policy
 from vlnkit.training.checkpoint import seed_everything
 from vlnkit.training.evaluate import greedy_trajectories, submission_of
 from vlnkit.training.rollouts import make_env, run_rollout, step_uniforms
@@ -206,3 +207,18 @@ def test_vlnkit_train_vimnet_matchers_then_joint_then_eval_and_score(world: Worl
     out = runner.invoke(app, ["score", str(sub), "--episodes", val, *graphs])
     assert out.exit_code == 0, out.output
     assert "spl" in out.output.lower()
+    # evaluation-time settings: a retuned copy of the checkpoint, evaluated by `vlnkit eval` as it is
+    tuned = retune_checkpoint(second / "checkpoint", tmp_path / "tuned", self_tuning=True, lam=0.4,
+                              backtrack_signal="prob", backtrack_threshold=0.9)
+    policy, _ = load_policy(tuned)
+    c = policy.config  # type: ignore[attr-defined]
+    assert (c.self_tuning, c.lam, c.backtrack_signal) == (True, 0.4, "prob")
+    out = runner.invoke(app, ["eval", str(tuned), "--episodes", val, "--out", str(tmp_path / "t.json"),
+                              "--objects", str(world.path / "reverie" / "BBox"), *graphs])
+    assert out.exit_code == 0, out.output
+    plain, retuned = (json.loads(f.read_text()) for f in (sub, tmp_path / "t.json"))
+    assert plain != retuned  # threshold 0.9 on the agent's probabilities: it steps back
+    with pytest.raises(ConfigError, match="hidden_size"):
+        retune_checkpoint(second / "checkpoint", tmp_path / "bad", hidden_size=8)
+    with pytest.raises(ConfigError, match="backtrack_signal"):
+        retune_checkpoint(second / "checkpoint", tmp_path / "bad", backtrack_signal="entropy")
