@@ -17,6 +17,16 @@ cache (each row's cache seeds the next): a request repeated across rows is answe
 
     python experiments/rethinknav.py --out runs/rethinknav            # the rows below
     python experiments/rethinknav.py --out runs/rethinknav --rows sweep  # LDR thresholds 3 x 3, on and off
+    python experiments/rethinknav.py --out runs/rethinknav --rows waypoints  # the two waypoint predictors
+
+``--rows waypoints`` trains the learned waypoint predictor into ``OUT/waypoint_net`` (what
+``vlnkit llm train-waypoints --out OUT/waypoint_net`` does, defaults: 60 training houses, 40
+nodes each) unless it is there, and writes one row per predictor measured on the 10 held-out
+houses' nav-graph nodes: ``precision_R``, ``recall_R``, ``f1_R`` (a predicted waypoint is a hit
+within R = 0.5 m or 1 m of a not yet matched nav-graph neighbour of the node), ``candidates``
+and ``truth`` (waypoints predicted / neighbours per panorama). The ``*-learnedwp`` rows run the
+navigator with that predictor (trained first when missing). With ``--episodes N`` other than 3,
+row names get ``@Nep`` (rows of different budgets are kept apart).
 
 The results file is rewritten atomically after every row; a rerun skips rows already in it.
 """
@@ -66,6 +76,9 @@ ROWS: dict[str, tuple[str, dict[str, Any]]] = {  # in the order they run (the mo
     "cr+ldr": ("procedural", {"direction_text": False}),
     "ic-only": ("procedural", {**OFF, "done_signal": True, "instruction_comprehension": True}),  # Table IV 2
     "pe-only": ("procedural", {**OFF, "done_signal": True, "progress_estimation": True}),  # Table IV 3
+    # the learned waypoint predictor instead of the geometric one (vlnkit llm train-waypoints)
+    "rethinknav-learnedwp": ("procedural", {"waypoint_predictor": "learned"}),
+    "no-ldr-learnedwp": ("procedural", {"ldr": False, "waypoint_predictor": "learned"}),
     "rethinknav-robot": ("procedural", {"mode": "robot"}),
     "robot-no-ldr": ("procedural", {"mode": "robot", "ldr": False}),
     # Without the Done signal the agent walks its whole budget: where revisits (and LDR) can show.
@@ -89,6 +102,48 @@ def build_world(path: Path) -> Path:
     if not (path / "world.json").is_file():
         build(WorldConfig(**WORLD, features=False), path, progress=False)
     return path
+
+
+def waypoint_rows(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Train the learned predictor (unless ``OUT/waypoint_net`` holds one) and score both on test houses."""
+    from vlnkit.agents.llm_navigator.waypoint_training import WaypointTrainConfig, train
+
+    folder = args.out / "waypoint_net"
+    if not (folder / "report.json").is_file():
+        train(WaypointTrainConfig(), folder, log=lambda line: print(line, file=sys.stderr, flush=True))
+    report = read_json(folder / "report.json")
+    cfg = report["config"]
+    test = [cfg["house_seed"] + 2000, cfg["house_seed"] + 2000 + cfg["test_houses"] - 1]
+    rows = {}
+    for name, by_radius in report["test"].items():
+        metrics: dict[str, float] = {}
+        for radius, s in by_radius.items():
+            r = radius.removeprefix("r=")
+            metrics.update({f"precision_{r}": s["precision"], f"recall_{r}": s["recall"], f"f1_{r}": s["f1"]})
+        first = next(iter(by_radius.values()))
+        metrics.update(candidates=first["candidates"], truth=first["truth_per_panorama"])
+        rows[f"waypoints-{name}"] = {
+            "name": f"waypoints-{name}",
+            "split": "test houses",
+            "world": f"procedural, {cfg['test_houses']} held-out houses (generator seeds "
+            f"{test[0]}..{test[1]}), up to {cfg['max_nodes']} nav-graph nodes each",
+            "metrics": metrics,
+            "command": f"vlnkit llm train-waypoints --out {folder}  # then: python experiments/rethinknav.py "
+            f"--out {args.out} --rows waypoints",
+            "budget": {
+                "train_panoramas": report["train_samples"],
+                "epochs": cfg["epochs"],
+                "wall_s": report["train_s"],
+            },
+            "notes": (
+                f"learned: CWP-style 120x12 heatmap net, threshold {report['threshold']} picked on "
+                f"{cfg['val_houses']} validation houses (val F1 at 0.5 m by threshold: "
+                f"{report['val_f1_by_threshold']}); at most 5 candidates"
+                if name == "learned"
+                else "geometric: free range from depth (waypoints.py), at most 5 candidates"
+            ),
+        }
+    return rows
 
 
 def row_record(
@@ -136,6 +191,41 @@ def row_record(
     }
 
 
+def write_results(args: argparse.Namespace, new: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Merge ``new`` rows into the results file (rows another process wrote are kept); all rows by name."""
+    rows = {r["name"]: r for r in read_json(args.results)["rows"]} if args.results.is_file() else {}
+    rows.update(new)
+    write_json(
+        args.results,
+        {
+            "experiment": "rethinknav",
+            "command": "python experiments/rethinknav.py --out runs/rethinknav --episodes 3 --max-steps 8 "
+            "&& python experiments/rethinknav.py --out runs/rethinknav --rows sweep "
+            "&& python experiments/rethinknav.py --out runs/rethinknav --rows waypoints",
+            "machine": {
+                "python": platform.python_version(),
+                "torch": torch.__version__,
+                "threads": 1,
+                "device": "cpu",
+                "llm_server": "xllamacpp, 1 thread",
+            },
+            "settings": {
+                "episodes_per_row": "3, or N for a row named NAME@Nep (its budget says)",
+                "max_decisions": args.max_steps,
+                "model": args.model,
+                "max_tokens": args.max_tokens,
+                "temperature": 0.0,
+                "world": WORLD,
+                "timing_note": "wall_s and latency were measured while "
+                "other jobs shared the 2 CPU cores (load ~10): not figures of the method",
+            },
+            "rows": list(rows.values()),
+        },
+        indent=1,
+    )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/rethinknav"))
@@ -157,8 +247,15 @@ def main() -> None:
         if args.rows == "table"
         else SWEEP
         if args.rows == "sweep"
+        else {}
+        if args.rows == "waypoints"
         else {n: {**ROWS, **SWEEP}[n] for n in args.rows.split(",")}
     )
+    if args.rows == "waypoints":
+        write_results(args, waypoint_rows(args))
+        return
+    if any(s.get("waypoint_predictor") == "learned" for _, s in rows.values()):
+        write_results(args, waypoint_rows(args))  # and the checkpoint the *-learnedwp rows load
     world = build_world(args.out / "world")
     server = None
     if args.base_url is None:
@@ -170,8 +267,11 @@ def main() -> None:
     done = {r["name"]: r for r in (results or {}).get("rows", [])}
     cache_from: Path | None = args.cache_from
     try:
-        for name, (world_name, switches) in rows.items():
+        for row, (world_name, switches) in rows.items():
+            name = row if args.episodes == 3 else f"{row}@{args.episodes}ep"
             row_out = args.out / name
+            if switches.get("waypoint_predictor") == "learned":
+                switches = {**switches, "waypoint_checkpoint": str(args.out / "waypoint_net")}
             if name in done:
                 print(f"{name}: already in {args.results}, skipped", file=sys.stderr)
                 cache_from = row_out if (row_out / "llm_cache.jsonl").is_file() else cache_from
@@ -200,40 +300,11 @@ def main() -> None:
             )
             cache_from = row_out
             command = (
-                f"python experiments/rethinknav.py --out {args.out} --rows {name} "
+                f"python experiments/rethinknav.py --out {args.out} --rows {row} "
                 f"--episodes {args.episodes} --max-steps {args.max_steps}"
             )
             done[name] = row_record(name, world_name, summary, command, args, nav)
-            if args.results.is_file():  # rows another process wrote meanwhile are kept (one row per name)
-                done = {**{r["name"]: r for r in read_json(args.results)["rows"]}, **done}
-            write_json(
-                args.results,
-                {
-                    "experiment": "rethinknav",
-                    "command": f"python experiments/rethinknav.py --out {args.out} "
-                    f"--episodes {args.episodes} "
-                    f"--max-steps {args.max_steps}",
-                    "machine": {
-                        "python": platform.python_version(),
-                        "torch": torch.__version__,
-                        "threads": 1,
-                        "device": "cpu",
-                        "llm_server": "xllamacpp, 1 thread",
-                    },
-                    "settings": {
-                        "episodes_per_row": args.episodes,
-                        "max_decisions": args.max_steps,
-                        "model": args.model,
-                        "max_tokens": args.max_tokens,
-                        "temperature": 0.0,
-                        "world": WORLD,
-                        "timing_note": "wall_s and latency were measured while "
-                        "other jobs shared the 2 CPU cores (load ~10): not figures of the method",
-                    },
-                    "rows": list(done.values()),
-                },
-                indent=1,
-            )
+            done = write_results(args, {name: done[name]})
             print(f"{name}: {done[name]['metrics']}", file=sys.stderr, flush=True)
     finally:
         if server is not None:
