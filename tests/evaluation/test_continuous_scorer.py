@@ -96,8 +96,8 @@ def test_gt_summary_golden(world: Path, episodes) -> None:
 
 # The ground truth of small_ce_world's val_unseen (12 episodes): on the reference (nDTW 1) and at
 # the goal, but longer than the geodesic (the waypoint follower passes every viewpoint of the path).
-GT_GOLDEN = {"num_episodes": 12, "tl": 8.75, "ne": 0.075, "oe": 0.075, "sr": 1.0, "osr": 1.0,
-             "spl": 0.740741, "ndtw": 1.0, "sdtw": 1.0, "steps": 72.0}
+GT_GOLDEN = {"num_episodes": 12, "tl": 8.75, "ne": 0.0875, "oe": 0.0875, "sr": 1.0, "osr": 1.0,
+             "spl": 0.740741, "ndtw": 1.0, "sdtw": 1.0, "steps": 60.5}
 
 
 def test_stop_cuts_the_trajectory(world: Path, episodes) -> None:

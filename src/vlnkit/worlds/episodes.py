@@ -14,13 +14,14 @@ from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.evaluation.metrics import SUCCESS_DISTANCE
 from vlnkit.scenes.graph import NavGraph
 from vlnkit.scenes.procedural.house import CAMERA_HEIGHT, House
-from vlnkit.scenes.procedural.occupancy import TURN_ANGLE, OccupancyMap
+from vlnkit.scenes.procedural.occupancy import TURN_ANGLE, OccupancyMap, follower_action
 
 GOAL_RADIUS = SUCCESS_DISTANCE  # VLN-CE's goal radius is the success rule's 3 m
 PATH_ID_BLOCK = 1000  # house i's paths are numbered from (i + 1) * block, a block per house
 INSTRUCTION_SLOTS = 10  # a VLN-CE episode id is path_id * 10 + the instruction's index
 WAYPOINT_RADIUS = 0.25  # the ground-truth follower moves on to the next waypoint this close
 MAX_GT_STEPS = 500
+_ACTION_IDS = {"forward": 1, "left": 2, "right": 3}  # Habitat ids of the follower's moves
 
 
 def first_path_ids(houses: int, paths_per_house: int, instructions_per_path: int) -> list[int]:
@@ -95,29 +96,34 @@ def _rotation(heading: float) -> tuple[float, float, float, float]:
 def follow_waypoints(
     occ: OccupancyMap, start: tuple[float, float], heading: float, waypoints: Sequence[tuple[float, float]]
 ) -> tuple[list[tuple[float, float]], list[int]]:
-    """The language-aligned oracle: walk the reference points in order, re-aiming each step.
+    """The language-aligned oracle: walk the reference points in order with the geodesic follower.
 
-    Turn 15 deg toward the next waypoint while it is more than half a turn off, else step
-    forward; move on when within WAYPOINT_RADIUS; STOP after the last. Returns the positions
-    after each action (start first) and the Habitat action ids (0 STOP, 1 forward, 2 left, 3 right).
+    Each step asks :func:`~vlnkit.scenes.procedural.occupancy.follower_action` (forward 0.25 m,
+    turn 15 deg, collision-aware, the env's own oracle) for the way to the next waypoint; move on
+    when within WAYPOINT_RADIUS or when the follower stops there (reached or no step gains);
+    STOP when it stops at the last. Returns the positions after each action (start first) and
+    the Habitat action ids (0 STOP, 1 forward, 2 left, 3 right). (A straight-line walk toward
+    each point used to push into a wall until MAX_GT_STEPS whenever the line clipped a door
+    frame: about half the episodes of a world.)
     """
     x, y, h = start[0], start[1], heading
     points: list[tuple[float, float]] = [(x, y)]
     actions: list[int] = []
     target = 0
     while len(actions) < MAX_GT_STEPS - 1:
-        while target < len(waypoints) and math.dist((x, y), waypoints[target]) <= WAYPOINT_RADIUS:
+        while target < len(waypoints) - 1 and math.dist((x, y), waypoints[target]) <= WAYPOINT_RADIUS:
             target += 1
-        if target == len(waypoints):
-            break
-        tx, ty = waypoints[target]
-        off = (math.atan2(tx - x, ty - y) - h + math.pi) % (2 * math.pi) - math.pi
-        if abs(off) > TURN_ANGLE / 2:
-            actions.append(3 if off > 0 else 2)
-            h = (h + math.copysign(TURN_ANGLE, off)) % (2 * math.pi)
-        else:
-            actions.append(1)
+        move = follower_action(occ, x, y, h, waypoints[target]) if waypoints else "stop"
+        if move == "stop":
+            if target >= len(waypoints) - 1:
+                break
+            target += 1
+            continue
+        actions.append(_ACTION_IDS[move])
+        if move == "forward":
             x, y, _ = occ.move(x, y, h, 0.25)
+        else:
+            h = (h + (TURN_ANGLE if move == "right" else -TURN_ANGLE)) % (2 * math.pi)
         points.append((x, y))
     actions.append(0)
     return points, actions
