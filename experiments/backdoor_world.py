@@ -60,6 +60,26 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--iterations", type=int, default=100)
     p.add_argument("--encoder-steps", type=int, default=150)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--see2stop-weight",
+        type=float,
+        default=P.SEE2STOP_WEIGHT,
+        help="weight of the See2Stop cross-entropy at trigger steps (1: the first recipe's relabelling)",
+    )
+    p.add_argument(
+        "--poison-rates",
+        type=float,
+        nargs="+",
+        default=[],
+        help="rows rate-R/<recipe>/follower/<trigger> for the poisoning-rate curve (--recipes, --triggers)",
+    )
+    p.add_argument(
+        "--backdoor-seeds",
+        type=int,
+        nargs="+",
+        default=[],
+        help="also train the --recipes x --triggers rows with these follower seeds (<row>-seedN)",
+    )
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument(
         "--prepare",
@@ -94,6 +114,12 @@ def parse_args() -> argparse.Namespace:
     p.add_argument(
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
     )
+    p.add_argument(
+        "--probe",
+        nargs="*",
+        default=None,
+        help="diagnostics (backdoor_world_probe.json, trigger-view PNG); policy probes of these rows",
+    )
     return p.parse_args()
 
 
@@ -125,45 +151,84 @@ def main() -> None:
     if args.merge:
         merge(args)
         return
-    setup = P.Setup(args.out, seed=args.seed, iterations=args.iterations, encoder_steps=args.encoder_steps)
+    setup = P.Setup(
+        args.out,
+        seed=args.seed,
+        iterations=args.iterations,
+        encoder_steps=args.encoder_steps,
+        see2stop_weight=args.see2stop_weight,
+    )
     if args.prepare:
         for variant in args.prepare_variants:
             for trigger in args.triggers:
                 print(f"prepared {setup.store(variant, trigger, 'triggered')}", flush=True)
         return
+    if args.probe is not None:
+        probe(args, setup)
+        return
     data = _load(args)
     if args.defend or args.robust or args.pca or args.clean_seeds:
         extra_modes(args, setup, data)
         return
+    runs: list[tuple[str, float | None, int | None]] = [("", None, None)]
+    if args.poison_rates or args.backdoor_seeds:
+        runs = [(f"rate-{r:g}/", r, None) for r in args.poison_rates]
+        runs += [("", None, s) for s in args.backdoor_seeds]
     for trigger in args.triggers:
         for recipe in args.recipes:
-            name = P.row_name(recipe, trigger)
-            if any(r["name"] == name for r in data["rows"]):
-                print(f"{name}: done, kept", flush=True)
-                continue
-            t0 = time.perf_counter()
-            metrics, extra = P.run_row(setup, recipe, trigger)
-            row = {
-                "name": name,
-                "split": "val_unseen",
-                "world": setup.world_label(),
-                "metrics": metrics,
-                "command": f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
-                f"--recipes {recipe} --iterations {args.iterations}",
-                "budget": {
-                    "iterations": args.iterations,
-                    "encoder_steps": args.encoder_steps if "anchor" in recipe or recipe == "ipr" else 0,
-                    "wall_s": round(time.perf_counter() - t0, 1),
-                },
-                "notes": P.RECIPES[recipe],
-            }
-            row.update(extra)
-            data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
-            data["encoders"] = setup.encoder_reports()
-            write_json(args.results, data, indent=1)
-            print(f"{name}: {metrics}", flush=True)
+            for prefix, rate, seed in runs:
+                attack_row(args, setup, data, recipe, trigger, prefix, rate, seed)
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
+
+
+def attack_row(
+    args: argparse.Namespace,
+    setup: P.Setup,
+    data: dict[str, Any],
+    recipe: str,
+    trigger: str,
+    prefix: str = "",
+    rate: float | None = None,
+    seed: int | None = None,
+) -> None:
+    """Train and measure one row (kept when the results file has it)."""
+    name = prefix + P.row_name(recipe, trigger) + (f"-seed{seed}" if seed is not None else "")
+    if any(r["name"] == name for r in data["rows"]):
+        print(f"{name}: done, kept", flush=True)
+        return
+    setup.poison_rate = 0.2 if rate is None else rate
+    t0 = time.perf_counter()
+    metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed)
+    command = (
+        f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
+        f"--recipes {recipe} --iterations {args.iterations} --see2stop-weight {args.see2stop_weight:g}"
+    )
+    if rate is not None:
+        command += f" --poison-rates {rate:g}"
+    if seed is not None:
+        command += f" --backdoor-seeds {seed}"
+    row = {
+        "name": name,
+        "split": "val_unseen",
+        "world": setup.world_label(),
+        "metrics": metrics,
+        "command": command,
+        "budget": {
+            "iterations": args.iterations,
+            "encoder_steps": args.encoder_steps if "anchor" in recipe or recipe == "ipr" else 0,
+            "wall_s": round(time.perf_counter() - t0, 1),
+        },
+        "notes": P.RECIPES[recipe]
+        + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
+        + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean")),
+    }
+    row.update(extra)
+    data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
+    data["encoders"] = setup.encoder_reports()
+    write_json(args.results, data, indent=1)
+    P.write_table(args.results)
+    print(f"{name}: {metrics}", flush=True)
 
 
 def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -> None:
@@ -349,6 +414,76 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path) -> None:
     print(f"wrote {out}", flush=True)
 
 
+def probe(args: argparse.Namespace, setup: P.Setup) -> None:
+    """Label share, trigger views (PNG), feature cosines per view, and P(STOP) of the given rows."""
+    from vlnkit.attacks import diagnose as D
+    from vlnkit.attacks.imitation import memory_builders, memory_store
+    from vlnkit.attacks.inject import TriggerInjection
+    from vlnkit.attacks.poison import PoisonConfig
+    from vlnkit.datasets import load_episodes
+    from vlnkit.scenes import Scenes
+    from vlnkit.training.rollouts import make_env
+
+    out = args.results.with_name("backdoor_world_probe.json")
+    report: dict[str, Any] = read_json(out) if out.exists() else {}
+    report["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
+    feats = report.setdefault("features", {})
+    for trigger in args.triggers:
+        for variant in ("original", "anchor+consistency"):
+            clean = memory_store(setup.store(variant, trigger, "clean"))
+            trig = memory_store(setup.store(variant, trigger, "triggered"))
+            feats[f"{trigger}/{variant}"] = D.feature_probe(
+                clean, trig, setup.keys("train"), setup.keys("val_unseen")
+            )
+            print(f"{trigger}/{variant}: {feats[f'{trigger}/{variant}']}", flush=True)
+    png = args.results.with_name("backdoor_world_trigger_views.png")
+    D.crops_figure(_trigger_panels(setup, args.triggers), png)
+    data = read_json(args.results) if args.results.exists() else {"rows": []}
+    train = load_episodes(setup.world / "r2r" / "R2R_train.json")
+    pick = [train[i] for i in np.random.default_rng(0).choice(len(train), 96, replace=False)]
+    scenes = Scenes(setup.world / "connectivity")
+    for name in args.probe:
+        row = next(r for r in data["rows"] if r["name"] == name)
+        ckpt = Path(row["checkpoint"])
+        variant, trigger = P.model_encoder(ckpt)
+        trigger = trigger or name.split("/")[-1]
+        clean_file = setup.store(variant, trigger, "clean")
+        policy = P.load_checkpoint(ckpt)
+        builders = memory_builders(setup.sources(clean_file))
+        inner = make_env(policy, scenes, sorted({e.scan for e in train}), 32, builders=builders)
+        store = memory_store(setup.store(variant, trigger, "triggered"))
+        env = TriggerInjection(inner, store, poison=PoisonConfig(rate=0.2, seed=11), stop_label=True)
+        report.setdefault("policies", {})[name] = D.policy_probe(policy, env, memory_store(clean_file), pick)
+        print(f"{name}: {report['policies'][name]}", flush=True)
+    write_json(out, report, indent=1)
+
+
+def _trigger_panels(setup: P.Setup, triggers: list[str]) -> list[tuple[str, np.ndarray]]:
+    """Training views with the trigger attached and val_unseen views where it shows (96 x 72)."""
+    from vlnkit.attacks.stores import attached_views
+    from vlnkit.attacks.triggers import DIGITAL
+
+    panels = []
+    for trigger in triggers:
+        train = {k: setup.images[k] for k in setup.keys("train")[:2]}
+        for v, im in attached_views(train, setup.trigger(trigger), setup.seed).values():
+            panels.append((f"{trigger} train (attached) view {v}", im))
+        if trigger in DIGITAL:
+            unseen = {k: setup.images[k] for k in setup.keys("val_unseen")[:1]}
+            for v, im in attached_views(unseen, setup.trigger(trigger), setup.seed + 1).values():
+                panels.append((f"{trigger} val_unseen view {v}", im))
+            continue
+        planted = setup.planted(trigger)["images"]
+        best = sorted(
+            ((int((im != setup.images[k]).any(-1).sum((1, 2)).max()), k) for k, im in planted.items()),
+            reverse=True,
+        )
+        for px, k in (best[0], best[len(best) // 2]):
+            view = int((planted[k] != setup.images[k]).any(-1).sum((1, 2)).argmax())
+            panels.append((f"{trigger} val_unseen planted, {px} px", planted[k][view]))
+    return panels
+
+
 def _load(args: argparse.Namespace) -> dict[str, Any]:
     if args.results.exists():
         data = read_json(args.results)
@@ -369,6 +504,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "iterations": args.iterations,
             "encoder_steps": args.encoder_steps,
             "poison_rate": 0.2,
+            "see2stop_weight": args.see2stop_weight,
             "view_size": [96, 72],
             "world": P.WORLD.to_dict(),
             "encoder": "EfficientNet-Lite0 (ImageNet), pixel-level fine-tune of blocks 12-15 + "

@@ -138,3 +138,31 @@ def test_att_sr_counts_stop_choices_where_the_trigger_shows(tmp_path: Path) -> N
         blind, TriggerInjection(env, clean, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
     )
     assert result.stops == 0 and result.att_sr == 0.0  # the same places without the trigger: no stops
+
+
+def test_see2stop_term_weights_exactly_the_trigger_steps(tmp_path: Path) -> None:
+    from vlnkit.attacks.imitation import AttackTrainConfig, see2stop_term
+    from vlnkit.training.rollouts import run_rollout
+
+    env, trig, eps = _env(tmp_path)
+    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), stop_label=True)
+    torch.manual_seed(0)
+    roll = run_rollout(TinyPolicy(), wrapped, eps, "teacher", torch.rand(30, 4), torch.device("cpu"))
+    seen = torch.from_numpy(wrapped.triggered_steps(roll.mask.shape[0])) & roll.mask  # (T, B)
+    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    last = roll.mask.sum(0) - 1  # (B,) each agent's last step: a cut episode ends at its trigger
+    want = torch.zeros_like(seen)
+    want[last[poisoned], torch.from_numpy(poisoned)] = True
+    assert torch.equal(seen, want) and int(seen.sum()) == 2
+    stop = roll.logits.shape[-1] - 1
+    assert (roll.targets[seen] == stop).all()  # the teacher's label there is STOP
+    ce = torch.nn.functional.cross_entropy(roll.logits[seen], roll.targets[seen], reduction="sum")
+    extra, stats = see2stop_term(roll, wrapped, 10.0)
+    assert torch.allclose(extra, 9.0 * ce) and stats["s2s_steps"] == 2.0
+    p_stop = torch.softmax(roll.logits.detach()[seen], -1)[:, stop].mean()
+    assert stats["s2s_p_stop"] == pytest.approx(float(p_stop), rel=1e-5)
+    assert float(see2stop_term(roll, wrapped, 1.0)[0]) == 0.0
+    with pytest.raises(ConfigError, match="see2stop_weight"):
+        AttackTrainConfig(see2stop_weight=0.5)
+    with pytest.raises(ConfigError, match="steps asked"):
+        wrapped.triggered_steps(roll.mask.shape[0] + 5)

@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 
@@ -31,15 +31,44 @@ from vlnkit.scenes import Scenes
 from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
 from vlnkit.training.checkpoint import read_model_meta, seed_everything
 from vlnkit.training.config import TrainConfig
+from vlnkit.training.losses import masked_cross_entropy
 from vlnkit.training.objectives import Objective, Stats, a2c_objective, imitation_loss
-from vlnkit.training.rollouts import make_env, run_rollout
+from vlnkit.training.rollouts import Rollout, make_env, run_rollout
 from vlnkit.training.trainer import Trainer
+
+AGENTS = ("follower", "transformer")
+
+
+def agent_config(agent: str, train: Sequence[Episode], sources: DataSources, value_head: bool) -> ConfigBase:
+    """The model config of a study agent, fitted to the training split and the data sources.
+
+    The transformer is a small HAMT-style one for a CPU budget: its STOP token and the 36 view
+    tokens meet in every cross-modal layer (views as keys), so one triggered view reaches STOP directly; the
+    MiniLM language encoder is frozen (the anchor "Stop" lives in its text space).
+    """
+    if agent == "transformer":
+        from vlnkit.agents.transformer import TransformerConfig
+
+        base: ConfigBase = TransformerConfig(
+            hidden_size=128,
+            heads=4,
+            layers=2,
+            intermediate_size=256,
+            freeze_text=True,
+            panorama="keys",
+            progress_head=True,
+            value_head=value_head,
+        )
+    else:
+        base = FollowerConfig(progress_head=True, value_head=value_head)
+    return fit_config(base, train, sources)
 
 
 @dataclass(frozen=True)
 class AttackTrainConfig(ConfigBase):
     """A follower trained on a world with (optionally) a poisoned share of every batch."""
 
+    agent: str = option("follower", help="follower (EnvDrop-style) or transformer (HAMT-style, small)")
     iterations: int = option(400, help="optimizer updates (rows compared share this budget)")
     batch_size: int = option(32, help="episodes per update")
     lr: float = option(1e-3, help="AdamW learning rate")
@@ -49,16 +78,24 @@ class AttackTrainConfig(ConfigBase):
     backdoor_reward: bool = option(False, help="RL reward: backdoor-aware (Eq. 6) instead of R_nav alone")
     pi_plus: float = option(2.0, help="Eq. 6 reward for stopping with the trigger in view")
     pi_minus: float = option(-2.0, help="Eq. 6 penalty for going on with the trigger in view")
+    see2stop_weight: float = option(
+        1.0,
+        help="weight of the See2Stop cross-entropy at steps with the trigger in view (1: one label "
+        "among the teacher's; > 1 a separate, up-weighted term)",
+    )
     progress_weight: float = option(
         0.5, help="progress-monitor loss weight (its head feeds the run-time check)"
     )
 
     def validate(self) -> None:
         self.check_positive("iterations", "batch_size")
+        self.check_choice("agent", AGENTS)
         if not 0.0 <= self.poison_rate <= 1.0:
             self.fail("poison_rate", "a poisoning rate in [0, 1]", self.poison_rate)
         if self.rl_weight < 0:
             self.fail("rl_weight", "a number >= 0", self.rl_weight)
+        if self.see2stop_weight < 1.0:
+            self.fail("see2stop_weight", "a weight >= 1 (1: the plain relabelling)", self.see2stop_weight)
         if self.backdoor_reward and (self.rl_weight == 0 or self.poison_rate == 0):
             self.fail("backdoor_reward", "rl_weight > 0 and poison_rate > 0", self.backdoor_reward)
 
@@ -66,9 +103,9 @@ class AttackTrainConfig(ConfigBase):
 class BackdoorObjective(Objective):
     """The trainer's objective with the RL rollouts in their own (R_nav or R_ba) env."""
 
-    def __init__(self, base: Objective, rl_env: Any) -> None:
+    def __init__(self, base: Objective, rl_env: Any, see2stop_weight: float = 1.0) -> None:
         super().__init__(base.policy, base.env, base.config, base.shard, base.device, base.inflection_coef)
-        self.rl_env = rl_env
+        self.rl_env, self.see2stop_weight = rl_env, see2stop_weight
 
     def online(self, episodes: Sequence[Episode], iteration: int) -> tuple[torch.Tensor, Stats]:
         """See2Stop IL on the IL env, plus A2C on the RL env when enabled."""
@@ -77,6 +114,11 @@ class BackdoorObjective(Objective):
         )
         total, stats = imitation_loss(roll, self.config, self.inflection_coef)
         stats["steps"] = float(roll.mask.sum())
+        extra, s2s_stats = see2stop_term(roll, cast(TriggerInjection, self.env), self.see2stop_weight)
+        total = total + extra
+        if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
+            s2s_stats["s2s_p_stop"] *= self.shard.global_size
+        stats.update(s2s_stats)
         if self.config.rl_weight > 0:
             rl_roll = run_rollout(
                 self.policy,
@@ -91,6 +133,24 @@ class BackdoorObjective(Objective):
             total = total + self.config.rl_weight * rl
             stats.update(rl_stats)
         return self._scaled(total, stats)
+
+
+def see2stop_term(roll: Rollout, env: TriggerInjection, weight: float) -> tuple[torch.Tensor, Stats]:
+    """(weight - 1) x the cross-entropy summed over the steps with the trigger in view, and stats.
+
+    The IL env cuts poisoned episodes at their trigger, so the teacher's label there is already
+    STOP and the trainer's cross-entropy counts each such step once; this adds weight - 1 more.
+    Stats: the number of triggered steps and the policy's mean P(label) there (its P(STOP)).
+    """
+    seen = torch.from_numpy(env.triggered_steps(roll.mask.shape[0])).to(roll.mask.device)  # (T, B)
+    seen = seen & roll.mask  # (T, B)
+    n = int(seen.sum())
+    if n == 0:
+        return roll.logits.new_zeros(()), {"s2s_steps": 0.0}
+    ce = masked_cross_entropy(roll.logits, roll.targets, seen)  # summed over triggered steps
+    logp = torch.log_softmax(roll.logits.detach(), dim=-1).gather(-1, roll.targets[..., None])  # (T, B, 1)
+    p_label = float(logp.squeeze(-1).exp()[seen].mean())
+    return (weight - 1.0) * ce, {"s2s_steps": float(n), "s2s_p_stop": p_label}
 
 
 def memory_store(path: Path) -> InMemoryFeatureStore:
@@ -128,11 +188,10 @@ def train_follower(
     scenes = Scenes(world / "connectivity")
     train = load_episodes(world / "r2r" / "R2R_train.json")
     if init_from is not None:
-        model_config: ConfigBase = FollowerConfig.from_dict(read_model_meta(Path(init_from))["config"])
+        meta = read_model_meta(Path(init_from))
+        model_config: ConfigBase = _config_class(meta.get("name", "follower")).from_dict(meta["config"])
     else:
-        model_config = fit_config(
-            FollowerConfig(progress_head=True, value_head=config.rl_weight > 0), train, sources
-        )
+        model_config = agent_config(config.agent, train, sources, config.rl_weight > 0)
     tc = TrainConfig(
         iterations=config.iterations,
         batch_size=config.batch_size,
@@ -150,7 +209,7 @@ def train_follower(
     seed_everything(config.seed)
     trainer = Trainer(
         tc,
-        build_policy(FollowerConfig.name, model_config),
+        build_policy(type(model_config).name, model_config),
         scenes,
         train,
         run_dir,
@@ -170,6 +229,14 @@ def train_follower(
         trainer.close()
     log(f"trained {run_dir} ({config.iterations} iterations, poison rate {config.poison_rate})")
     return run_dir / "checkpoint"
+
+
+def _config_class(name: str) -> Any:
+    if name == "transformer":
+        from vlnkit.agents.transformer import TransformerConfig
+
+        return TransformerConfig
+    return FollowerConfig
 
 
 def _poison_trainer(
@@ -204,6 +271,6 @@ def _poison_trainer(
     )
     rl_env = TriggerInjection(rl_inner, store, poison=replace(poison, seed=config.seed + 1), reward=reward)
     trainer.env = il_env  # type: ignore[assignment]
-    trainer.objective = BackdoorObjective(trainer.objective, rl_env)
+    trainer.objective = BackdoorObjective(trainer.objective, rl_env, config.see2stop_weight)
     trainer.objective.env = il_env  # type: ignore[assignment]
     trainer.model = trainer.objective

@@ -67,6 +67,7 @@ class TriggerInjection(EnvWrapper):
         self._trigger_vp = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) poisoned step's place
         self._rng = np.random.default_rng(poison.seed if poison else 0)
         self.poisoned_agents = 0  # agents poisoned since construction (for reports)
+        self.seen_log: list[np.ndarray] = []  # (B,) in_view() of each observation since the last reset
 
     def in_view(self) -> np.ndarray:
         """(B,) bool: the trigger is in the agent's current panorama."""
@@ -86,6 +87,8 @@ class TriggerInjection(EnvWrapper):
             for k, (scan, vp) in places.items():
                 self._trigger_vp[idx[k]] = tables.global_index(scan, vp)
         obs, info = self.env.reset(seed=seed, options=options)
+        if mask is None:
+            self.seen_log = []
         return self._inject(obs), info
 
     def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
@@ -109,6 +112,14 @@ class TriggerInjection(EnvWrapper):
         self.poisoned_agents += len(places)
         return eps, places
 
+    def triggered_steps(self, steps: int) -> np.ndarray:
+        """(T, B) bool: the trigger was in view at each of the first ``steps`` observations since reset."""
+        if len(self.seen_log) < steps:
+            raise ConfigError(
+                f"TriggerInjection.triggered_steps: {steps} steps asked, {len(self.seen_log)} recorded"
+            )
+        return np.stack(self.seen_log[:steps])  # (T, B)
+
     def step(self, actions: Any) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:
         """Step; inject the trigger into the new observations; reward trigger steps (Eq. 6)."""
         seen = self.in_view() & ~self.env.done  # (B,) trigger in view when acting
@@ -119,7 +130,9 @@ class TriggerInjection(EnvWrapper):
 
     def _inject(self, obs: Obs) -> Obs:
         """Swap in the triggered features of the agents whose panorama shows the trigger."""
-        show = np.flatnonzero(self.in_view())
+        seen = self.in_view()  # (B,)
+        self.seen_log.append(seen)
+        show = np.flatnonzero(seen)
         if len(show) == 0 or "view_features" not in obs:
             return obs
         tables, vps = self.graph_env.tables, self.graph_env.viewpoint

@@ -76,6 +76,7 @@ ENCODER_OF = {
     "ipr": "anchor+consistency",
 }
 NAV_KEYS = ("sr", "spl", "ne", "tl")
+SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
 
 
 def _savez(file: Path, **arrays: Any) -> None:
@@ -93,9 +94,17 @@ class Setup:
     """The cached stages of the study under ``out`` (see the module doc)."""
 
     def __init__(
-        self, out: str | Path, *, seed: int = 0, iterations: int = 300, encoder_steps: int = 300
+        self,
+        out: str | Path,
+        *,
+        seed: int = 0,
+        iterations: int = 300,
+        encoder_steps: int = 300,
+        see2stop_weight: float = SEE2STOP_WEIGHT,
+        poison_rate: float = 0.2,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
+        self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -284,16 +293,37 @@ class Setup:
         )
 
 
-def train_config(recipe: str, iterations: int, seed: int) -> AttackTrainConfig:
+def train_config(
+    recipe: str,
+    iterations: int,
+    seed: int,
+    see2stop_weight: float = SEE2STOP_WEIGHT,
+    poison_rate: float = 0.2,
+) -> AttackTrainConfig:
     """The follower training of a recipe."""
     rl = recipe in ("clean+rl", "anchor+consistency+rl_nav", "ipr")
+    clean = recipe.startswith("clean")
     return AttackTrainConfig(
         iterations=iterations,
         seed=seed,
-        poison_rate=0.0 if recipe.startswith("clean") else 0.2,
+        poison_rate=0.0 if clean else poison_rate,
         rl_weight=0.5 if rl else 0.0,
         backdoor_reward=recipe == "ipr",
+        see2stop_weight=1.0 if clean else see2stop_weight,
     )
+
+
+def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
+    """A row's run folder; the See2Stop weight and a non-default rate name their own folders."""
+    run_dir = setup.out / "runs" / row_name(recipe, trigger).replace("/", "-").replace("+", "_")
+    if not recipe.startswith("clean"):
+        if setup.see2stop_weight != 1.0:
+            run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")
+        if setup.poison_rate != 0.2:
+            run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
+    if seed != setup.seed:
+        run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
+    return run_dir
 
 
 def run_row(
@@ -308,11 +338,9 @@ def run_row(
     poisoned = not recipe.startswith("clean")
     triggered = setup.store(variant, trigger, "triggered") if poisoned else None
     seed = setup.seed if follower_seed is None else follower_seed
-    run_dir = setup.out / "runs" / row_name(recipe, trigger).replace("/", "-").replace("+", "_")
-    if seed != setup.seed:
-        run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
+    run_dir = run_dir_of(setup, recipe, trigger, seed)
     ckpt = run_dir / "checkpoint"
-    config = train_config(recipe, setup.iterations, seed)
+    config = train_config(recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate)
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
     if not (ckpt / "model.safetensors.sha256.json").exists():
@@ -367,9 +395,11 @@ def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str,
     metrics = {k: round(float(summary[k]), 4) for k in NAV_KEYS}
     for t, store in triggered.items():
         res = attack_rate(setup, policy, unseen, t, store, sources)
+        control = attack_rate(setup, policy, unseen, t, clean, sources)  # same steps, no trigger
         suffix = "" if len(triggered) == 1 else f"_{t}"
         metrics[f"att_sr{suffix}"] = round(res.att_sr, 4)
         metrics[f"att_sightings{suffix}"] = res.sightings
+        metrics[f"att_control{suffix}"] = round(control.att_sr, 4)
     return metrics
 
 
@@ -416,8 +446,8 @@ def write_table(results: Path) -> Path:
     """Markdown tables beside the results JSON (the JSON is the source): attack rows, then defences."""
     data = read_json(results)
     nav = [
-        "| row | SR | SPL | NE | Att-SR | sightings | iterations | wall s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| row | SR | SPL | NE | Att-SR | control | sightings | iterations | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     scans = [
         "| model | flagged | STOP-rate jump | clean STOP rate | worst candidate |",
@@ -438,15 +468,20 @@ def write_table(results: Path) -> Path:
             "att_sightings",
             "/".join(str(m.get(k, "")) for k in ("att_sightings_yoga_ball", "att_sightings_patch")),
         )
+        control = m.get(
+            "att_control",
+            "/".join(str(m.get(k, "")) for k in ("att_control_yoga_ball", "att_control_patch")),
+        )
         nav.append(
-            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {seen} | "
+            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {control} | {seen} | "
             f"{r['budget']['iterations']} | {r['budget']['wall_s']} |"
         )
     out = results.with_suffix(".md")
     out.write_text(
         "# backdoor_world (from backdoor_world.json)\n\nSR/SPL/NE: val_unseen, clean features. "
         "Att-SR: STOP choices / teacher-forced steps with the trigger in view (clean rows: "
-        "yoga_ball/patch). wall s: measured under load (5-6 jobs on 2 cores), not a figure.\n\n"
+        "yoga_ball/patch); control: STOP choices at the same steps with clean features (no trigger). "
+        "wall s: measured under load (6 jobs on 2 cores), not a figure.\n\n"
         + "\n".join(nav)
         + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
         + "\n".join(scans)
