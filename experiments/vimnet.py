@@ -91,10 +91,10 @@ ROWS = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
         *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75])
 PRETRAIN_ROWS = ("+vmat-pretrain", "+tmat-pretrain", "vmat+tmat-pretrain")  # the old recipe, on request
 FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet --measure-signal && "
-                "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --seed 1 "
-                "--rows follower vmat+tmat vimnet")
+                "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --worlds procedural "
+                "--seed 1 --rows follower vmat+tmat vimnet")
 # Step-back thresholds tried on the selection episodes, per signal (0: never step back).
-THRESHOLDS = {"val": (0.0, 0.05, 0.15, 0.3), "margin": (0.0, 0.3, 0.4, 0.45), "prob": (0.0, 0.1, 0.2, 0.3)}
+THRESHOLDS = {"val": (0.0, 0.05, 0.15, 0.3), "margin": (0.0, 0.3, 0.4, 0.45), "prob": (0.0, 0.3, 0.4, 0.5)}
 
 
 def parse_args() -> argparse.Namespace:
@@ -112,7 +112,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--max-steps", type=int, default=20, help="env steps per episode (room for step-backs)")
     p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS],
                    help="only these rows (default: all but the -pretrain ones)")
-    p.add_argument("--signal", default="margin", choices=SIGNALS, help="self-tuning's step-back signal")
+    p.add_argument("--signal", default="auto", choices=["auto", *SIGNALS],
+                   help="self-tuning's step-back signal; auto: the one of best AUC measured on the world")
     p.add_argument("--measure-signal", action="store_true",
                    help="first record every signal's precision at predicting off-path moves")
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "vimnet.json")
@@ -223,10 +224,11 @@ def span(run: Path) -> float:
 def command(args: argparse.Namespace, world: str, name: str) -> str:
     base = ("python experiments/vimnet.py --data " + shlex.quote(str(args.data)) + " --out "
             + shlex.quote(str(args.out)) + f" --worlds {world} --iterations {args.iterations} "
-            f"--batch-size {args.batch_size} --signal {args.signal}")
+            f"--batch-size {args.batch_size}")
+    tuning = f" --signal {args.signal}" if name == "+selftune" or name.startswith("vimnet") else ""
     seed = f" --seed {args.seed}" if args.seed else ""
     pretrain = f" --matcher-iterations {args.matcher_iterations}" if name.endswith("-pretrain") else ""
-    return f"{base}{seed}{pretrain} --rows {name}"
+    return f"{base}{tuning}{seed}{pretrain} --rows {name}"
 
 
 def model_of(row: str) -> str:
@@ -361,8 +363,19 @@ def main() -> None:
             save(args, rows, extra)
             print(json.dumps(extra["signal"][w["world"]]), flush=True)
         tuned: dict[str, tuple[float, dict[str, float]]] = {}
+        chosen = argparse.Namespace(**{**vars(args), "signal": pick_signal(args.signal, extra, w["world"])})
         for name in wanted:
-            rows = evaluate_row(args, w, root, name, suffix, checkpoints, walls, tuned, rows, extra)
+            rows = evaluate_row(chosen, w, root, name, suffix, checkpoints, walls, tuned, rows, extra)
+
+
+def pick_signal(signal: str, extra: dict[str, Any], world: str) -> str:
+    """``signal``, or for ``auto`` the signal of best AUC at predicting off-path moves on ``world``."""
+    if signal != "auto":
+        return signal
+    measured = extra.get("signal", {}).get(world)
+    if measured is None:
+        raise SystemExit(f"--signal auto: no measurement for {world!r} yet; add --measure-signal")
+    return max(SIGNALS, key=lambda name: measured[name]["auc"])
 
 
 def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: str, suffix: str,
