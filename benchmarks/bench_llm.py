@@ -8,6 +8,11 @@ the same episodes replayed from the cache (no server), whose cost is the navigat
 (rendering, waypoints, perception). One run, side by side.
 
     python benchmarks/bench_llm.py [--world DIR] [--episodes 2] [--max-steps 3] [--threads 1] [--json]
+        [--waypoint-checkpoint runs/rethinknav/waypoint_net]
+
+With ``--waypoint-checkpoint`` (a ``vlnkit llm train-waypoints`` folder) it also times both
+waypoint predictors on 36 panoramas of a procedural house (milliseconds per panorama, from its
+12 depth views; rendering excluded).
 """
 
 from __future__ import annotations
@@ -50,6 +55,35 @@ def by_kind(ledger: Path) -> dict[str, dict[str, float]]:
     return out
 
 
+def time_waypoints(checkpoint: Path, panoramas: int = 36) -> dict[str, float]:
+    """Milliseconds per panorama of the geometric and the learned waypoint predictor (p50)."""
+    import math
+    import time
+
+    from vlnkit.agents.llm_navigator.learned_waypoints import LearnedWaypointPredictor
+    from vlnkit.agents.llm_navigator.waypoint_training import CAMERA, node_samples
+    from vlnkit.agents.llm_navigator.waypoints import WaypointConfig, predict_waypoints
+    from vlnkit.scenes.procedural.generator import generate_house
+    from vlnkit.scenes.procedural.house import CAMERA_HEIGHT
+    from vlnkit.scenes.procedural.navgraph import build_navgraph
+    from vlnkit.scenes.procedural.render import render
+
+    house = build_navgraph(generate_house(702_000))
+    learned, geo = LearnedWaypointPredictor.load(checkpoint), WaypointConfig(camera_height=CAMERA_HEIGHT)
+    times: dict[str, list[float]] = {"geometric_ms": [], "learned_ms": []}
+    for pos, storey, head, _ in node_samples(house, np.random.default_rng(0), panoramas):
+        views = [render(house, pos, head + math.radians(30 * k), 0.0, camera=CAMERA, storey=storey).depth
+                 for k in range(12)]
+        t = time.perf_counter()
+        predict_waypoints(views, CAMERA.fov_degrees[0], geo, max_count=5)
+        times["geometric_ms"].append(1000 * (time.perf_counter() - t))
+        t = time.perf_counter()
+        learned.predict(views, max_count=5)
+        times["learned_ms"].append(1000 * (time.perf_counter() - t))
+    out = {k: round(float(np.percentile(v, 50)), 2) for k, v in times.items()}
+    return out | {"panoramas": len(times["learned_ms"])}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", type=Path, default=None)
@@ -57,6 +91,7 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--waypoint-checkpoint", type=Path, default=None)
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_llm_"))
     world = args.world
@@ -98,6 +133,8 @@ def main() -> None:
         "same_trajectories": (tmp / "live" / "submission.json").read_bytes()
         == (tmp / "replay" / "submission.json").read_bytes(),
     }
+    if args.waypoint_checkpoint is not None:
+        result["waypoints"] = time_waypoints(args.waypoint_checkpoint)
     if args.json:
         print(json.dumps(result))
         return
@@ -111,6 +148,8 @@ def main() -> None:
         f"live {result['live_wall_s']} s, replay {result['replay_wall_s']} s "
         f"(server calls {result['replay_server_calls']}, same trajectories {result['same_trajectories']})"
     )
+    if "waypoints" in result:
+        print(f"waypoints per panorama (p50): {result['waypoints']}")
 
 
 if __name__ == "__main__":
