@@ -17,6 +17,13 @@ reference waypoints passed within 0.5 m), ``steps`` (actions per episode) and ``
 0.1 m / 5 deg pose lattice (nearest pose; features cached once per lattice pose and shared by
 all rows); timings were taken while other jobs shared the machine's 2 cores.
 
+Worlds (``--paths``): ``short`` (the default) has 40 houses (seed 1; 28 train, 8 val_unseen)
+with 6 reference paths each of 2-3 edges and 4-8 m; ``r2r`` is the earlier 10-house world (seed
+0) of R2R-length paths (4-7 edges, 5-20 m). CMA fits r2r's 7 training houses (SR 0.67 on
+training episodes) but reaches SR 0.04 on its 2 unseen houses: too few houses and too long paths
+for the budget two cores allow, so the grid moved to ``short`` (more houses, shorter paths). The
+issue fixes the env and agent, not the world size. Rows carry their world in ``world``.
+
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit            # every row
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit --rows cma/law/tf/i15/decay
 """
@@ -26,6 +33,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import platform
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -48,9 +56,14 @@ from vlnkit.training.continuous_runs import (
     run_train_continuous,
 )
 
+WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
+    "short": {"houses": 40, "seed": 1, "paths_per_house": 6, "min_edges": 2, "max_edges": 3,
+              "min_length": 4.0, "max_length": 8.0},
+    "r2r": {"houses": 10, "seed": 0, "paths_per_house": 12},
+}
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
 RESULTS = Path(__file__).resolve().parent / "results" / "intuit_world.json"
-METRICS = ("sr", "spl", "ndtw", "wa", "ne", "osr", "tl", "steps", "collisions")
+METRICS = ("sr", "spl", "ndtw", "wa", "ne", "osr", "tl", "steps", "collisions", "sr_stop", "stopped")
 # (name, agent, oracle, mode, I, weighting), in the order they run (most informative first)
 GRID = [
     ("cma/shortest/tf/i1", "cma", "shortest", "teacher", 1, "uniform"),
@@ -74,8 +87,15 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--world",
         type=Path,
-        default=Path("/tmp/vlnkit/intuit_world"),
-        help="a built world (vlnkit world build --houses 10 --no-features); built when absent",
+        default=None,
+        help="a built world of --paths; default /tmp/vlnkit/intuit_world_{paths}, built when absent",
+    )
+    p.add_argument("--paths", choices=sorted(WORLDS), default="short", help="which world (see above)")
+    p.add_argument(
+        "--depth-encoder",
+        type=Path,
+        default=None,
+        help="reuse this pretrained depth encoder (else pretrained on the world's training houses)",
     )
     p.add_argument(
         "--out", type=Path, required=True, help="folder of the runs, depth encoder and feature cache"
@@ -84,19 +104,28 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
-    p.add_argument("--eval-every", type=int, default=3, help="score every k-th val_unseen episode")
+    p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.world is None:
+        args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
+    return args
 
 
-def ensure_world(world: Path) -> None:
+def world_name(paths: str) -> str:
+    """The ``world`` of a row: procedural-10-seed0 (r2r) or procedural-40-seed1-short."""
+    w = WORLDS[paths]
+    return f"procedural-{w['houses']}-seed{w['seed']}" + ("-short" if paths == "short" else "")
+
+
+def ensure_world(world: Path, paths: str) -> None:
     if (world / "r2r_ce" / "val_unseen").is_dir():
         return
     from vlnkit.worlds.build import build_world
     from vlnkit.worlds.config import WorldConfig
 
-    build_world(WorldConfig(houses=10, paths_per_house=12, features=False, seed=0), world)
+    build_world(WorldConfig(features=False, **WORLDS[paths]), world)  # type: ignore[arg-type]
 
 
 def load_results(args: argparse.Namespace) -> dict[str, Any]:
@@ -202,7 +231,8 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
 
 def row_command(args: argparse.Namespace, name: str) -> str:
     return (
-        f"python experiments/intuit_world.py --world {args.world} --out {args.out} --iterations "
+        f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
+        f"--eval-every {args.eval_every} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --lr {args.lr} --decay {args.decay} --rows {name}"
     )
 
@@ -210,9 +240,12 @@ def row_command(args: argparse.Namespace, name: str) -> str:
 def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     torch.set_num_threads(1)
-    ensure_world(args.world)
+    ensure_world(args.world, args.paths)
     args.out.mkdir(parents=True, exist_ok=True)
     depth = args.out / "depth_encoder.safetensors"
+    if not depth.is_file() and args.depth_encoder is not None:
+        for suffix in ("", ".json"):  # the weights and their sidecar
+            shutil.copyfile(f"{args.depth_encoder}{suffix}", f"{depth}{suffix}")
     if not depth.is_file():
         from vlnkit.envs.depth_encoder import pretrain_depth_encoder, save_depth_encoder
 
@@ -222,7 +255,8 @@ def main(argv: list[str] | None = None) -> None:
         save_depth_encoder(enc, depth, {"objective": "depth auto-encoding", "l1": err, "size": 96})
     val = read_ce_episodes(args.world / "r2r_ce/val_unseen/val_unseen.json.gz")[:: args.eval_every]
     data = load_results(args)
-    data["settings"] = {
+    world = world_name(args.paths)
+    data.setdefault("worlds", {})[world] = {
         "iterations_per_row": args.iterations,
         "batch_size": args.batch_size,
         "lr": args.lr,
@@ -231,9 +265,11 @@ def main(argv: list[str] | None = None) -> None:
         "max_steps": 500,
         "observations": EgocentricConfig().approximation(),
         "dagger_p": 0.5,
-        "world": f"procedural, 10 houses, seed 0 ({args.world})",
+        "world_config": WORLDS[args.paths],
+        "depth_encoder": read_json(Path(f"{depth}.json")),
     }
-    done = {r["name"] for r in data["rows"]}
+    data["settings"] = data["worlds"][world]
+    done = {r["name"] for r in data["rows"] if r["world"] == world}
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
     for name in wanted:
         if name in done:
@@ -255,43 +291,52 @@ def main(argv: list[str] | None = None) -> None:
                 f"{OMEGAS.get(spec[2])} (oracle on the first 60 training episodes)"
             )
         )
-        data["rows"] = [r for r in data["rows"] if r["name"] != name] + [
+        data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (name, world)] + [
             {
                 "name": name,
                 "split": "val_unseen",
-                "world": "procedural-10-seed0",
-                "metrics": {k: round(metrics[k], 4) for k in METRICS},
+                "world": world,
+                "metrics": {k: round(metrics[k], 4) for k in METRICS if k in metrics},
                 "command": row_command(args, name),
                 "budget": budget,
                 "notes": note,
             }
         ]
-        data["settings"]["omega"] = OMEGAS
+        data["worlds"][world]["omega"] = OMEGAS
         write_json(args.results, data, indent=1)
         write_table(args.results, data)
-        print({k: round(metrics[k], 3) for k in METRICS}, budget, flush=True)
+        print({k: round(metrics[k], 3) for k in METRICS if k in metrics}, budget, flush=True)
+
+
+def _cell(metrics: dict[str, float], key: str) -> str:
+    return f"{metrics[key]:.3f}" if key in metrics else "n/a"
 
 
 def write_table(path: Path, data: dict[str, Any]) -> None:
-    lines = [
-        f"# {data['experiment']}",
-        "",
-        f"Settings: {data['settings']}",
-        "",
-        "| row | SR | SPL | nDTW | WA | NE | steps | collisions | updates | train s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in data["rows"]:
-        m, b = r["metrics"], r["budget"]
-        lines.append(
-            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ndtw']:.3f} | {m['wa']:.3f} | "
-            f"{m['ne']:.2f} | {m['steps']:.1f} | {m['collisions']:.1f} | {b.get('iterations', 0)} | "
-            f"{b.get('wall_s', '')} |"
-        )
+    """The markdown table beside the JSON: one section per world, its settings, then its rows."""
+    lines = [f"# {data['experiment']}", ""]
+    for world, settings in data.get("worlds", {"": data["settings"]}).items():
+        lines += [
+            f"## {world}",
+            "",
+            f"Settings: {settings}",
+            "",
+            "| row | SR | SR (STOP called) | SPL | nDTW | WA | NE | steps | collisions | updates | train s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in (r for r in data["rows"] if r["world"] == world or not world):
+            m, b = r["metrics"], r["budget"]
+            lines.append(
+                f"| {r['name']} | {m['sr']:.3f} | {_cell(m, 'sr_stop')} | {m['spl']:.3f} | "
+                f"{m['ndtw']:.3f} | {m['wa']:.3f} | "
+                f"{m['ne']:.2f} | {m['steps']:.1f} | {m['collisions']:.1f} | {b.get('iterations', 0)} | "
+                f"{b.get('wall_s', '')} |"
+            )
+        lines.append("")
     from vlnkit.io import atomic_open
 
     with atomic_open(path.with_suffix(".md")) as handle:
-        handle.write("\n".join(lines) + "\n")
+        handle.write("\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -224,3 +224,23 @@ def test_the_trainer_runs_real_r2r_ce_episodes_on_a_user_backend(data_root: Path
     assert np.isfinite(stats["loss"]) and trainer.info["omega"] >= 1.0
     sub, _ = rollout_continuous(GreedyPolicyAgent(policy, torch.device("cpu")), env, eps)  # type: ignore[arg-type]
     assert sorted(sub) == sorted(e.instr_id for e in eps)
+
+
+def test_sr_stop_counts_only_agents_that_called_stop(small_ce_world: Path) -> None:
+    # The scorer's sr also counts an agent cut off at the step limit inside the goal radius;
+    # sr_stop is habitat's Success rule (STOP called there), the one VLN-CE reports.
+    from vlnkit.envs.continuous import matterport_to_habitat
+    from vlnkit.training.continuous_eval import score_rollouts
+
+    path = small_ce_world / "r2r_ce" / "val_unseen" / "val_unseen.json.gz"
+    eps = read_r2r_ce(path, gt_path=path.with_name("val_unseen_gt.json.gz"))[:2]
+    env = ContinuousEnv(episode_maps(eps, WorldMaps(small_ce_world), path), eps, batch_size=2)
+    sub = {}
+    for ep, stop in zip(eps, (True, False), strict=True):
+        points = [matterport_to_habitat(habitat_to_matterport(p)) for p in ep.continuous.gt_locations]
+        sub[ep.instr_id] = [
+            {"position": list(p), "heading": 0.0, "stop": stop and k == len(points) - 1}
+            for k, p in enumerate(points)
+        ]
+    summary = score_rollouts(sub, {}, eps, env)
+    assert summary["sr"] == 1.0 and summary["stopped"] == 0.5 and summary["sr_stop"] == 0.5

@@ -4,7 +4,10 @@ Scores are the continuous scorer's (:func:`vlnkit.evaluation.continuous_scorer.s
 the same numbers ``vlnkit score --world`` prints for the written submission) plus three rollout
 metrics: ``wa`` (LAW's waypoint accuracy: the fraction of the episode's reference waypoints that
 some position of the trajectory passes within ``WA_RADIUS`` = 0.5 m, Raychaudhuri et al. 2021),
-``steps`` (actions taken) and ``collisions`` (forward steps stopped by geometry).
+``steps`` (actions taken) and ``collisions`` (forward steps stopped by geometry); and
+``stopped`` (the agent called STOP) and ``sr_stop`` (success *and* STOP called: habitat's
+Success rule, which VLN-CE reports; the scorer's ``sr`` also counts an agent cut off at the step
+limit within the goal radius, e.g. one pushing into a wall near the goal).
 """
 
 from __future__ import annotations
@@ -97,6 +100,8 @@ def score_rollouts(
         row = {k: float(v) for k, v in vars(score).items() if k != "instr_id"}
         row["wa"] = waypoint_accuracy(positions, np.asarray(info.reference_path, dtype=np.float64))
         row["collisions"] = float(collisions.get(ep.instr_id, 0))
+        row["stopped"] = float(bool(submission[ep.instr_id][-1]["stop"]))
+        row["sr_stop"] = row["sr"] * row["stopped"]
         rows.append(row)
     summary = {"num_episodes": float(len(rows))}
     for name in rows[0] if rows else []:
