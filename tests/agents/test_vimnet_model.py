@@ -149,6 +149,26 @@ def test_a_step_back_restores_the_matching_state_of_the_place(world: World) -> N
         obs, *_ = env.step(actions)
 
 
+@pytest.mark.parametrize("at_stop", [False, True])
+def test_an_agent_that_chooses_stop_is_not_sent_back_unless_asked(world: World, at_stop: bool) -> None:
+    model = _model(world, self_tuning=True, backtrack_at_stop=at_stop).eval()
+    env = _env(world, model, 2)
+    obs, _ = env.reset(options={"episodes": world.episodes[:2]})
+    batch = model.prepare(obs, CPU)
+    state = model.start(batch)
+    assert state.tuning is not None
+    cands = batch["candidate_viewpoint"]  # (2, K)
+    for b in range(2):  # both came by a low move from the place behind their first candidate
+        state.tuning.stack[b].append({"viewpoint": int(cands[b, 0])})
+        state.tuning.low[b] = 1
+    logits = torch.zeros(2, cands.shape[1] + 1)
+    logits[0, -1] = 5.0  # agent 0 chooses STOP
+    logits[1, 1 if cands.shape[1] > 1 else 0] = 5.0  # agent 1 a move
+    out = model._self_tune(batch, state, logits).argmax(-1).tolist()
+    assert out[1] == 0  # sent back to its previous place
+    assert out[0] == (0 if at_stop else cands.shape[1])  # STOP respected unless backtrack_at_stop
+
+
 def test_recorded_moves_are_the_greedy_trajectories_moves_with_their_off_path_labels(world: World) -> None:
     model = _model(world, backtrack_signal="val").eval()
     episodes = world.episodes[:8]

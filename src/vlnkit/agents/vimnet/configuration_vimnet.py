@@ -47,6 +47,8 @@ class VimNetConfig(FollowerConfig):
         0.3, help="self-tuning: a move whose signal score (in [0, 1]) is below this counts as a low step")
     backtrack_patience: int = option(1, help="self-tuning: low steps in a row before stepping back")
     max_backtracks: int = option(2, help="self-tuning: step-backs allowed per episode")
+    backtrack_at_stop: bool = option(
+        False, help="self-tuning: also step back where the agent chooses STOP (off: a stop is respected)")
 
     def validate(self) -> None:
         super().validate()

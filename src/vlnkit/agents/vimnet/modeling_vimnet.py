@@ -330,10 +330,13 @@ class VimNet(Follower):
         logits = logits.masked_fill(torch.cat([banned, torch.zeros_like(banned[:, :1])], 1), NEG_INF)
         rows, slots = [], []
         done, steps = batch["done"].tolist(), batch["step"].tolist()
+        # an agent that chooses STOP here is not sent back (unless backtrack_at_stop): it believes it arrived
+        stops = (logits.argmax(-1) == logits.shape[1] - 1).tolist() if not self.config.backtrack_at_stop \
+            else [False] * len(vps)
         for b in range(len(vps)):
             tuning.here[b] = self._snapshot(state, b, int(vps[b]))
-            slot = None if done[b] else tuning.back_target(b, cands[b], self.config.backtrack_patience,
-                                                           self.config.max_backtracks)
+            slot = None if done[b] or stops[b] else tuning.back_target(
+                b, cands[b], self.config.backtrack_patience, self.config.max_backtracks)
             if slot is not None:
                 tuning.step_back(b, int(steps[b]), int(vps[b]))
                 rows.append(b)

@@ -27,7 +27,7 @@ from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.io import write_json
 
 EVAL_FIELDS = ("self_tuning", "backtrack_signal", "backtrack_threshold", "backtrack_patience",
-               "max_backtracks", "lam")
+               "max_backtracks", "backtrack_at_stop", "lam")
 
 
 def retune_checkpoint(source: str | Path, out: str | Path, **changes: Any) -> Path:
