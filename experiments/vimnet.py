@@ -90,6 +90,7 @@ LAMBDAS = (0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9)
 ROWS = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
         *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75])
 PRETRAIN_ROWS = ("+vmat-pretrain", "+tmat-pretrain", "vmat+tmat-pretrain")  # the old recipe, on request
+FIXED_ROWS = ("vimnet-thr0.3", "vimnet-thr0.4")  # vimnet with an untuned step-back threshold (for the map)
 FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet --measure-signal && "
                 "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --worlds procedural "
                 "--seed 1 --rows follower vmat+tmat vimnet")
@@ -110,7 +111,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--select-episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=0, help="training seed (a seed s > 0 names rows NAME-seeds)")
     p.add_argument("--max-steps", type=int, default=20, help="env steps per episode (room for step-backs)")
-    p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS],
+    p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS, *FIXED_ROWS],
                    help="only these rows (default: all but the -pretrain ones)")
     p.add_argument("--signal", default="auto", choices=["auto", *SIGNALS],
                    help="self-tuning's step-back signal; auto: the one of best AUC measured on the world")
@@ -391,6 +392,8 @@ def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: 
         if key not in tuned:
             tuned[key] = tuned_threshold(key, checkpoints[model_name], w, root, args.signal)
         threshold = tuned[key][0]
+    if name.startswith("vimnet-thr"):
+        threshold = float(name.removeprefix("vimnet-thr"))
     for split in w["splits"]:
         if "-lam" in name and split == "val_seen":
             continue  # the sweep is on the unseen splits (the paper's is on test unseen)
@@ -404,8 +407,10 @@ def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: 
                "notes": note(name, args, lam, tuned.get("+selftune" if name == "+selftune" else "vimnet"))}
         rows = [r for r in rows if (r["name"], r["split"], r["world"]) != (row["name"], split, w["world"])]
         rows.append(row)
-        fresh = not extra.get("backtrack_map", {}).get("new")
-        if name == "vimnet" and not suffix and threshold > 0 and fresh:
+        old_map = extra.get("backtrack_map", {})
+        fresh = not (old_map.get("new") and old_map.get("found"))
+        if name.startswith("vimnet") and "-lam" not in name and not suffix and threshold > 0 \
+                and fresh and split != "val_seen":
             png = REPO / "experiments" / "results" / "vimnet_backtrack.png"
             extra["backtrack_map"] = {**plot_backtrack(root, w, split, scores, png, name), "new": True}
         save(args, rows, extra)
@@ -426,6 +431,9 @@ def note(name: str, args: argparse.Namespace, lam: float, tuned: tuple[float, di
     if name.endswith("-pretrain"):
         return (f"the old recipe: {args.matcher_iterations} updates of the matchers stage, then joint; "
                 "self-tuning off" + seed)
+    if name.startswith("vimnet-thr"):
+        return (f"vmat+tmat checkpoint (joint from the start), self-tuning with signal '{args.signal}' at "
+                f"the untuned threshold {name.removeprefix('vimnet-thr')} (for the backtrack map){seed}")
     if name.startswith("vimnet"):
         return (f"vmat+tmat checkpoint (joint from the start), self-tuning, lambda {lam} at evaluation "
                 f"(trained with 0.75){picked}{seed}")
