@@ -264,15 +264,19 @@ def policy_for(row: str, checkpoint: Path, signal: str, lam: float = 0.75, thres
 
 
 def tuned_threshold(row: str, checkpoint: Path, w: dict[str, Any], root: Path, signal: str
-                    ) -> tuple[float, dict[str, float]]:
-    """The step-back threshold of ``row`` with the best SPL on the selection episodes (0: off)."""
+                    ) -> tuple[float, dict[str, Any]]:
+    """The step-back threshold of ``row`` with the best SPL on the selection episodes (0: off).
+
+    Beside the threshold: each threshold's SPL and SR there (SR recorded, not used to pick).
+    """
     trial = {**w, "splits": {"select": w["select"]}}
     spl: dict[str, float] = {}
+    sr: dict[str, float] = {}
     for threshold in THRESHOLDS[signal]:
         model = policy_for(row, checkpoint, signal, threshold=threshold)
         metrics, _ = evaluate(model, trial, "select", root / "select.json", w["select_episodes"])
-        spl[str(threshold)] = metrics["spl"]
-    return float(max(spl, key=lambda k: spl[k])), spl
+        spl[str(threshold)], sr[str(threshold)] = metrics["spl"], metrics["sr"]
+    return float(max(spl, key=lambda k: spl[k])), {"spl": spl, "sr": sr}
 
 
 def episodes_env(model: torch.nn.Module, w: dict[str, Any], split: str, first: int = 0) -> tuple[Any, ...]:
@@ -363,7 +367,7 @@ def main() -> None:
             extra.setdefault("signal", {})[w["world"]] = measure_signals(checkpoints["vmat+tmat"], w)
             save(args, rows, extra)
             print(json.dumps(extra["signal"][w["world"]]), flush=True)
-        tuned: dict[str, tuple[float, dict[str, float]]] = {}
+        tuned: dict[str, tuple[float, dict[str, Any]]] = {}
         chosen = argparse.Namespace(**{**vars(args), "signal": pick_signal(args.signal, extra, w["world"])})
         for name in wanted:
             rows = evaluate_row(chosen, w, root, name, suffix, checkpoints, walls, tuned, rows, extra)
@@ -381,7 +385,7 @@ def pick_signal(signal: str, extra: dict[str, Any], world: str) -> str:
 
 def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: str, suffix: str,
                  checkpoints: dict[str, Path], walls: dict[str, float],
-                 tuned: dict[str, tuple[float, dict[str, float]]], rows: list[dict[str, Any]],
+                 tuned: dict[str, tuple[float, dict[str, Any]]], rows: list[dict[str, Any]],
                  extra: dict[str, Any]) -> list[dict[str, Any]]:
     """Score row ``name`` on the world's splits, save the results file after each; the rows out."""
     model_name = model_of(name)
@@ -418,7 +422,7 @@ def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: 
     return rows
 
 
-def note(name: str, args: argparse.Namespace, lam: float, tuned: tuple[float, dict[str, float]] | None
+def note(name: str, args: argparse.Namespace, lam: float, tuned: tuple[float, dict[str, Any]] | None
          ) -> str:
     picked = "" if tuned is None else (f"; step-back signal '{args.signal}', threshold {tuned[0]} picked by"
                                        f" SPL on the selection episodes among {tuned[1]} (0: off)")
