@@ -46,7 +46,7 @@ import torch
 
 from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
 from vlnkit.agents.llm_navigator.evaluate import evaluate
-from vlnkit.io import read_json, write_json
+from vlnkit.io import atomic_open, read_json, write_json
 from vlnkit.llm.config import LLMConfig
 
 WORLD = {"houses": 5, "seed": 14, "paths_per_house": 6}
@@ -223,7 +223,52 @@ def write_results(args: argparse.Namespace, new: dict[str, dict[str, Any]]) -> d
         },
         indent=1,
     )
+    write_markdown(args.results)
     return rows
+
+
+def write_markdown(results: Path) -> None:
+    """``rethinknav.md`` beside the JSON: the navigator rows, the sweep's loops, the waypoint predictors."""
+    rows = read_json(results)["rows"]
+    nav = [r for r in rows if not r["name"].startswith(("waypoints-", "ldr-", "noldr-"))]
+    lines = [
+        "# rethinknav (from rethinknav.json; SmolLM2-135M, <= 8 decisions, timings measured under load)",
+        "",
+        "| row | world, split | episodes | SR | SPL | OSR | NE m | TL m | LLM calls (live) | loops | "
+        "tokens/call | p50 / p95 s per live call | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in nav:
+        m, b = r["metrics"], r["budget"]
+        where = "procedural CE" if r["world"].startswith("procedural") else "R2R graphs"
+        lines.append(
+            f"| {r['name']} | {where}, {r['split']} | {b['episodes']} | {m['sr']:.2f} | {m['spl']:.2f} | "
+            f"{m['osr']:.2f} | {m['ne']:.2f} | {m['tl']:.2f} | {m['decisions']} ({b['server_calls']}) | "
+            f"{m['loops']} | {m['tokens']:.0f} | {m['latency_s']:.1f} / {m['latency_p95_s']:.1f} | "
+            f"{b['wall_s']:.0f} |"
+        )
+    sweep = [r for r in rows if r["name"].startswith(("ldr-", "noldr-"))]
+    if sweep:
+        loops = ", ".join(f"{r['name']}: {r['metrics']['loops']}" for r in sweep)
+        lines += ["", f"LDR threshold sweep (geometric waypoints, LDR on and off), loops per row: {loops}."]
+    way = [r for r in rows if r["name"].startswith("waypoints-")]
+    if way:
+        lines += [
+            "",
+            f"Waypoint predictors against the nav-graph neighbours, {way[0]['world']}:",
+            "",
+            "| predictor | precision / recall / F1 at 0.5 m | at 1 m | candidates | neighbours |",
+            "|---|---|---|---|---|",
+        ]
+        for r in way:
+            m = r["metrics"]
+            lines.append(
+                f"| {r['name']} | {m['precision_0.5m']:.3f} / {m['recall_0.5m']:.3f} / {m['f1_0.5m']:.3f} | "
+                f"{m['precision_1m']:.3f} / {m['recall_1m']:.3f} / {m['f1_1m']:.3f} | "
+                f"{m['candidates']:.2f} | {m['truth']:.2f} |"
+            )
+    with atomic_open(results.with_suffix(".md")) as f:
+        f.write("\n".join(lines) + "\n")
 
 
 def main() -> None:
@@ -231,7 +276,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/rethinknav"))
     parser.add_argument("--results", type=Path, default=Path("experiments/results/rethinknav.json"))
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("VLNKIT_DATA", "../shared/data")))
-    parser.add_argument("--rows", default="table", help="table, sweep, or comma-separated row names")
+    parser.add_argument(
+        "--rows", default="table", help="table, sweep, waypoints, markdown (rewrite the .md), or row names"
+    )
     parser.add_argument("--episodes", type=int, default=3, help="episodes per row")
     parser.add_argument("--max-steps", type=int, default=8, help="LLM decisions per episode (paper: 20)")
     parser.add_argument(
@@ -248,11 +295,11 @@ def main() -> None:
         else SWEEP
         if args.rows == "sweep"
         else {}
-        if args.rows == "waypoints"
+        if args.rows in ("waypoints", "markdown")
         else {n: {**ROWS, **SWEEP}[n] for n in args.rows.split(",")}
     )
-    if args.rows == "waypoints":
-        write_results(args, waypoint_rows(args))
+    if args.rows in ("waypoints", "markdown"):
+        write_results(args, waypoint_rows(args) if args.rows == "waypoints" else {})
         return
     if any(s.get("waypoint_predictor") == "learned" for _, s in rows.values()):
         write_results(args, waypoint_rows(args))  # and the checkpoint the *-learnedwp rows load
