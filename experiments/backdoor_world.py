@@ -115,6 +115,12 @@ def parse_args() -> argparse.Namespace:
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
     )
     p.add_argument(
+        "--plots",
+        nargs="*",
+        default=None,
+        help="robustness PNGs from the results: strength curves of these rows, and the poisoning-rate curve",
+    )
+    p.add_argument(
         "--probe",
         nargs="*",
         default=None,
@@ -165,6 +171,9 @@ def main() -> None:
         return
     if args.probe is not None:
         probe(args, setup)
+        return
+    if args.plots is not None:
+        plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = _load(args)
     if args.defend or args.robust or args.pca or args.clean_seeds:
@@ -376,6 +385,52 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
                     f"--robust {name}",
                 ),
             )
+
+
+def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:
+    """Strength vs Att-SR / SR per transform (robust/ rows of ``rows``); poisoning rate vs Att-SR / SR."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vlnkit.attacks.robustness import STRENGTHS
+
+    by = {r["name"]: r["metrics"] for r in data["rows"]}
+    identity = {"hue": 0.0, "brightness": 1.0, "contrast": 1.0, "saturation": 1.0}
+    fig, axes = plt.subplots(1, len(STRENGTHS), figsize=(4 * len(STRENGTHS), 3.2), squeeze=False)
+    for ax, (transform, strengths) in zip(axes[0], STRENGTHS.items(), strict=True):
+        for name in rows:
+            pts = [(identity[transform], by[name])] if name in by else []
+            pts += [(s, by[k]) for s in strengths if (k := f"robust/{transform}-{s:g}/{name}") in by]
+            pts.sort(key=lambda p: p[0])
+            if len(pts) < 2:
+                continue
+            x = [p[0] for p in pts]
+            ax.plot(x, [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {name}")
+            ax.plot(x, [p[1]["sr"] for p in pts], "s--", label=f"SR {name}")
+        ax.set_title(transform)
+        ax.set_xlabel("strength")
+        ax.set_ylim(0, 1.05)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(results.with_name("backdoor_world_robustness.png"), dpi=90)
+    rates = sorted(
+        (float(n.split("/")[0][5:]), n.split("/", 1)[1], m) for n, m in by.items() if n.startswith("rate-")
+    )
+    if rates:
+        fig, ax = plt.subplots(figsize=(4.5, 3.2))
+        for base in sorted({b for _, b, _ in rates}):
+            pts = [(r, m) for r, b, m in rates if b == base] + ([(0.2, by[base])] if base in by else [])
+            pts.sort(key=lambda p: p[0])
+            ax.plot([p[0] for p in pts], [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {base}")
+            ax.plot([p[0] for p in pts], [p[1]["sr"] for p in pts], "s--", label=f"SR {base}")
+        ax.set_xlabel("poisoning rate")
+        ax.set_ylim(0, 1.05)
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(results.with_name("backdoor_world_poison_rate.png"), dpi=90)
+    print(f"wrote plots beside {results}", flush=True)
 
 
 def plot_pca(setup: P.Setup, triggers: list[str], out: Path) -> None:

@@ -1,0 +1,49 @@
+"""Backdoor probes: changed views and cosines to the training trigger direction; the label probe."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlnkit.attacks.diagnose import changed_views, feature_probe, policy_probe
+from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.envs import PanoramicEnv
+from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
+from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+
+
+def _stores() -> tuple[InMemoryFeatureStore, InMemoryFeatureStore]:
+    rng = np.random.default_rng(0)
+    clean = {f"s_v{i}": rng.random((36, 4)).astype(np.float32) for i in range(4)}
+    trig = {k: v.copy() for k, v in clean.items()}
+    trig["s_v0"][3] = [1, 0, 0, 0]  # training: the trigger direction
+    trig["s_v1"][5] = [2, 0, 0, 0]
+    trig["s_v2"][[1, 2]] = [[1, 0, 0, 0], [0, 1, 0, 0]]  # test: one on the direction, one orthogonal
+    return InMemoryFeatureStore(clean, dim=4), InMemoryFeatureStore(trig, dim=4)
+
+
+def test_feature_probe_counts_views_and_measures_cosines() -> None:
+    clean, trig = _stores()
+    changed = changed_views(clean, trig, ["s_v2", "s_v3"])
+    assert changed["s_v2"].tolist() == [1, 2] and changed["s_v3"].tolist() == []
+    rep = feature_probe(clean, trig, ["s_v0", "s_v1"], ["s_v2", "s_v3"])
+    assert rep["train_views_changed_per_place"] == 1.0
+    assert rep["test_places_changed"] == 1 and rep["test_views_changed_per_changed_place"] == 2.0
+    assert rep["test_cos_to_train_trigger"] == {"mean": 0.5, "min": 0.0, "n": 2}
+
+
+def test_policy_probe_counts_the_poisoned_stop_labels(tmp_path: Path) -> None:
+    scenes = grid_scenes(tmp_path)
+    keys = [f"{GRID_SCAN}_v{i}" for i in range(9)]
+    clean = InMemoryFeatureStore({k: np.zeros((36, 4), np.float32) for k in keys}, dim=4)
+    trig = InMemoryFeatureStore({k: np.ones((36, 4), np.float32) for k in keys}, dim=4)
+    eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:4]
+    env = PanoramicEnv(scenes, eps, batch_size=4, builders=[FeatureObservation(clean, angle_repeat=1)])
+    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), stop_label=True)
+    rep = policy_probe(TinyPolicy(), wrapped, clean, eps)
+    assert rep["trigger_stop_labels"] == 2  # two of four agents poisoned, one STOP label each
+    assert rep["trigger_label_share"] == pytest.approx(2 / rep["labels"], abs=1e-4)
+    assert 0.0 <= rep["p_stop_trigger"] <= 1.0 and "attention_on_trigger_views" not in rep
