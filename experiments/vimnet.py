@@ -62,7 +62,7 @@ from vimnet_plot import plot_backtrack
 
 from vlnkit.agents.follower import FollowerConfig
 from vlnkit.agents.vimnet import VimNet, VimNetConfig
-from vlnkit.agents.vimnet.signals import SIGNALS, record_moves, signal_quality
+from vlnkit.agents.vimnet.signals import SIGNALS, GoalOracle, record_moves, signal_quality
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, split_heldout
 from vlnkit.datasets.submission import write_submission
@@ -91,6 +91,7 @@ ROWS = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet",
         *[f"vimnet-lam{lam}" for lam in LAMBDAS if lam != 0.75])
 PRETRAIN_ROWS = ("+vmat-pretrain", "+tmat-pretrain", "vmat+tmat-pretrain")  # the old recipe, on request
 FIXED_ROWS = ("vimnet-thr0.3", "vimnet-thr0.4")  # vimnet with an untuned step-back threshold (for the map)
+ORACLE = "vimnet-oracle"  # diagnostic: self-tuning after exactly the off-path moves (signals.GoalOracle)
 FULL_COMMAND = ("python experiments/vimnet.py --data ../shared/data --out runs/vimnet --measure-signal && "
                 "python experiments/vimnet.py --data ../shared/data --out runs/vimnet --worlds procedural "
                 "--seed 1 --rows follower vmat+tmat vimnet")
@@ -111,7 +112,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--select-episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=0, help="training seed (a seed s > 0 names rows NAME-seeds)")
     p.add_argument("--max-steps", type=int, default=20, help="env steps per episode (room for step-backs)")
-    p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS, *FIXED_ROWS],
+    p.add_argument("--rows", nargs="+", default=None, choices=[*ROWS, *PRETRAIN_ROWS, *FIXED_ROWS, ORACLE],
                    help="only these rows (default: all but the -pretrain ones)")
     p.add_argument("--signal", default="auto", choices=["auto", *SIGNALS],
                    help="self-tuning's step-back signal; auto: the one of best AUC measured on the world")
@@ -288,9 +289,11 @@ def episodes_env(model: torch.nn.Module, w: dict[str, Any], split: str, first: i
     return scenes, episodes, env
 
 
-def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path, first: int = 0
-             ) -> tuple[dict[str, float], list[Any]]:
+def evaluate(model: torch.nn.Module, w: dict[str, Any], split: str, out: Path, first: int = 0,
+             oracle: bool = False) -> tuple[dict[str, float], list[Any]]:
     scenes, episodes, env = episodes_env(model, w, split, first)
+    if oracle:  # the step-back signal knows the goal (a diagnostic bound, not an agent)
+        model._signal = GoalOracle(episodes, scenes, env.tables.viewpoint_ids, env.batch_size)  # type: ignore[assignment]
     records = greedy_trajectories(model, env, episodes, torch.device("cpu"))  # type: ignore[arg-type]
     write_submission(out, records)
     scores, summary = score_submission(submission_of(records), episodes, scenes, source=str(out))
@@ -398,12 +401,15 @@ def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: 
         threshold = tuned[key][0]
     if name.startswith("vimnet-thr"):
         threshold = float(name.removeprefix("vimnet-thr"))
+    if name == ORACLE:
+        threshold = 0.5
     for split in w["splits"]:
         if "-lam" in name and split == "val_seen":
             continue  # the sweep is on the unseen splits (the paper's is on test unseen)
         t0 = time.perf_counter()
         model = policy_for(name, checkpoints[model_name], args.signal, lam, threshold)
-        metrics, scores = evaluate(model, w, split, root / f"{name}{suffix}_{split}.json")
+        out = root / f"{name}{suffix}_{split}.json"
+        metrics, scores = evaluate(model, w, split, out, oracle=name == ORACLE)
         row = {"name": name + suffix, "split": split, "world": w["world"], "metrics": metrics,
                "command": command(args, "procedural" if w["world"] != "r2r" else "r2r", name),
                "budget": {"iterations": args.iterations, "wall_s": round(walls[model_name], 1),
@@ -435,6 +441,9 @@ def note(name: str, args: argparse.Namespace, lam: float, tuned: tuple[float, di
     if name.endswith("-pretrain"):
         return (f"the old recipe: {args.matcher_iterations} updates of the matchers stage, then joint; "
                 "self-tuning off" + seed)
+    if name == ORACLE:
+        return ("diagnostic, not an agent: vmat+tmat checkpoint, self-tuning steps back after exactly the "
+                "moves that did not get closer to the goal (it knows the goal), then re-chooses" + seed)
     if name.startswith("vimnet-thr"):
         return (f"vmat+tmat checkpoint (joint from the start), self-tuning with signal '{args.signal}' at "
                 f"the untuned threshold {name.removeprefix('vimnet-thr')} (for the backtrack map){seed}")

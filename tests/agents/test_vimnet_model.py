@@ -16,7 +16,7 @@ from vlnkit.agents.follower import Follower, FollowerConfig
 from vlnkit.agents.policy import GreedyPolicyAgent
 from vlnkit.agents.vimnet import VimNet, VimNetConfig
 from vlnkit.agents.vimnet.retune import retune_checkpoint
-from vlnkit.agents.vimnet.signals import record_moves
+from vlnkit.agents.vimnet.signals import GoalOracle, record_moves
 from vlnkit.cli.main import app
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
@@ -186,6 +186,28 @@ def test_recorded_moves_are_the_greedy_trajectories_moves_with_their_off_path_la
     with pytest.raises(ConfigError, match="record_moves"):
         record_moves(_model(world, backtrack_signal="margin"), _env(world, model, 8), episodes, world.scenes,
                      CPU)
+
+
+def test_the_goal_oracle_steps_back_after_exactly_the_off_path_moves(world: World) -> None:
+    model = _model(world, self_tuning=True, backtrack_threshold=0.5, max_backtracks=1).eval()
+    episodes = world.episodes[:8]
+    env = _env(world, model, 8)
+    model._signal = GoalOracle(episodes, world.scenes, env.tables.viewpoint_ids, 8)  # type: ignore[assignment]
+    records = greedy_trajectories(model, env, episodes, CPU)
+    backs = 0
+    for record, episode in zip(records, episodes, strict=True):
+        graph = world.scenes[episode.scan]
+        dist = graph.distances[:, graph.idx(episode.path[-1])]
+        vps = [p[0] for p in record["trajectory"]]
+        vps = [graph.idx(v) for k, v in enumerate(vps) if k == 0 or v != vps[k - 1]]
+        off = [not dist[b] < dist[a] - 1e-3 for a, b in itertools.pairwise(vps)]
+        first = off.index(True) if True in off else None
+        end = len(vps) - 2 if first is None else first
+        assert all(vps[i + 2] != vps[i] for i in range(end))  # no on-path move was undone
+        if first is not None and first + 2 < len(vps):  # then undone at once (it did not stop there)
+            assert vps[first + 2] == vps[first]
+            backs += 1
+    assert backs >= 2
 
 
 def test_bad_configs_and_states_are_refused(world: World) -> None:

@@ -130,3 +130,35 @@ def _label(log: list[tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]]
             rows["alt_on"].append(bool(alt) and closer[alt[0]])
             for name in SIGNALS:
                 rows[name].append(float(scores[name][b, a]))
+
+
+class GoalOracle:
+    """A diagnostic step-back signal that knows the goal: 1 for a move that gets closer to it, else 0.
+
+    Not an agent's signal (it reads the episodes' goals): set as a VimNet's ``_signal`` in greedy
+    evaluation with a threshold in (0, 1], it steps back after exactly the off-path moves, which
+    bounds what a perfect signal could give the step-back mechanism. Episodes are matched to
+    batch rows as :func:`vlnkit.agents.rollout.rollout` batches them (in order; a new batch
+    starts where every agent is at step 0).
+    """
+
+    def __init__(self, episodes: Sequence[Episode], scenes: Any, ids: Sequence[str], batch_size: int) -> None:
+        self.episodes, self.scenes, self.ids, self.batch_size = list(episodes), scenes, ids, batch_size
+        self.chunk = -1
+
+    def __call__(self, batch: dict[str, torch.Tensor], vals: torch.Tensor, logits: torch.Tensor
+                 ) -> torch.Tensor:
+        """(B, K) 1.0 where the candidate is closer to the goal than the agent's viewpoint, else 0.0."""
+        if int(batch["step"].max()) == 0:
+            self.chunk += 1
+        cands = batch["candidate_viewpoint"].tolist()
+        out = torch.zeros(len(cands), len(cands[0]))  # (B, K)
+        lo = self.chunk * self.batch_size
+        for b, row in enumerate(cands):
+            episode = self.episodes[lo + b] if lo + b < len(self.episodes) else self.episodes[lo]
+            graph = self.scenes[episode.scan]
+            dist = graph.distances[:, graph.idx(episode.path[-1])]  # (N,)
+            here = dist[graph.idx(self.ids[int(batch["viewpoint"][b])])]
+            for k, v in enumerate(row):
+                out[b, k] = float(v >= 0 and dist[graph.idx(self.ids[v])] < here - 1e-3)
+        return out
