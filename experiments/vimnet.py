@@ -419,8 +419,8 @@ def evaluate_row(args: argparse.Namespace, w: dict[str, Any], root: Path, name: 
         rows.append(row)
         old_map = extra.get("backtrack_map", {})
         fresh = not (old_map.get("new") and old_map.get("found"))
-        if name.startswith("vimnet") and "-lam" not in name and not suffix and threshold > 0 \
-                and fresh and split != "val_seen":
+        drawn = name.startswith("vimnet") and "-lam" not in name and name != ORACLE
+        if drawn and not suffix and threshold > 0 and fresh and split != "val_seen":
             png = REPO / "experiments" / "results" / "vimnet_backtrack.png"
             extra["backtrack_map"] = {**plot_backtrack(root, w, split, scores, png, name), "new": True}
         save(args, rows, extra)
