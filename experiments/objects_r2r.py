@@ -43,10 +43,16 @@ A row whose run folder holds a finished run is re-evaluated, not retrained; the 
 
 Detector noise (``--noise``, after the rows): the trained ``follower+olc`` checkpoint evaluated
 on ``heldout_train_scans`` with the noisy-detector transform
-(:class:`vlnkit.envs.object_noise.NoisyObjectObservation`) missing objects at rate 0 / 0.25 /
-0.5 / 1.0 (1.0: it sees no object at all); rows ``follower+olc@drop<rate>``, plotted in
-``objects_r2r_noise.png``. The agent was trained on clean annotations: the curve says how much
-its decisions lean on the objects, not how an agent trained with the detector would do.
+(:class:`vlnkit.envs.object_noise.NoisyObjectObservation`, keyed by seed, scan, viewpoint and
+object) on its per-object input, one kind at a time: drop (objects missed with probability 0 /
+0.25 / 0.5), confuse (reported under another name, same rates) and jitter (box-centre angles
+plus N(0, s), box sizes times exp N(0, s), s = 0 / 0.25 / 0.5 rad); rows
+``follower+olc@<kind><rate>`` on both splits, plotted in ``objects_r2r_noise.png`` (a confused
+name costing more on val_seen than on the held-out houses would say the agent learned the
+seen houses' particular objects). The agent was trained on
+clean annotations: the curve says how much its decisions lean on the objects, not how an agent
+trained with the detector would do. The pooled per-view object vector (the follower's feature,
+also an input of the OLC rows) is not perturbed.
 """
 
 from __future__ import annotations
@@ -62,6 +68,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from objects_plots import bar_png, line_png
 
 from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, split_heldout
 
@@ -109,6 +116,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
     p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
+    p.add_argument("--compare", action="store_true",
+                   help="only the paired SR differences (path bootstrap) of the rows' submissions")
     p.add_argument("--merge", nargs="*", type=Path, default=None,
                    help="results files of rows run elsewhere (e.g. in parallel under another --out): "
                         "their rows replace the same-named rows of --results; nothing is trained")
@@ -237,76 +246,116 @@ def _results(args: argparse.Namespace) -> list[dict[str, Any]]:
     return json.loads(args.results.read_text())["rows"] if args.results.is_file() else []
 
 
-DROP_RATES = (0.0, 0.25, 0.5, 1.0)
+NOISE_KINDS = ("drop", "confuse", "jitter")
+NOISE_RATES = (0.0, 0.25, 0.5)  # drop / confuse: probabilities; jitter: std in radians (and log box size)
+
+
+def noise_row(args: argparse.Namespace, source: str, checkpoint: Path, split: str, kind: str, rate: float,
+              scores: dict[str, float], wall: float) -> dict[str, Any]:
+    """One result row of :func:`noise_rows`."""
+    return {"name": f"{source}@{kind}{rate:g}", "split": split, "world": "r2r",
+            "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
+            "command": f"python experiments/objects_r2r.py --data {args.data} --out {args.out} "
+                       f"--iterations {args.iterations} --noise",
+            "budget": {"iterations": args.iterations, "eval_wall_s": wall},
+            "notes": f"{source}'s checkpoint {checkpoint.name} (trained on clean annotations) with the noisy "
+                     f"detector {kind} = {rate:g} on its per-object input, seed {args.seed}; the noise is "
+                     "keyed by (seed, scan, viewpoint, object slot); the pooled per-view object vector (the "
+                     f"follower's feature) stays clean; {int(scores['num_episodes'])} episodes"}
 
 
 def noise_rows(args: argparse.Namespace, files: dict[str, Path], source: str = "follower+olc"
                ) -> list[dict[str, Any]]:
-    """``source``'s checkpoint on heldout_train_scans under a detector missing objects at each drop rate."""
+    """``source``'s checkpoint on both splits under a noisy detector: each kind at each rate."""
     from vlnkit.envs.object_instances import PanoramaObjectObservation
     from vlnkit.envs.object_noise import DetectorNoiseConfig, NoisyObjectObservation
-    from vlnkit.training.agents import DataSources, builders_for, load_policy
-    from vlnkit.training.evaluate import evaluate_policy
-    from vlnkit.training.rollouts import make_env
+    from vlnkit.training.agents import DataSources, builders_for
     from vlnkit.training.runs import episodes_at, scenes_at
 
-    checkpoint = args.out / source / "checkpoint"
-    policy, _ = load_policy(checkpoint)
+    checkpoint, _ = select(args.out / source, args, files)
     scenes = scenes_at(args.data / "mp3d" / "connectivity")
-    episodes = episodes_at(files["heldout_train_scans"], scenes)
-    rows = []
-    for rate in DROP_RATES:
-        builders = [NoisyObjectObservation(b, DetectorNoiseConfig(drop=rate, seed=args.seed))
-                    if isinstance(b, PanoramaObjectObservation) else b
-                    for b in builders_for(DataSources(objects=args.data / "reverie" / "BBox"))]
-        scans = sorted({e.scan for e in episodes})
-        env = make_env(policy, scenes, scans, 64, max_steps=15, builders=builders)
-        t0 = time.perf_counter()
-        scores, _ = evaluate_policy(policy, env, episodes, scenes, torch.device("cpu"))
-        rows.append({"name": f"{source}@drop{rate:g}", "split": "heldout_train_scans", "world": "r2r",
-                     "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
-                     "command": f"python experiments/objects_r2r.py --data {args.data} --out {args.out} "
-                                f"--iterations {args.iterations} --noise",
-                     "budget": {"iterations": args.iterations,
-                                "eval_wall_s": round(time.perf_counter() - t0, 1)},
-                     "notes": f"{source}'s checkpoint (trained on clean annotations), evaluated with a "
-                              f"detector that misses each object with probability {rate:g} (seeded, "
-                              "redrawn each step)"})
-        print(json.dumps(rows[-1]["metrics"] | {"row": rows[-1]["name"]}), flush=True)
+    clean = builders_for(DataSources(objects=args.data / "reverie" / "BBox"))  # read once, wrapped per rate
+    rows: list[dict[str, Any]] = []
+    for split in SPLITS:
+        episodes = episodes_at(files[split], scenes)
+        no_noise: tuple[dict[str, float], float] | None = None  # rate 0 is the same for every kind
+        for kind in NOISE_KINDS:
+            for rate in NOISE_RATES:
+                if rate == 0.0 and no_noise is not None:
+                    scores, wall = no_noise
+                else:
+                    noise = DetectorNoiseConfig(**{kind: rate}, seed=args.seed)
+                    builders = [NoisyObjectObservation(b, noise) if isinstance(b, PanoramaObjectObservation)
+                                else b for b in clean]
+                    t0 = time.perf_counter()
+                    scores = score(checkpoint, episodes, scenes, builders)
+                    wall = round(time.perf_counter() - t0, 1)
+                    no_noise = (scores, wall) if rate == 0.0 else no_noise
+                rows.append(noise_row(args, source, checkpoint, split, kind, rate, scores, wall))
+                print(json.dumps(rows[-1]["metrics"] | {"row": rows[-1]["name"], "split": split}), flush=True)
     return rows
 
 
-def line_png(path: Path, xs: list[float], series: dict[str, list[float]], xlabel: str, ylabel: str,
-             title: str) -> None:
-    """A small line chart (Pillow): one coloured polyline per series, points labelled with their value."""
-    from PIL import Image, ImageDraw
+def is_noise_row(name: str) -> bool:
+    """Whether a row name is one of :func:`noise_rows`' (``...@drop0.25``; drop 1 of older files too)."""
+    tail = name.rsplit("@", 1)[-1] if "@" in name else ""
+    return any(tail.startswith(kind) for kind in NOISE_KINDS)
 
-    w, h, pad = 640, 400, 60
-    img = Image.new("RGB", (w, h), "white")
-    d = ImageDraw.Draw(img)
-    values = [v for ys in series.values() for v in ys]
-    lo, hi = min(0.0, min(values)), max(values) * 1.1 or 1.0
 
-    def xy(x: float, y: float) -> tuple[float, float]:
-        return (pad + (x - xs[0]) / ((xs[-1] - xs[0]) or 1) * (w - 2 * pad),
-                h - pad - (y - lo) / (hi - lo) * (h - 2 * pad))
+PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("follower+olc+aux", "follower"),
+         ("follower+olc+augment", "follower+olc"), ("follower@seed1", "follower"),
+         ("follower+olc", "follower+olc@angle1"))
 
-    d.rectangle([pad, pad, w - pad, h - pad], outline=(150, 150, 150))
-    d.text((pad, 15), title, fill="black")
-    d.text((w // 2 - 40, h - 25), xlabel, fill="black")
-    d.text((5, pad - 20), ylabel, fill="black")
-    for x in xs:
-        d.text((xy(x, lo)[0] - 10, h - pad + 5), f"{x:g}", fill="black")
-    colours = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189)]
-    for i, (name, ys) in enumerate(series.items()):
-        c = colours[i % len(colours)]
-        pts = [xy(x, y) for x, y in zip(xs, ys, strict=True)]
-        d.line(pts, fill=c, width=3)
-        for (px, py), y in zip(pts, ys, strict=True):
-            d.ellipse([px - 4, py - 4, px + 4, py + 4], fill=c)
-            d.text((px + 6, py - 14), f"{y:.3f}", fill=c)
-        d.text((w - pad - 150, pad + 10 + 15 * i), name, fill=c)
-    img.save(path)
+
+def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: int = 2000
+                       ) -> dict[str, dict[str, Any]]:
+    """Per (row, baseline, split): SR(row) - SR(baseline) on the same episodes, with a 95% interval
+    from a paired bootstrap over R2R paths (a path's three instructions are resampled together)."""
+    import numpy as np
+
+    from vlnkit.datasets.submission import read_submission
+    from vlnkit.evaluation.scorer import score_submission
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    out: dict[str, dict[str, Any]] = {}
+    for split in SPLITS:
+        episodes = episodes_at(files[split], scenes)
+        success: dict[str, dict[str, float]] = {}
+        for name in {n for pair in PAIRS for n in pair}:
+            path = args.out / name / f"{split}_submission.json"
+            if path.is_file():
+                scores, _ = score_submission(read_submission(path), episodes, scenes)
+                success[name] = {s.instr_id: s.sr for s in scores}
+        paths = sorted({e.instr_id.rsplit("_", 1)[0] for e in episodes})
+        rng = np.random.default_rng(0)
+        draws = rng.integers(0, len(paths), size=(reps, len(paths)))  # (R, P) resampled paths
+        for row, base in PAIRS:
+            if row not in success or base not in success:
+                continue
+            diff = {p: [0.0, 0] for p in paths}  # path -> [sum of SR differences, episodes]
+            for iid, sr in success[row].items():
+                d = diff[iid.rsplit("_", 1)[0]]
+                d[0] += sr - success[base][iid]
+                d[1] += 1
+            total, count = np.array([diff[p][0] for p in paths]), np.array([diff[p][1] for p in paths])
+            boot = total[draws].sum(1) / count[draws].sum(1)  # (R,)
+            lo, hi = np.percentile(boot, [2.5, 97.5])
+            out[f"{row} - {base} @ {split}"] = {
+                "sr_points": round(100 * total.sum() / count.sum(), 1),
+                "ci95_points": [round(100 * lo, 1), round(100 * hi, 1)], "episodes": int(count.sum())}
+    return out
+
+
+def augment_png(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """``objects_r2r_augment.png``: val_seen and heldout SR of the follower, OLC and OLC + augmentation."""
+    sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in rows}
+    names = [n for n in ("follower", "follower+olc", "follower+olc+augment") if (n, SPLITS[1]) in sr]
+    if "follower+olc+augment" not in names:
+        return
+    bar_png(args.results.with_name("objects_r2r_augment.png"), names,
+            {f"{split} SR": [sr[(n, split)] for n in names] for split in SPLITS}, "SR",
+            "object augmentation on/off: seen vs held-out houses (same budget)")
 
 
 def gap_notes(rows: list[dict[str, Any]]) -> dict[str, str]:
@@ -334,9 +383,13 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
+                  paired: dict[str, dict[str, Any]] | None = None) -> None:
     """The results JSON (RESULTS.md's shape) and its markdown table, atomically."""
     from vlnkit.io import atomic_open, write_json
+
+    if paired is None and args.results.is_file():
+        paired = json.loads(args.results.read_text()).get("paired_sr_differences")
 
     out = {"experiment": "objects_r2r",
            "command": "python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r "
@@ -349,6 +402,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
                         "max_objects": 32, "heldout_train_scans": list(HELDOUT_TRAIN_SCANS),
                         "images": False},
            "seen_unseen_sr_gap_points": gap_notes(rows),
+           "paired_sr_differences": paired,
            "rows": rows}
     write_json(args.results, out, indent=1)
     with atomic_open(args.results.with_suffix(".md")) as f:
@@ -362,7 +416,7 @@ def main() -> None:
     kept: list[dict[str, Any]] = []
     if (args.only is not None or args.noise) and args.results.is_file():
         kept = [r for r in json.loads(args.results.read_text())["rows"]
-                if r["name"] not in (args.only or []) and "@drop" not in r["name"]]
+                if r["name"] not in (args.only or []) and not is_noise_row(r["name"])]
     rows = list(kept)
     if args.merge is not None:
         merged = {(r["name"], r["split"]): r for r in json.loads(args.results.read_text())["rows"]}
@@ -374,14 +428,23 @@ def main() -> None:
         write_results(args, rows)
         print(table(rows))
         return
+    if args.compare:
+        paired = paired_differences(args, files)
+        rows = json.loads(args.results.read_text())["rows"]
+        write_results(args, rows, paired)
+        augment_png(args, rows)
+        print(json.dumps(paired, indent=1))
+        return
     if args.noise:
         noisy = noise_rows(args, files)
         write_results(args, rows + noisy)
-        line_png(args.results.with_name("objects_r2r_noise.png"), list(DROP_RATES),
-                 {"follower+olc SR": [r["metrics"]["sr"] for r in noisy],
-                  "follower+olc SPL": [r["metrics"]["spl"] for r in noisy]},
-                 "drop rate of the detector", "heldout_train_scans",
-                 "follower+olc under a detector that misses objects (trained on clean annotations)")
+        sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in noisy}
+        short = {"val_seen": "seen", "heldout_train_scans": "heldout"}
+        line_png(args.results.with_name("objects_r2r_noise.png"), list(NOISE_RATES),
+                 {f"{k} {short[s]}": [sr[(f"follower+olc@{k}{x:g}", s)] for x in NOISE_RATES]
+                  for s in SPLITS for k in NOISE_KINDS},
+                 "noise rate (drop, confuse: probability; jitter: std, radians)", "SR",
+                 "follower+olc under a noisy detector (trained on clean annotations)")
         print(table(rows + noisy))
         return
     for row in ROWS:

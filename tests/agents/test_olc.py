@@ -225,3 +225,21 @@ def test_follower_with_olc_overfits_eight_episodes(real_scenes: Scenes, real_epi
     # the mean of the last five (the 128-d orientation's similarity moves fast at lr 1e-2, so single
     # steps are noisy): ~0.39 of the first loss with the default encoding, ~0.27 with 4-d angles
     assert sum(losses[-5:]) / 5 < 0.45 * losses[0], losses
+
+
+def test_a_batch_where_no_agent_sees_an_object_gives_zero_contexts() -> None:
+    from vlnkit.agents.objects.recurrent import RecurrentOLC
+
+    module = RecurrentOLC(ObjectModuleConfig(enabled=True, max_objects=4, size=8, object_weight=0.1), 16)
+    b, k = 3, 2
+    batch = {"object_mask": torch.zeros(b, 4, dtype=torch.bool), "object_category": torch.zeros(b, 4).long(),
+             "object_features": torch.zeros(b, 4, 50), "object_box": torch.zeros(b, 4, 2),
+             "object_heading": torch.zeros(b, 4), "object_elevation": torch.zeros(b, 4),
+             "candidate_rel_heading": torch.rand(b, k), "candidate_rel_elevation": torch.zeros(b, k)}
+    objs = module.reduce(batch)
+    assert objs.red.shape == (b, 1, 8) and not objs.red.any()  # one (padding) slot is read
+    context, weights = module.candidates(objs, batch, torch.randn(b, 16))
+    assert context.shape == (b, k, 8) and not context.any()
+    assert weights.shape == (b, k, 4) and not weights.any()
+    aux = module.aux_loss(objs, batch)
+    assert aux is not None and torch.isfinite(aux).all() and not aux.any()  # nothing to classify
