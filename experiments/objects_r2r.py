@@ -85,8 +85,12 @@ class Row:
     objects: dict[str, Any] = field(default_factory=dict)  # FollowerConfig.objects fields
     notes: str = ""
     seed: int | None = None  # None: --seed
+    agent: str = "follower"
+    model: dict[str, Any] = field(default_factory=dict)  # the agent's config fields besides objects
+    transformer: bool = False  # trained at the --transformer-* budget (see parse_args)
 
 
+TRANSFORMER = {"panorama": "keys", "text_init": "minilm", "history": "hamt", "layers": 4, "hidden_size": 256}
 ANGLE1 = {**OLC, "angle_repeat": 1}  # the first, 4-d orientation encoding (see the module docstring)
 ROWS = (
     Row("follower", {}, "pooled object vector per view (features.use_objects), no OLC"),
@@ -97,6 +101,12 @@ ROWS = (
         "OLC + object augmentation: in training each object's feature is swapped, with probability 0.5 "
         "per step, with another same-category object's of the batch"),
     Row("follower@seed1", {}, "the follower row with seed 1 (training-seed noise)", seed=1),
+    Row("transformer", {}, "the transformer agent (experiments/transformer_r2r.py's settings)",
+        agent="transformer", model=TRANSFORMER, transformer=True),
+    Row("transformer+objtf", {**OLC}, "+ object tokens (the thesis's object transformer)",
+        agent="transformer", model=TRANSFORMER, transformer=True),
+    Row("transformer+objtf+aux", {**OLC, "object_weight": 0.1}, "+ object tokens, object classification 0.1",
+        agent="transformer", model=TRANSFORMER, transformer=True),
     Row("follower+olc@angle1", ANGLE1, "OLC as first built: 4-d orientation [sin h, cos h, sin e, cos e]"),
     Row("follower+olc-summary@angle1", {**ANGLE1, "summary": False}, "OLC w/o summary, 4-d orientation"),
     Row("follower+olc+aux@angle1", {**ANGLE1, "object_weight": 0.1}, "OLC + object cls 0.1, 4-d orientation"),
@@ -113,6 +123,10 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--eval-episodes", type=int, default=300)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--transformer-iterations", type=int, default=100,
+                   help="iterations of the transformer rows (an iteration costs ~20 follower ones)")
+    p.add_argument("--transformer-batch-size", type=int, default=32)
+    p.add_argument("--transformer-lr", type=float, default=1e-4, help="experiments/transformer_r2r.py's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
     p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
@@ -142,9 +156,12 @@ def split_files(args: argparse.Namespace) -> dict[str, Path]:
 
 
 def train_values(args: argparse.Namespace, row: Row | None = None) -> dict[str, Any]:
-    every = max(1, args.iterations // args.evals)
+    tf = row is not None and row.transformer
+    iterations = args.transformer_iterations if tf else args.iterations
+    every = max(1, iterations // args.evals)
     seed = args.seed if row is None or row.seed is None else row.seed
-    return {"iterations": args.iterations, "batch_size": args.batch_size, "seed": seed, "lr": args.lr,
+    return {"iterations": iterations, "batch_size": args.transformer_batch_size if tf else args.batch_size,
+            "seed": seed, "lr": args.transformer_lr if tf else args.lr,
             "mode": "teacher", "max_steps": 15, "eval_every": every, "eval_episodes": args.eval_episodes,
             "checkpoint_every": every, "select_metric": "spl", "device": "cpu", "cpu_threads": 1,
             "progress_bar": False}
@@ -161,9 +178,10 @@ def command(row: Row, args: argparse.Namespace, files: dict[str, Path], split: s
     """The ``vlnkit train`` + ``vlnkit eval`` command lines of one row and split."""
     run = args.out / row.name
     conn = args.data / "mp3d" / "connectivity"
-    train = [f"vlnkit train follower --episodes {files['train']} --val-episodes {files['val_seen']}",
+    train = [f"vlnkit train {row.agent} --episodes {files['train']} --val-episodes {files['val_seen']}",
              f"--connectivity {conn} --objects {args.data / 'reverie' / 'BBox'} --out {run}"]
     train += [_flag(k, v) for k, v in train_values(args, row).items()]
+    train += [_flag(k, v) for k, v in row.model.items()]
     train += [_flag("objects_" + k, v) for k, v in row.objects.items()]
     evaluate = (f"vlnkit eval {run}/checkpoint --episodes {files[split]} --connectivity {conn} "
                 f"--out {run}/{split}_submission.json --device cpu --score")
@@ -200,7 +218,7 @@ def select(run: Path, args: argparse.Namespace, files: dict[str, Path]) -> tuple
 
 def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[dict[str, Any]]:
     """Train (or resume) one row, select its checkpoint, evaluate it on both splits; its two result rows."""
-    from vlnkit.agents.follower import FollowerConfig
+    from vlnkit.agents import registry
     from vlnkit.training.agents import DataSources
     from vlnkit.training.config import TrainConfig
     from vlnkit.training.runs import run_eval, run_train
@@ -209,9 +227,10 @@ def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[
     conn = args.data / "mp3d" / "connectivity"
     sources = DataSources(objects=args.data / "reverie" / "BBox")
     t0 = time.perf_counter()
-    run_train("follower", files["train"], run, config=TrainConfig.from_dict(train_values(args, row)),
-              model=FollowerConfig.from_dict({"objects": row.objects}), connectivity=conn,
-              val_episodes=files["val_seen"], sources=sources)
+    values = train_values(args, row)
+    model = registry.config_class(row.agent).from_dict({**row.model, "objects": row.objects})
+    run_train(row.agent, files["train"], run, config=TrainConfig.from_dict(values), model=model,
+              connectivity=conn, val_episodes=files["val_seen"], sources=sources)
     train_s = time.perf_counter() - t0
     previous = {(r["name"], r["split"]): r for r in _results(args)}
     if (row.name, "val_seen") in previous and "train_wall_s" in previous[(row.name, "val_seen")]["budget"]:
@@ -230,7 +249,8 @@ def run_row(row: Row, args: argparse.Namespace, files: dict[str, Path]) -> list[
         out.append({"name": row.name, "split": split, "world": "r2r",
                     "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
                     "command": command(row, args, files, split),
-                    "budget": {"iterations": args.iterations, "wall_s": round(train_s, 1),
+                    "budget": {"iterations": values["iterations"], "batch_size": values["batch_size"],
+                               "wall_s": round(train_s, 1),
                                "train_wall_s": round(train_s, 1),
                                "eval_wall_s": round(time.perf_counter() - t1, 1)},
                     "notes": f"{row.notes}; seed {train_values(args, row)['seed']}; checkpoint of iteration "
@@ -304,7 +324,8 @@ def is_noise_row(name: str) -> bool:
 
 PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("follower+olc+aux", "follower"),
          ("follower+olc+augment", "follower+olc"), ("follower@seed1", "follower"),
-         ("follower+olc", "follower+olc@angle1"))
+         ("follower+olc", "follower+olc@angle1"), ("transformer+objtf", "transformer"),
+         ("transformer+objtf+aux", "transformer"))
 
 
 def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: int = 2000
