@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -298,3 +299,93 @@ def test_sigkill_mid_run_then_resume_gives_identical_weights(grid: Scenes, tmp_p
     tiny_run(str(grid.directory), str(run), config, model)
     a, b = _final(tmp_path / "straight"), _final(run)
     assert killed_at < "ckpt_000030" and a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_instruction_keys_values_are_projected_once_per_episode(toy: ToyWorld,
+                                                                    toy_vocab: Vocabulary) -> None:
+    seed_everything(0)
+    policy = TransformerAgent(tiny_config(toy_vocab.words, layers=2)).eval()
+    env = make_env(policy, toy.scenes, ["toy"], 3)
+    obs, _ = env.reset(options={"episodes": toy.episodes[:3]})
+    calls: list[int] = []
+    hooks = [layer.crossattention.attend.key.register_forward_hook(lambda *_: calls.append(1))
+             for layer in policy.layers]
+    batch = policy.prepare(obs, torch.device("cpu"))
+    with torch.no_grad():
+        state = policy.start(batch)
+        first = policy.step(batch, state)
+        obs, *_ = env.step(policy.to_env(first.logits.argmax(-1), obs))
+        nxt = policy.prepare(obs, torch.device("cpu"))
+        cached = policy.step(nxt, first.state)
+    assert len(calls) == 2  # once per cross-modal layer at start, never at a step
+    for hook in hooks:
+        hook.remove()
+    with torch.no_grad():  # the same step with the keys and values projected again: the same scores
+        uncached = policy.step(nxt, dataclasses.replace(first.state, text_kv=()))
+    assert len(state.text_kv) == 2 and torch.allclose(cached.logits, uncached.logits, atol=1e-6)
+
+
+def test_frozen_text_layers_get_no_gradients(toy: ToyWorld, toy_vocab: Vocabulary) -> None:
+    with pytest.raises(ConfigError, match="text_frozen_layers: expected an integer >= 0"):
+        tiny_config(toy_vocab.words, text_frozen_layers=-1)
+    with pytest.raises(ConfigError, match="text_frozen_layers: expected at most the encoder's 2 layers"):
+        TransformerAgent(tiny_config(toy_vocab.words, text_layers=2, text_frozen_layers=3))
+    seed_everything(0)
+    policy = TransformerAgent(tiny_config(toy_vocab.words, text_layers=2, text_frozen_layers=1))
+    env = make_env(policy, toy.scenes, ["toy"], 2)
+    obs, _ = env.reset(options={"episodes": toy.episodes[:2]})
+    batch = policy.prepare(obs, torch.device("cpu"))
+    policy.step(batch, policy.start(batch)).logits[:, -1].sum().backward()
+    text = policy.text_encoder
+    frozen = [*text.embeddings.parameters(), *text.encoder.layer[0].parameters()]
+    assert all(p.grad is None and not p.requires_grad for p in frozen)
+    assert all(p.grad is not None for p in text.encoder.layer[1].parameters())  # the top layer trains
+
+
+def test_bfloat16_autocast_keeps_float32_outputs_close_to_float32(toy: ToyWorld,
+                                                                  toy_vocab: Vocabulary) -> None:
+    with pytest.raises(ConfigError, match=r"TransformerConfig\.precision: expected one of float32, bfloat16"):
+        TransformerConfig(precision="float16")
+    seed_everything(0)
+    exact = TransformerAgent(tiny_config(toy_vocab.words)).eval()
+    fast = TransformerAgent(tiny_config(toy_vocab.words, precision="bfloat16")).eval()
+    fast.load_state_dict(exact.state_dict())
+    env = make_env(exact, toy.scenes, ["toy"], 3)
+    obs, _ = env.reset(options={"episodes": toy.episodes[:3]})
+    batch = exact.prepare(obs, torch.device("cpu"))
+    with torch.no_grad():
+        a = exact.step(batch, exact.start(batch))
+        b = fast.step(batch, fast.start(batch))
+    assert b.logits.dtype == torch.float32 and b.state.text.dtype == torch.float32
+    assert torch.equal(torch.isfinite(a.logits), torch.isfinite(b.logits))
+    real = torch.isfinite(a.logits)
+    assert not torch.equal(a.logits[real], b.logits[real])  # the layers did run in bfloat16
+    assert torch.allclose(a.logits[real], b.logits[real], atol=0.1), (a.logits, b.logits)
+
+
+def test_the_future_head_scores_the_next_actions_and_trains(toy: ToyWorld, toy_vocab: Vocabulary,
+                                                            grid: Scenes, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"TransformerConfig\.future_steps: expected an integer >= 0"):
+        TransformerConfig(future_steps=-1)
+    policy = TransformerAgent(tiny_config(toy_vocab.words, future_steps=3)).eval()
+    env = make_env(policy, toy.scenes, ["toy"], 2)
+    obs, _ = env.reset(options={"episodes": toy.episodes[:2]})
+    batch = policy.prepare(obs, torch.device("cpu"))
+    with torch.no_grad():
+        out = policy.step(batch, policy.start(batch))
+    assert out.future_logits is not None and out.future_logits.shape == (2, 3, out.logits.shape[1])
+    assert torch.equal(torch.isfinite(out.future_logits), batch["action_mask"][:, None].expand(-1, 3, -1))
+    episodes = grid_episodes()
+    config = TrainConfig(iterations=2, batch_size=4, lr=1e-3, checkpoint_every=2, progress_bar=False,
+                         tensorboard=False, future_weight=0.5)
+    seed_everything(0)
+    trainer = Trainer(config, TransformerAgent(tiny_config(grid_words(episodes), future_steps=2)), grid,
+                      episodes, tmp_path / "run")
+    try:
+        stats = trainer.fit()
+    finally:
+        trainer.close()
+    assert "future" in " ".join(stats) and all(np.isfinite(v) for v in stats.values()), stats
+    with pytest.raises(ConfigError, match="future_weight > 0, but the policy returns no future_logits"):
+        Trainer(config, TransformerAgent(tiny_config(grid_words(episodes))), grid, episodes,
+                tmp_path / "none").fit()

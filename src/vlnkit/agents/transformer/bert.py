@@ -12,7 +12,6 @@ cross-attention block between self-attention and the feed-forward part (the cros
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,8 +24,8 @@ from vlnkit.agents.transformer.wordpiece import WordPiece
 from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.extras import require
 
-NEG_INF = float("-inf")
 WEIGHT_FILES = ("config.json", "model.safetensors", "vocab.txt")
+KeysValues = tuple[torch.Tensor, torch.Tensor]  # (B, heads, M, d) keys and values of a context
 
 
 @dataclass(frozen=True)
@@ -60,12 +59,21 @@ class SelfAttention(nn.Module):
         b, n, h = x.shape
         return x.view(b, n, self.heads, h // self.heads).transpose(1, 2)  # (B, heads, N, d)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
-        """x (B, N, H), context (B, M, H), key_mask (B, M) bool real keys -> (B, N, H)."""
-        q, k, v = self._split(self.query(x)), self._split(self.key(context)), self._split(self.value(context))
-        scores = q @ k.transpose(-1, -2) / math.sqrt(q.shape[-1])  # (B, heads, N, M)
-        scores = scores.masked_fill(~key_mask[:, None, None, :], NEG_INF)  # (B, heads, N, M)
-        out = self.dropout(torch.softmax(scores, dim=-1)) @ v  # (B, heads, N, d)
+    def keys_values(self, context: torch.Tensor) -> KeysValues:
+        """context (B, M, H) -> its keys and values, (B, heads, M, d) each (cacheable per episode)."""
+        return self._split(self.key(context)), self._split(self.value(context))
+
+    def forward(self, x: torch.Tensor, context: torch.Tensor, key_mask: torch.Tensor,
+                kv: KeysValues | None = None) -> torch.Tensor:
+        """x (B, N, H), context (B, M, H), key_mask (B, M) bool real keys -> (B, N, H).
+
+        ``kv``: the context's keys and values from :meth:`keys_values` (then ``context`` is unused).
+        """
+        k, v = self.keys_values(context) if kv is None else kv  # (B, heads, M, d) each
+        q = self._split(self.query(x))  # (B, heads, N, d)
+        p = self.dropout.p if self.training else 0.0  # dropout on the attention weights, as BERT's
+        out = nn.functional.scaled_dot_product_attention(
+            q, k, v, attn_mask=key_mask[:, None, None, :], dropout_p=p)  # (B, heads, N, d) fused
         return out.transpose(1, 2).reshape(x.shape)  # (B, N, H)
 
 
@@ -92,10 +100,16 @@ class Attention(nn.Module):
         setattr(self, "self", SelfAttention(h, sizes.heads, sizes.dropout))  # noqa: B010 (BERT's name)
         self.output = ResidualNorm(h, h, sizes.layer_norm_eps, sizes.dropout)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
-        """x (B, N, H) attending over context (B, M, H) with key_mask (B, M) -> (B, N, H)."""
+    @property
+    def attend(self) -> SelfAttention:
+        """The ``self`` block (a Python keyword as an attribute name)."""
         attend: SelfAttention = getattr(self, "self")  # noqa: B009
-        return self.output(attend(x, context, key_mask), x)  # (B, N, H)
+        return attend
+
+    def forward(self, x: torch.Tensor, context: torch.Tensor, key_mask: torch.Tensor,
+                kv: KeysValues | None = None) -> torch.Tensor:
+        """x (B, N, H) attending over context (B, M, H) with key_mask (B, M) -> (B, N, H)."""
+        return self.output(self.attend(x, context, key_mask, kv), x)  # (B, N, H)
 
 
 class BertLayer(nn.Module):
@@ -110,11 +124,20 @@ class BertLayer(nn.Module):
         self.output = ResidualNorm(sizes.intermediate_size, sizes.hidden_size, sizes.layer_norm_eps,
                                    sizes.dropout)
 
+    def context_keys_values(self, context: torch.Tensor) -> KeysValues:
+        """The cross-attention's keys and values of context (B, M, H), computed once for ``forward``."""
+        if self.crossattention is None:
+            raise ConfigError("context_keys_values: this BertLayer has no cross-attention")
+        return self.crossattention.attend.keys_values(context)
+
     def forward(self, x: torch.Tensor, mask: torch.Tensor, context: torch.Tensor | None = None,
-                context_mask: torch.Tensor | None = None, memory: torch.Tensor | None = None) -> torch.Tensor:
+                context_mask: torch.Tensor | None = None, memory: torch.Tensor | None = None,
+                context_kv: KeysValues | None = None) -> torch.Tensor:
         """x (B, N, H) with mask (B, N); cross layers also attend over context (B, M, H) -> (B, N, H).
 
         ``memory`` (B, P, H): extra keys of the self-attention that this layer does not update.
+        ``context_kv``: the context's keys and values from :meth:`context_keys_values` (the
+        instruction's, cached for the episode instead of projected again at every step).
         """
         if memory is None:
             x = self.attention(x, x, mask)  # (B, N, H)
@@ -125,7 +148,7 @@ class BertLayer(nn.Module):
         if self.crossattention is not None:
             if context is None or context_mask is None:
                 raise ConfigError("a cross-modal BertLayer needs a context and its mask")
-            x = self.crossattention(x, context, context_mask)  # (B, N, H)
+            x = self.crossattention(x, context, context_mask, context_kv)  # (B, N, H)
         inner = nn.functional.gelu(self.intermediate(x))  # (B, N, I)
         return self.output(inner, x)  # (B, N, H)
 
@@ -168,16 +191,31 @@ class BertEncoder(nn.Module):
     def __init__(self, sizes: BertSizes, words: nn.Module | None = None) -> None:
         super().__init__()
         self.sizes = sizes
+        self.frozen: int | None = None  # layers run without gradients (None: all train, embeddings too)
         self.embeddings = BertEmbeddings(sizes, words)
         self.encoder = LayerStack([BertLayer(sizes) for _ in range(sizes.layers)])
+
+    def freeze_bottom(self, layers: int) -> None:
+        """Keep the embeddings and the lowest ``layers`` layers fixed (run without gradients)."""
+        if layers > self.sizes.layers:
+            raise ConfigError(f"text_frozen_layers: expected at most the encoder's {self.sizes.layers} "
+                              f"layers, got {layers}")
+        self.frozen = layers
+        self.embeddings.requires_grad_(False)
+        for layer in self.encoder.layer[:layers]:
+            layer.requires_grad_(False)
 
     def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """ids (B, L) long, mask (B, L) bool real tokens -> (B, L, H)."""
         if ids.shape[1] > self.sizes.max_positions:
             raise ConfigError(f"instruction of {ids.shape[1]} tokens: this encoder has "
                               f"{self.sizes.max_positions} positions")
-        x = self.embeddings(ids)  # (B, L, H)
-        for layer in self.encoder.layer:
+        frozen = self.frozen
+        with torch.set_grad_enabled(torch.is_grad_enabled() and frozen is None):
+            x = self.embeddings(ids)  # (B, L, H)
+            for layer in self.encoder.layer[: frozen or 0]:
+                x = layer(x, mask)  # (B, L, H) no graph kept
+        for layer in self.encoder.layer[frozen or 0 :]:
             x = layer(x, mask)  # (B, L, H)
         return x
 

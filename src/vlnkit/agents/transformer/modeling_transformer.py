@@ -34,7 +34,7 @@ every layer like the views; their auxiliary object/room losses come back as
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -51,6 +51,7 @@ from vlnkit.agents.transformer.bert import (
     BertEncoder,
     BertLayer,
     BertSizes,
+    KeysValues,
     load_bert,
     minilm_folder,
     model_folder,
@@ -74,6 +75,7 @@ class TransformerState:
     prev_candidates: torch.Tensor  # (B, K', H) their tokens
     prev_panorama: torch.Tensor  # (B, H) mean of the last step's view tokens
     steps: int = 0  # steps taken so far
+    text_kv: tuple[KeysValues, ...] = ()  # per cross-modal layer: the instruction's keys and values
 
 
 def text_encoder(config: TransformerConfig) -> tuple[BertEncoder, WordPiece | None, Vocabulary | None]:
@@ -125,6 +127,8 @@ class TransformerAgent(nn.Module):
         self.text_encoder, self.pieces, self.vocab = text_encoder(config)
         if config.freeze_text:
             self.text_encoder.requires_grad_(False)
+        elif config.text_frozen_layers:
+            self.text_encoder.freeze_bottom(config.text_frozen_layers)
         h, f = config.hidden_size, config.features
         text_dim = self.text_encoder.sizes.hidden_size
         self.text_proj = nn.Linear(text_dim, h) if text_dim != h else nn.Identity()
@@ -143,6 +147,7 @@ class TransformerAgent(nn.Module):
         self.score = nn.Sequential(nn.Linear(h, h), nn.GELU(), nn.LayerNorm(h, eps=1e-12), nn.Linear(h, 1))
         self.progress = nn.Linear(h, 1) if config.progress_head else None
         self.value = nn.Sequential(nn.Linear(h, h), nn.GELU(), nn.Linear(h, 1)) if config.value_head else None
+        self.future = nn.Linear(h, config.future_steps * h) if config.future_steps else None
         self.drop = nn.Dropout(config.dropout)
         self.object_tokens = ObjectTokens(config.objects, h) if config.objects.enabled else None
 
@@ -172,11 +177,16 @@ class TransformerAgent(nn.Module):
                 arrays["room_label"] = observations["room_label"]
         return to_batch(arrays, device)
 
+    def autocast(self, device: torch.device) -> torch.autocast:
+        """``torch.autocast`` in bfloat16 where ``config.precision`` asks for it (else a no-op)."""
+        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.config.precision == "bfloat16")
+
     def encode_text(self, ids: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """ids (B, L), mask (B, L) -> (B, L, H) instruction states (no gradients when frozen)."""
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.freeze_text):
-            states = self.text_encoder(ids, mask)  # (B, L, D)
-        return self.drop(self.text_proj(states))  # (B, L, H)
+        """ids (B, L), mask (B, L) -> (B, L, H) float32 instruction states (no gradients when frozen)."""
+        with self.autocast(ids.device):
+            with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.freeze_text):
+                states = self.text_encoder(ids, mask)  # (B, L, D)
+            return self.drop(self.text_proj(states)).float()  # (B, L, H)
 
     def start(self, batch: Batch) -> TransformerState:
         """Encode the instructions once for the episode; the empty history."""
@@ -190,7 +200,11 @@ class TransformerAgent(nn.Module):
             history = self.history_norm(self.history_start + self.step_embedding.weight[0]
                                         + self.types.weight[HISTORY]).expand(b, 1, h)  # (B, 1, H)
         prev_vp = torch.full((b, 1), -1, dtype=torch.long, device=text.device)  # (B, 1)
-        return TransformerState(text, mask, history, prev_vp, text.new_zeros(b, 1, h), text.new_zeros(b, h))
+        layers = cast(list[BertLayer], list(self.layers))
+        with self.autocast(text.device):
+            kv = tuple(layer.context_keys_values(text) for layer in layers)  # (B, heads, L, d) pairs
+        return TransformerState(text, mask, history, prev_vp, text.new_zeros(b, 1, h), text.new_zeros(b, h),
+                                text_kv=kv)
 
     def _tokens(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Candidate tokens (B, K, H) and view tokens (B, 36, H)."""
@@ -230,24 +244,41 @@ class TransformerAgent(nn.Module):
         real[:, n0 : n0 + k] = batch["action_mask"][:, :k]  # padded candidates are no keys
         if object_mask is not None:
             real[:, x.shape[1] - object_mask.shape[1] :] = object_mask  # padded objects are no keys
-        for layer in self.layers:
-            x = layer(x, real, state.text, state.text_mask, views if keys_only else None)  # (B, N, H)
+        cached = state.text_kv or (None,) * len(self.layers)  # a state built by hand may have no cache
+        with self.autocast(x.device):
+            for layer, kv in zip(self.layers, cached, strict=True):
+                x = layer(x, real, state.text, state.text_mask, views if keys_only else None, kv)  # (B, N, H)
+        x = x.float()  # (B, N, H) the heads run in float32
         logits = self.score(x[:, n0 : n0 + k + 1]).squeeze(-1)  # (B, K+1) candidates, then STOP
         logits = logits.masked_fill(~batch["action_mask"], NEG_INF)  # (B, K+1)
         head_out = x[:, 0]  # (B, H)
         new = TransformerState(state.text, state.text_mask,
                                head_out[:, None] if self.config.history == "recurrent" else history,
-                               batch["candidate_viewpoint"], cands, views.mean(1), state.steps + 1)
+                               batch["candidate_viewpoint"], cands, views.mean(1), state.steps + 1,
+                               state.text_kv)
         aux = None  # (B,) object/room classification on the object tokens' outputs, in training
         if self.object_tokens is not None and object_mask is not None and self.training:
             aux = self.object_tokens.aux_loss(x[:, x.shape[1] - object_mask.shape[1] :], object_mask, batch)
         return StepOutput(logits=logits, state=new, progress=self._progress(head_out),
                           value=None if self.value is None else self.value(head_out).squeeze(-1),
+                          future_logits=self._future(head_out, x[:, n0 : n0 + k + 1], batch["action_mask"]),
                           aux_loss=aux)
 
     def _progress(self, head: torch.Tensor) -> torch.Tensor | None:
         """(B,) progress estimate in [0, 1], when the head is on."""
         return None if self.progress is None else torch.sigmoid(self.progress(head)).squeeze(-1)
+
+    def _future(self, head: torch.Tensor, slots: torch.Tensor, valid: torch.Tensor) -> torch.Tensor | None:
+        """(B, k, K+1) scores of the current slots for each of the next k actions, when the head is on.
+
+        head (B, H) the head token's output, slots (B, K+1, H) the candidates' and STOP's outputs,
+        valid (B, K+1) the action mask (a slot invalid now scores -inf; the loss skips such targets).
+        """
+        if self.future is None:
+            return None
+        queries = self.future(head).view(head.shape[0], self.config.future_steps, -1)  # (B, k, H)
+        scores = queries @ slots.transpose(1, 2) / slots.shape[-1] ** 0.5  # (B, k, K+1)
+        return scores.masked_fill(~valid[:, None, :], NEG_INF)  # (B, k, K+1)
 
     def to_env(self, actions: torch.Tensor, observations: dict[str, Any]) -> np.ndarray:
         """(B,) policy actions -> (B,) env actions (candidate index, STOP = -1)."""
