@@ -57,6 +57,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from vimnet_plot import plot_backtrack
 
@@ -116,6 +117,9 @@ def parse_args() -> argparse.Namespace:
                    help="only these rows (default: all but the -pretrain ones)")
     p.add_argument("--signal", default="auto", choices=["auto", *SIGNALS],
                    help="self-tuning's step-back signal; auto: the one of best AUC measured on the world")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
+                   help="only compare rows A and B from their saved submissions: paired SR/SPL difference "
+                        "B - A with a bootstrap 95%% interval per split (no model is run)")
     p.add_argument("--measure-signal", action="store_true",
                    help="first record every signal's precision at predicting off-path moves")
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "vimnet.json")
@@ -335,7 +339,7 @@ def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, 
     write_markdown(args.results.with_suffix(".md"), rows)
 
 
-KEPT = ("backtrack_map", "signal")
+KEPT = ("backtrack_map", "signal", "paired")
 ORDER = ("follower", "+vmat", "+tmat", "+selftune", "vmat+tmat", "vimnet")
 
 
@@ -362,6 +366,11 @@ def main() -> None:
     for world in args.worlds:
         w = procedural(args) if world == "procedural" else real_r2r(args)
         root = args.out / ("procedural" if world == "procedural" else "r2r_heldout")
+        if args.compare:
+            key = f"{w['world']}: {' vs '.join(args.compare)}"
+            extra.setdefault("paired", {})[key] = compare(w, root, *args.compare)
+            save(args, rows, extra)
+            continue
         wanted = args.rows or list(ROWS)
         checkpoints, walls = {}, {}
         for model in dict.fromkeys(model_of(r) for r in wanted):
@@ -374,6 +383,31 @@ def main() -> None:
         chosen = argparse.Namespace(**{**vars(args), "signal": pick_signal(args.signal, extra, w["world"])})
         for name in wanted:
             rows = evaluate_row(chosen, w, root, name, suffix, checkpoints, walls, tuned, rows, extra)
+
+
+def compare(w: dict[str, Any], root: Path, a: str, b: str, draws: int = 2000) -> dict[str, Any]:
+    """Per split: mean SR and SPL of ``b`` minus ``a`` on the same episodes, with a bootstrap 95% interval."""
+    out: dict[str, Any] = {}
+    scenes = Scenes(w["connectivity"])
+    rng = np.random.default_rng(0)
+    for split in w["splits"]:
+        files = [root / f"{name}_{split}.json" for name in (a, b)]
+        if not all(f.is_file() for f in files):
+            continue
+        episodes = load_episodes(w["splits"][split])
+        per = []
+        for f in files:
+            scores, _ = score_submission({r["instr_id"]: r["trajectory"] for r in json.loads(f.read_text())},
+                                         episodes, scenes, source=str(f))
+            per.append({s.instr_id: (s.sr, s.spl) for s in scores})
+        diff = np.array([np.subtract(per[1][i], per[0][i]) for i in per[0]])  # (N, 2)
+        boot = diff[rng.integers(0, len(diff), (draws, len(diff)))].mean(1)  # (draws, 2)
+        lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
+        out[split] = {"episodes": len(diff), "sr_diff": round(float(diff[:, 0].mean()), 4),
+                      "sr_ci95": [round(float(lo[0]), 4), round(float(hi[0]), 4)],
+                      "spl_diff": round(float(diff[:, 1].mean()), 4),
+                      "spl_ci95": [round(float(lo[1]), 4), round(float(hi[1]), 4)]}
+    return out
 
 
 def pick_signal(signal: str, extra: dict[str, Any], world: str) -> str:
