@@ -130,6 +130,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
     p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
+    p.add_argument("--plots", action="store_true", help="only redraw the PNGs from the results file")
     p.add_argument("--compare", action="store_true",
                    help="only the paired SR differences (path bootstrap) of the rows' submissions")
     p.add_argument("--merge", nargs="*", type=Path, default=None,
@@ -368,6 +369,17 @@ def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: i
     return out
 
 
+def noise_png(args: argparse.Namespace, noisy: list[dict[str, Any]]) -> None:
+    """``objects_r2r_noise.png``: SR of follower+olc against each noise kind's rate, on both splits."""
+    sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in noisy}
+    short = {"val_seen": "seen", "heldout_train_scans": "heldout"}
+    line_png(args.results.with_name("objects_r2r_noise.png"), list(NOISE_RATES),
+             {f"{k} {short[s]}": [sr[(f"follower+olc@{k}{x:g}", s)] for x in NOISE_RATES]
+              for s in SPLITS for k in NOISE_KINDS},
+             "noise rate (drop, confuse: probability; jitter: std, radians)", "SR",
+             "follower+olc under a noisy detector (trained on clean annotations)", y_range=(0.15, 0.32))
+
+
 def augment_png(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
     """``objects_r2r_augment.png``: val_seen and heldout SR of the follower, OLC and OLC + augmentation."""
     sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in rows}
@@ -459,14 +471,13 @@ def main() -> None:
     if args.noise:
         noisy = noise_rows(args, files)
         write_results(args, rows + noisy)
-        sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in noisy}
-        short = {"val_seen": "seen", "heldout_train_scans": "heldout"}
-        line_png(args.results.with_name("objects_r2r_noise.png"), list(NOISE_RATES),
-                 {f"{k} {short[s]}": [sr[(f"follower+olc@{k}{x:g}", s)] for x in NOISE_RATES]
-                  for s in SPLITS for k in NOISE_KINDS},
-                 "noise rate (drop, confuse: probability; jitter: std, radians)", "SR",
-                 "follower+olc under a noisy detector (trained on clean annotations)")
+        noise_png(args, noisy)
         print(table(rows + noisy))
+        return
+    if args.plots:
+        rows = _results(args)
+        noise_png(args, [r for r in rows if is_noise_row(r["name"])])
+        augment_png(args, rows)
         return
     for row in ROWS:
         if args.only is not None and row.name not in args.only:
