@@ -107,6 +107,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument(
+        "--tag-iterations",
+        action="store_true",
+        help="name rows NAME@ITERATIONS (a longer-budget diagnostic beside the grid), continuing "
+        "the grid row's run folder when there is one",
+    )
     args = p.parse_args(argv)
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
@@ -160,7 +166,7 @@ def eval_policy(
 
 
 def train_row(
-    args: argparse.Namespace, spec: tuple[str, str, str, str, int, str], val: list[Any]
+    args: argparse.Namespace, spec: tuple[str, str, str, str, int, str], val: list[Any], row: str
 ) -> tuple[dict[str, float], dict[str, Any]]:
     name, agent, oracle, mode, steps, weighting = spec
     ego = EgocentricConfig(
@@ -182,7 +188,10 @@ def train_row(
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
-    run = args.out / "runs" / name.replace("/", "_")
+    run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
+    grid_run = args.out / "runs" / name.replace("/", "_")
+    if row != name and not run.exists() and (grid_run / "checkpoints").is_dir():
+        shutil.copytree(grid_run, run)  # a longer row continues the grid row's run (resumed)
     start = time.time()
     run_train_continuous(
         agent,
@@ -232,7 +241,7 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
 def row_command(args: argparse.Namespace, name: str) -> str:
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
-        f"--eval-every {args.eval_every} --iterations "
+        f"--eval-every {args.eval_every}{' --tag-iterations' if args.tag_iterations else ''} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --lr {args.lr} --decay {args.decay} --rows {name}"
     )
 
@@ -256,7 +265,7 @@ def main(argv: list[str] | None = None) -> None:
     val = read_ce_episodes(args.world / "r2r_ce/val_unseen/val_unseen.json.gz")[:: args.eval_every]
     data = load_results(args)
     world = world_name(args.paths)
-    data.setdefault("worlds", {})[world] = {
+    settings = {
         "iterations_per_row": args.iterations,
         "batch_size": args.batch_size,
         "lr": args.lr,
@@ -268,18 +277,22 @@ def main(argv: list[str] | None = None) -> None:
         "world_config": WORLDS[args.paths],
         "depth_encoder": read_json(Path(f"{depth}.json")),
     }
-    data["settings"] = data["worlds"][world]
+    worlds = data.setdefault("worlds", {})
+    if not (args.tag_iterations and world in worlds):  # a longer row leaves the grid's settings alone
+        worlds[world] = settings
+    data["settings"] = worlds[world]
     done = {r["name"] for r in data["rows"] if r["world"] == world}
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
     for name in wanted:
-        if name in done:
+        row = f"{name}@{args.iterations}" if args.tag_iterations else name
+        if row in done:
             continue
         print(f"=== {name}", flush=True)
         spec = next((g for g in GRID if g[0] == name), None)
         if name == "random":
             metrics, budget = random_row(args, val)
         elif spec is not None:
-            metrics, budget = train_row(args, spec, val)
+            metrics, budget = train_row(args, spec, val, row)
         else:
             sys.exit(f"unknown row {name!r}; known: random, {', '.join(g[0] for g in GRID)}")
         note = (
@@ -291,13 +304,15 @@ def main(argv: list[str] | None = None) -> None:
                 f"{OMEGAS.get(spec[2])} (oracle on the first 60 training episodes)"
             )
         )
-        data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (name, world)] + [
+        if row != name:
+            note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
+        data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (row, world)] + [
             {
-                "name": name,
+                "name": row,
                 "split": "val_unseen",
                 "world": world,
                 "metrics": {k: round(metrics[k], 4) for k in METRICS if k in metrics},
-                "command": row_command(args, name),
+                "command": row_command(args, name),  # --tag-iterations is in it for a longer row
                 "budget": budget,
                 "notes": note,
             }
