@@ -1,8 +1,12 @@
 """The map of one episode where VIM-Net's self-tuning stepped back and then reached the goal.
 
 The episode is one that succeeded with self-tuning, failed without it (the same checkpoint with
-self-tuning off), and has more step backs (A -> B -> A) than the walk without self-tuning, so
-the step back shown is self-tuning's, not the agent's own wandering.
+self-tuning off), and where a step back (A -> B -> A) undid a move to a viewpoint B off the
+reference path: a wrong move undone, then the goal reached.
+
+Redraw from a row's saved submissions (no model is run):
+
+    python experiments/vimnet_plot.py --out runs/vimnet --world procedural --row vimnet-thr0.3
 """
 
 from __future__ import annotations
@@ -29,13 +33,22 @@ def step_backs(path: Sequence[str]) -> list[int]:
 
 
 def pick(with_tuning: dict[str, list], without: dict[str, list], scores: Sequence[Any],
-         plain_scores: Sequence[Any]) -> str | None:
-    """An episode that self-tuning recovered: a step back, success, and failure without self-tuning."""
+         plain_scores: Sequence[Any], references: dict[str, list[str]]) -> str | None:
+    """An episode that self-tuning recovered.
+
+    It succeeded with self-tuning and failed without it, and one of its step backs undid a move
+    to a viewpoint off the reference path (a wrong move undone, not a right one).
+    """
     ok = {s.instr_id for s in scores if s.sr}
     plain_ok = {s.instr_id for s in plain_scores if s.sr}
     walked = lambda t: [p[0] for p in t]  # noqa: E731
-    found = [i for i in with_tuning if i in ok and i not in plain_ok
-             and len(step_backs(walked(with_tuning[i]))) > len(step_backs(walked(without.get(i, []))))]
+
+    def undid_wrong(instr: str) -> bool:
+        path = walked(with_tuning[instr])
+        vps = [p for k, p in enumerate(path) if k == 0 or p != path[k - 1]]
+        return any(vps[i + 1] not in references.get(instr, []) for i in step_backs(path))
+
+    found = [i for i in with_tuning if i in ok and i not in plain_ok and undid_wrong(i)]
     return found[0] if found else None
 
 
@@ -47,10 +60,11 @@ def plot_backtrack(root: Path, w: dict[str, Any], split: str, scores: Sequence[A
     episodes = load_episodes(w["splits"][split])
     scenes = Scenes(w["connectivity"])
     plain_scores, _ = score_submission(plain, [e for e in episodes if e.instr_id in plain], scenes)
-    instr = pick(tuned, plain, scores, plain_scores)
+    instr = pick(tuned, plain, scores, plain_scores, {e.instr_id: list(e.path) for e in episodes})
     if instr is None:
         return {"found": False, "row": row, "split": split,
-                "note": "no episode that succeeded after a step back and failed without self-tuning"}
+                "note": "no episode that succeeded after a step back that undid an off-reference move "
+                        "and failed without self-tuning"}
     episode = next(e for e in episodes if e.instr_id == instr)
     graph = scenes[episode.scan]
     walked = [p[0] for p in tuned[instr]]
@@ -98,3 +112,35 @@ def draw_map(graph: Any, episode: Any, walked: list[str], plain: list[str], out:
         d.text((30, 9 + 16 * k), text, fill="black")
     d.text((10, SIZE - 20), f"{episode.instr_id} ({episode.scan})", fill="black")
     img.save(out)
+
+
+def main() -> None:
+    """Redraw the map from saved submissions and store its record in the results file."""
+    import argparse
+    import sys
+
+    from vimnet import REPO, parse_args, procedural, real_r2r, save
+
+    p = argparse.ArgumentParser(description="redraw VIM-Net's backtrack map from saved submissions")
+    p.add_argument("--world", choices=["procedural", "r2r"], default="procedural")
+    p.add_argument("--row", default="vimnet-thr0.3")
+    p.add_argument("--split", default=None, help="default: the world's unseen split")
+    mine, rest = p.parse_known_args()
+    sys.argv = [sys.argv[0], *rest]
+    args = parse_args()
+    w = procedural(args) if mine.world == "procedural" else real_r2r(args)
+    root = args.out / ("procedural" if mine.world == "procedural" else "r2r_heldout")
+    split = mine.split or ("val_unseen" if mine.world == "procedural" else "heldout_train_scans")
+    saved = json.loads((root / f"{mine.row}_{split}.json").read_text())
+    sub = {r["instr_id"]: r["trajectory"] for r in saved}
+    episodes = load_episodes(w["splits"][split])
+    scores, _ = score_submission(sub, episodes, Scenes(w["connectivity"]))
+    record = plot_backtrack(root, w, split, scores, REPO / "experiments" / "results" / "vimnet_backtrack.png",
+                            mine.row)
+    results = json.loads(args.results.read_text())
+    save(args, results["rows"], {"backtrack_map": {**record, "new": True}})
+    print(json.dumps(record))
+
+
+if __name__ == "__main__":
+    main()
