@@ -90,7 +90,9 @@ class Row:
     transformer: bool = False  # trained at the --transformer-* budget (see parse_args)
 
 
-TRANSFORMER = {"panorama": "keys", "text_init": "minilm", "history": "hamt", "layers": 4, "hidden_size": 256}
+# experiments/transformer_r2r.py's settings, with issue 9's cheap-row switches (its /tmp note, commit 420aa3d)
+TRANSFORMER = {"panorama": "keys", "text_init": "minilm", "history": "hamt", "layers": 4, "hidden_size": 256,
+               "text_frozen_layers": 4, "precision": "bfloat16"}
 ANGLE1 = {**OLC, "angle_repeat": 1}  # the first, 4-d orientation encoding (see the module docstring)
 ROWS = (
     Row("follower", {}, "pooled object vector per view (features.use_objects), no OLC"),
@@ -123,9 +125,9 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--eval-episodes", type=int, default=300)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
-    p.add_argument("--transformer-iterations", type=int, default=100,
+    p.add_argument("--transformer-iterations", type=int, default=80,
                    help="iterations of the transformer rows (an iteration costs ~20 follower ones)")
-    p.add_argument("--transformer-batch-size", type=int, default=32)
+    p.add_argument("--transformer-batch-size", type=int, default=16)
     p.add_argument("--transformer-lr", type=float, default=1e-4, help="experiments/transformer_r2r.py's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
@@ -325,7 +327,9 @@ def is_noise_row(name: str) -> bool:
 
 PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("follower+olc+aux", "follower"),
          ("follower+olc+augment", "follower+olc"), ("follower@seed1", "follower"),
-         ("follower+olc", "follower+olc@angle1"), ("transformer+objtf", "transformer"),
+         ("follower+olc", "follower+olc@angle1"), ("follower+olc@angle1", "follower"),
+         ("follower+olc-summary@angle1", "follower"), ("follower+olc+aux@angle1", "follower"),
+         ("follower+olc+augment", "follower"), ("transformer+objtf", "transformer"),
          ("transformer+objtf+aux", "transformer"))
 
 
