@@ -427,6 +427,8 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
 
     if paired is None and args.results.is_file():
         paired = json.loads(args.results.read_text()).get("paired_sr_differences")
+    trained = {r.name for r in ROWS}  # a trained row whose run folder is gone (renamed, removed) is dropped
+    rows = [r for r in rows if r["name"] not in trained or (args.out / r["name"]).is_dir()]
 
     out = {"experiment": "objects_r2r",
            "command": "python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r "
