@@ -125,9 +125,10 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--eval-episodes", type=int, default=300)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
-    p.add_argument("--transformer-iterations", type=int, default=80,
+    p.add_argument("--transformer-iterations", type=int, default=40,
                    help="iterations of the transformer rows (an iteration costs ~20 follower ones)")
     p.add_argument("--transformer-batch-size", type=int, default=16)
+    p.add_argument("--transformer-evals", type=int, default=2, help="checkpoints of a transformer row scored")
     p.add_argument("--transformer-lr", type=float, default=1e-4, help="experiments/transformer_r2r.py's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
@@ -161,7 +162,7 @@ def split_files(args: argparse.Namespace) -> dict[str, Path]:
 def train_values(args: argparse.Namespace, row: Row | None = None) -> dict[str, Any]:
     tf = row is not None and row.transformer
     iterations = args.transformer_iterations if tf else args.iterations
-    every = max(1, iterations // args.evals)
+    every = max(1, iterations // (args.transformer_evals if tf else args.evals))
     seed = args.seed if row is None or row.seed is None else row.seed
     return {"iterations": iterations, "batch_size": args.transformer_batch_size if tf else args.batch_size,
             "seed": seed, "lr": args.transformer_lr if tf else args.lr,
@@ -439,7 +440,11 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
                         "eval_episodes": args.eval_episodes,
                         "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed, "mode": "teacher",
                         "max_objects": 32, "heldout_train_scans": list(HELDOUT_TRAIN_SCANS),
-                        "images": False},
+                        "images": False,
+                        "transformer_rows": {"iterations": args.transformer_iterations,
+                                             "batch_size": args.transformer_batch_size,
+                                             "lr": args.transformer_lr, "evals": args.transformer_evals,
+                                             "model": TRANSFORMER}},
            "seen_unseen_sr_gap_points": gap_notes(rows),
            "paired_sr_differences": paired,
            "rows": rows}
