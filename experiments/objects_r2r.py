@@ -103,6 +103,7 @@ ROWS = (
         "OLC + object augmentation: in training each object's feature is swapped, with probability 0.5 "
         "per step, with another same-category object's of the batch"),
     Row("follower@seed1", {}, "the follower row with seed 1 (training-seed noise)", seed=1),
+    Row("follower+olc@seed1", {**OLC}, "the follower+olc row with seed 1 (training-seed noise)", seed=1),
     Row("transformer", {}, "the transformer agent (experiments/transformer_r2r.py's settings)",
         agent="transformer", model=TRANSFORMER, transformer=True),
     Row("transformer+objtf", {**OLC}, "+ object tokens (the thesis's object transformer)",
@@ -330,7 +331,8 @@ PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("f
          ("follower+olc+augment", "follower+olc"), ("follower@seed1", "follower"),
          ("follower+olc", "follower+olc@angle1"), ("follower+olc@angle1", "follower"),
          ("follower+olc-summary@angle1", "follower"), ("follower+olc+aux@angle1", "follower"),
-         ("follower+olc+augment", "follower"), ("transformer+objtf", "transformer"),
+         ("follower+olc+augment", "follower"), ("follower+olc@seed1", "follower+olc"),
+         ("follower+olc@seed1", "follower@seed1"), ("transformer+objtf", "transformer"),
          ("transformer+objtf+aux", "transformer"))
 
 
