@@ -462,7 +462,7 @@ def main() -> None:
     kept: list[dict[str, Any]] = []
     if (args.only is not None or args.noise) and args.results.is_file():
         kept = [r for r in json.loads(args.results.read_text())["rows"]
-                if r["name"] not in (args.only or []) and not is_noise_row(r["name"])]
+                if r["name"] not in (args.only or []) and not (args.noise and is_noise_row(r["name"]))]
     rows = list(kept)
     if args.merge is not None:
         merged = {(r["name"], r["split"]): r for r in json.loads(args.results.read_text())["rows"]}
