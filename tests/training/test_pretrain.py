@@ -210,3 +210,51 @@ def test_pretrain_help_documents_every_field() -> None:
     assert out.exit_code == 0, out.output
     for spec in specs:
         assert f"--{spec.flag}" in out.output or f"--model-{spec.flag}" in out.output, spec.flag
+
+
+def pretrain_ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
+                        config: dict[str, object], model: dict[str, object]) -> None:
+    """One rank of a 2-process gloo pretraining run (for ``torch.multiprocessing.spawn``)."""
+    import os
+
+    from vlnkit.training.distributed import init_distributed, shutdown
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world_size), LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    info = init_distributed("cpu")
+    try:
+        seed_everything(0)
+        agent = TransformerAgent(TransformerConfig.from_dict(model))
+        _fit(Pretrainer(PretrainConfig.from_dict(config), agent, Scenes(connectivity, cache=False),
+                        grid_episodes(), run_dir, dist=info))
+    finally:
+        shutdown(info)
+
+
+def test_two_process_pretraining_equals_one_process(grid: Scenes, tmp_path: Path) -> None:
+    import socket
+
+    import torch.multiprocessing as mp
+
+    episodes = grid_episodes()
+    config, model = pretrain_config(iterations=3, mlm_weight=0.0, sap_weight=1.0), tiny_model(episodes)
+    seed_everything(0)
+    _fit(Pretrainer(config, TransformerAgent(model), grid, episodes, tmp_path / "single"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    mp.spawn(pretrain_ddp_worker, args=(2, port, str(grid.directory), str(tmp_path / "ddp"),
+                                        config.to_dict(), model.to_dict()), nprocs=2, join=True)
+    a, b = (load_file(str(tmp_path / run / "checkpoints" / "ckpt_000003" / "model.safetensors"))
+            for run in ("single", "ddp"))
+    seed_everything(0)
+    start = TransformerAgent(model).state_dict()
+    # softmax is shift-invariant: the key biases and the scorer's last biases get gradients that are
+    # zero but for float noise, which Adam scales up to steps of +-lr; every other weight must agree
+    noise = [k for k in a if k.endswith("key.bias") or k.startswith(("agent.score.2.", "agent.score.3."))]
+    assert a.keys() == b.keys() and len(noise) < len(a) // 4
+    assert all(torch.allclose(a[k], b[k], rtol=1e-5, atol=1e-6) for k in a if k not in noise)
+    assert any(not torch.equal(a[k], start[k.removeprefix("agent.")]) for k in a if k.startswith("agent."))
+    logged = [json.loads(line) for line in (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()]
+    assert len(logged) == 3  # rank 0 alone writes the run folder

@@ -23,6 +23,11 @@ Run folder: ``config.json`` ("pretrain", "agent" = ``transformer-pretrain``, "mo
 ``checkpoint`` (a link to the latest). The checkpoint's weights are the agent's (``agent.*``)
 and the pretraining heads (``heads.*``); ``vlnkit train transformer --init-from RUN/checkpoint``
 keeps the first and drops the second. A folder holding a checkpoint is resumed bit for bit.
+
+Data parallel like training (``torchrun --nproc_per_node N $(which vlnkit) pretrain transformer ...``;
+gloo on CPU, NCCL on GPU): every rank draws the same task and global batch, walks its own
+contiguous shard, and the gradients and statistics are averaged over the ranks before the clip
+and the step; rank 0 alone writes the run folder (with every rank's RNG state).
 """
 
 from __future__ import annotations
@@ -51,7 +56,16 @@ from vlnkit.scenes import Scenes
 from vlnkit.training import checkpoint as ckpt
 from vlnkit.training.agents import DataSources, builders_for, fit_config
 from vlnkit.training.config import check_stored_run
-from vlnkit.training.distributed import pick_device
+from vlnkit.training.distributed import (
+    DistInfo,
+    barrier,
+    gather_objects,
+    init_distributed,
+    pick_device,
+    shard_bounds,
+    shutdown,
+    sum_stats,
+)
 from vlnkit.training.objectives import check_finite_losses
 from vlnkit.training.rollouts import make_env
 from vlnkit.training.runlog import RunLog
@@ -265,10 +279,17 @@ def mlm_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episod
 
 
 def sap_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episode],
-             gen: torch.Generator, device: torch.device) -> tuple[torch.Tensor, dict[str, float]]:
-    """Cross-entropy of the teacher's next action at one random step of each teacher trajectory."""
+             gen: torch.Generator, device: torch.device, shard: tuple[int, int] = (0, 0),
+             ) -> tuple[torch.Tensor, dict[str, float]]:
+    """Cross-entropy of the teacher's next action at one random step of each teacher trajectory.
+
+    ``shard`` (offset, global batch size): the episodes are that slice of a global batch (DDP),
+    and draw the uniforms the global batch's episodes there draw.
+    """
     walk = teacher_walk(model.agent, env, episodes, device)
-    t = sap_steps(walk.mask.cpu(), torch.rand(walk.mask.shape[1], generator=gen)).to(device)  # (B,)
+    b, (lo, total) = walk.mask.shape[1], shard
+    u = torch.rand(max(total, b), generator=gen)[lo : lo + b]  # (B,)
+    t = sap_steps(walk.mask.cpu(), u).to(device)  # (B,)
     rows = torch.arange(t.shape[0], device=device)  # (B,)
     logits, targets = walk.logits[t, rows], walk.targets[t, rows]  # (B, K+1), (B,)
     loss = nn.functional.cross_entropy(logits, targets)
@@ -308,31 +329,50 @@ def obj_loss(model: PretrainModel, env: BatchedNavEnv, episodes: Sequence[Episod
 # ----------------------------------------------------------------- the loop
 
 
+def average_gradients(grads: list[torch.Tensor], info: DistInfo) -> None:
+    """Average ``grads`` over the ranks in place (one all-reduce); every rank must hold the same ones."""
+    counts = gather_objects([tuple(g.shape) for g in grads], info)
+    if any(c != counts[0] for c in counts):
+        raise ConfigError(f"pretrain: the ranks computed gradients of different parameters "
+                          f"({[len(c) for c in counts]} tensors); every rank must run the same task")
+    flat = torch.cat([g.reshape(-1) for g in grads])  # (P,)
+    torch.distributed.all_reduce(flat)
+    flat /= info.world_size
+    for g, part in zip(grads, flat.split([g.numel() for g in grads]), strict=True):
+        g.copy_(part.view_as(g))
+
+
 class Pretrainer:
     """Pretrains ``agent`` on the teacher trajectories of ``episodes`` into ``run_dir`` (resuming a run)."""
 
     def __init__(self, config: PretrainConfig, agent: TransformerAgent, scenes: Scenes,
                  episodes: Sequence[Episode], run_dir: str | Path, *,
-                 builders: Sequence[ObservationBuilder] = (), data: dict[str, Any] | None = None) -> None:
+                 builders: Sequence[ObservationBuilder] = (), data: dict[str, Any] | None = None,
+                 dist: DistInfo | None = None) -> None:
         if not episodes:
             raise ConfigError("pretrain: expected at least one training episode, got 0")
         self.config, self.data = config, dict(data or {})
-        self.device = pick_device(config.device)
+        self.dist = dist or DistInfo(device=pick_device(config.device))
+        self.device = self.dist.device
         if config.cpu_threads and self.device.type == "cpu":
             torch.set_num_threads(config.cpu_threads)
         self.run_dir, self.ckpt_root = Path(run_dir), Path(run_dir) / "checkpoints"
         self.episodes = list(episodes)
         ckpt.seed_everything(config.seed)
-        self.model = PretrainModel(agent).to(self.device).train()
+        self.model = PretrainModel(agent).to(self.device).train()  # the same heads on every rank
+        if self.dist.distributed:  # each rank's own dropout stream, as training's ranks
+            ckpt.seed_everything(config.seed + self.dist.rank)
         self.name = agent.name + PRETRAIN_SUFFIX
-        self.env = make_env(agent, scenes, sorted({e.scan for e in self.episodes}), config.batch_size,
+        self.shard = shard_bounds(config.batch_size, self.dist)  # (offset, size) of each global batch
+        self.env = make_env(agent, scenes, sorted({e.scan for e in self.episodes}), self.shard[1],
                             max_steps=config.max_steps, builders=builders)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)
         self.order = EpisodeOrder(len(self.episodes), config.seed)
         self.iteration = 0
         self._resume()
-        self.log = RunLog(self.run_dir, enabled=True, tensorboard=False, resume_from=self.iteration)
+        self.log = RunLog(self.run_dir, enabled=self.dist.is_main, tensorboard=False,
+                          resume_from=self.iteration)
 
     def task_of(self, it: int) -> str:
         """The task of iteration ``it``, drawn from the weights by a generator keyed by (seed, it)."""
@@ -356,14 +396,22 @@ class Pretrainer:
         return stats
 
     def update(self, it: int) -> dict[str, float]:
-        """One AdamW step on iteration ``it``'s task over the next batch of episodes."""
-        episodes = [self.episodes[i] for i in self.order.take(self.config.batch_size)]
-        gen = generator([self.config.seed, it])
+        """One AdamW step on iteration ``it``'s task over the next batch of episodes (this rank's shard).
+
+        Every rank draws the same task and global batch; DDP's all-reduce is done by hand (the
+        losses call the agent's own methods, not a wrapped forward): gradients and statistics
+        are averaged over the ranks before the clip and the step.
+        """
+        lo, size = self.shard
+        episodes = [self.episodes[i] for i in self.order.take(self.config.batch_size)][lo : lo + size]
+        rank = [self.dist.rank] if self.dist.rank else []  # rank 0 (and a single process): [seed, it]
+        gen = generator([self.config.seed, it, *rank])
         task = self.task_of(it)
         if task == "mlm":
             loss, stats = mlm_loss(self.model, self.env, episodes, self.config.mask_prob, gen, self.device)
         elif task == "sap":
-            loss, stats = sap_loss(self.model, self.env, episodes, gen, self.device)
+            loss, stats = sap_loss(self.model, self.env, episodes, generator([self.config.seed, it]),
+                                   self.device, (lo, self.config.batch_size))
         elif task == "obj":
             loss, stats = obj_loss(self.model, self.env, episodes, self.device)
         else:
@@ -371,6 +419,9 @@ class Pretrainer:
         self.optimizer.zero_grad(set_to_none=True)
         check_finite_losses(stats, it)
         loss.backward()
+        if self.dist.distributed:
+            average_gradients([p.grad for p in self.model.parameters() if p.grad is not None], self.dist)
+            stats = {k: v / self.dist.world_size for k, v in sum_stats(stats, self.dist).items()}
         if self.config.grad_clip > 0:
             norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
             stats["grad_norm"] = float(norm)
@@ -378,15 +429,20 @@ class Pretrainer:
         self.optimizer.step()
         return stats
 
-    def save(self) -> Path:
-        """Write a checkpoint of the current iteration and point ``checkpoint`` at it."""
-        meta: dict[str, dict[str, Any]] = {
-            "model": {"name": self.name, "config": self.model.agent.config.to_dict()},
-            "rng": {"ranks": [ckpt.rng_state()]},
-            "trainer": {"iteration": self.iteration, "order": self.order.state_dict()}}
-        path = ckpt.write_checkpoint(self.ckpt_root, self.iteration, self.model, self.optimizer, meta)
-        ckpt.point_link(self.run_dir / "checkpoint", path)
-        ckpt.prune_checkpoints(self.ckpt_root, self.config.keep_checkpoints, {path.name})
+    def save(self) -> Path | None:
+        """Write a checkpoint of the current iteration (rank 0) and point ``checkpoint`` at it."""
+        ranks = gather_objects(ckpt.rng_state(), self.dist)
+        path = None
+        if self.dist.is_main:
+            meta: dict[str, dict[str, Any]] = {
+                "model": {"name": self.name, "config": self.model.agent.config.to_dict()},
+                "rng": {"ranks": ranks},
+                "trainer": {"iteration": self.iteration, "order": self.order.state_dict(),
+                            "world_size": self.dist.world_size}}
+            path = ckpt.write_checkpoint(self.ckpt_root, self.iteration, self.model, self.optimizer, meta)
+            ckpt.point_link(self.run_dir / "checkpoint", path)
+            ckpt.prune_checkpoints(self.ckpt_root, self.config.keep_checkpoints, {path.name})
+        barrier(self.dist)
         return path
 
     def _resume(self) -> None:
@@ -397,13 +453,16 @@ class Pretrainer:
             ckpt.verify_checkpoint(latest)
             ckpt.load_model(latest, self.model, self.name, verify=False)
             state = ckpt.load_training_state(latest, self.optimizer)
-            ckpt.set_rng_state(state["rng"]["ranks"][0])
+            ranks = state["rng"]["ranks"]
+            ckpt.set_rng_state(ranks[self.dist.rank % len(ranks)])
             self.iteration = int(state["trainer"]["iteration"])
             self.order.load_state_dict(state["trainer"]["order"])
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        stored = {"pretrain": self.config.to_dict(), "agent": self.name,
-                  "model": self.model.agent.config.to_dict(), "data": self.data}
-        write_json(self.run_dir / "config.json", stored, indent=1)
+        if self.dist.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            stored = {"pretrain": self.config.to_dict(), "agent": self.name,
+                      "model": self.model.agent.config.to_dict(), "data": self.data}
+            write_json(self.run_dir / "config.json", stored, indent=1)
+        barrier(self.dist)
 
     def _check_stored_config(self) -> None:
         """Refuse to resume a run folder whose stored configs differ (other than RESUMABLE fields)."""
@@ -429,13 +488,19 @@ def run_pretrain(episodes: Path | Sequence[Path], out: Path, *, config: Pretrain
     fitted = fit_config(model or TransformerConfig(), train, sources)
     if not isinstance(fitted, TransformerConfig):  # fit_config keeps the class
         raise ConfigError("pretrain: expected a TransformerConfig")
-    ckpt.seed_everything(config.seed)
-    trainer = Pretrainer(config, TransformerAgent(fitted), scenes, train, out, builders=builders_for(sources),
-                         data={"episodes": [str(f) for f in files], **sources.to_dict()})
+    info = init_distributed(config.device)  # torchrun: one rank per process (gloo on CPU, NCCL on GPU)
     try:
-        stats = trainer.fit()
+        ckpt.seed_everything(config.seed)
+        trainer = Pretrainer(config, TransformerAgent(fitted), scenes, train, out,
+                             builders=builders_for(sources), dist=info,
+                             data={"episodes": [str(f) for f in files], **sources.to_dict()})
+        try:
+            stats = trainer.fit()
+        finally:
+            trainer.close()
     finally:
-        trainer.close()
-    log(f"pretrained transformer for {config.iterations} iterations into {out} "
-        f"(checkpoint: {out / 'checkpoint'})")
+        shutdown(info)
+    if info.is_main:
+        log(f"pretrained transformer for {config.iterations} iterations into {out} "
+            f"(checkpoint: {out / 'checkpoint'})")
     return stats
