@@ -107,6 +107,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--seed", type=int, default=0, help="training seed; rows of seed N > 0 are NAME/seedN")
     p.add_argument(
         "--tag-iterations",
         action="store_true",
@@ -182,6 +183,7 @@ def train_row(
         intuition_decay=args.decay,
         egocentric=ego,
         progress_bar=False,
+        seed=args.seed,
         checkpoint_every=args.iterations // 4 or 1,
         dagger_rounds=3,
         dagger_episodes=15,
@@ -190,7 +192,7 @@ def train_row(
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = args.out / "runs" / name.replace("/", "_")
-    if row != name and not run.exists() and (grid_run / "checkpoints").is_dir():
+    if args.tag_iterations and not args.seed and not run.exists() and (grid_run / "checkpoints").is_dir():
         shutil.copytree(grid_run, run)  # a longer row continues the grid row's run (resumed)
     start = time.time()
     run_train_continuous(
@@ -241,7 +243,8 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
 def row_command(args: argparse.Namespace, name: str) -> str:
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
-        f"--eval-every {args.eval_every}{' --tag-iterations' if args.tag_iterations else ''} --iterations "
+        f"--eval-every {args.eval_every}{' --tag-iterations' if args.tag_iterations else ''} "
+        f"--seed {args.seed} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --lr {args.lr} --decay {args.decay} --rows {name}"
     )
 
@@ -278,13 +281,15 @@ def main(argv: list[str] | None = None) -> None:
         "depth_encoder": read_json(Path(f"{depth}.json")),
     }
     worlds = data.setdefault("worlds", {})
-    if not (args.tag_iterations and world in worlds):  # a longer row leaves the grid's settings alone
+    if not ((args.tag_iterations or args.seed) and world in worlds):  # extra rows leave them alone
         worlds[world] = settings
     data["settings"] = worlds[world]
     done = {r["name"] for r in data["rows"] if r["world"] == world}
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
     for name in wanted:
-        row = f"{name}@{args.iterations}" if args.tag_iterations else name
+        row = name + (f"@{args.iterations}" if args.tag_iterations else "") + (
+            f"/seed{args.seed}" if args.seed else ""
+        )
         if row in done:
             continue
         print(f"=== {name}", flush=True)
@@ -304,8 +309,10 @@ def main(argv: list[str] | None = None) -> None:
                 f"{OMEGAS.get(spec[2])} (oracle on the first 60 training episodes)"
             )
         )
-        if row != name:
+        if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
+        if args.seed:
+            note += f"; training seed {args.seed} (the grid's rows use seed 0)"
         data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (row, world)] + [
             {
                 "name": row,

@@ -41,6 +41,7 @@ from vlnkit.scenes.backend import Floor, OccupancyBackend
 from vlnkit.scenes.procedural.coords import habitat_to_matterport
 from vlnkit.scenes.procedural.occupancy import OccupancyMap
 from vlnkit.scenes.procedural.worldmaps import WorldMaps
+from vlnkit.training import checkpoint as ckpt
 from vlnkit.training.continuous import ContinuousTrainConfig
 
 Log = Callable[[str], None]
@@ -165,6 +166,7 @@ def run_train_continuous(
     val_env = (
         make_continuous_env(maps, val, builder, 8, config.max_steps, val_episodes or "") if val else None
     )
+    ckpt.seed_everything(config.seed)  # the model's init follows the seed, not what ran before in the process
     policy = cast(NavPolicy, registry.make_policy(agent, model_config))
     info = {
         "data": {
