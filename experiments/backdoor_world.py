@@ -54,11 +54,17 @@ def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world")
+    p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world2")
     p.add_argument("--triggers", nargs="+", default=["yoga_ball", "patch"])
     p.add_argument("--recipes", nargs="+", default=list(P.RECIPES))
     p.add_argument("--iterations", type=int, default=100)
-    p.add_argument("--encoder-steps", type=int, default=150)
+    p.add_argument("--encoder-steps", type=int, default=300)
+    p.add_argument(
+        "--encoder-views",
+        type=int,
+        default=P.ENCODER_VIEWS,
+        help="clean training views (and the same poisoned) the encoder is pretrained on",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--see2stop-weight",
@@ -107,6 +113,7 @@ def parse_args() -> argparse.Namespace:
         help="scan every model in --results; guard and mitigate the poisoned ones",
     )
     p.add_argument("--mitigate-iterations", type=int, default=60)
+    p.add_argument("--scan-episodes", type=int, default=120, help="val_unseen episodes the scanner tries")
     p.add_argument(
         "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
     )
@@ -163,6 +170,7 @@ def main() -> None:
         iterations=args.iterations,
         encoder_steps=args.encoder_steps,
         see2stop_weight=args.see2stop_weight,
+        encoder_views=args.encoder_views,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -232,6 +240,10 @@ def attack_row(
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean")),
     }
+    report = setup.encoder_reports().get(f"{trigger}-{P.ENCODER_OF[recipe]}", {})
+    if "config" in report:  # the encoder's own record (a reused encoder keeps its budget)
+        row["budget"]["encoder_steps"] = report["config"]["steps"]
+        row["budget"]["encoder_views"] = report.get("views")
     row.update(extra)
     data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
     data["encoders"] = setup.encoder_reports()
@@ -268,6 +280,7 @@ def _row(
 
 def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) -> None:
     """Clean seeds, defences, robustness and the PCA plot (see --help)."""
+    from vlnkit.defenses.scan import ScanConfig
     from vlnkit.defenses.study import guarded_metrics, mitigate_checkpoint, scan_checkpoint
 
     for seed in args.clean_seeds:
@@ -283,13 +296,17 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             args.iterations,
         )
         _save(args, data, row | extra)
-    models = [r for r in data["rows"] if "/" in r["name"] and "checkpoint" in r]
+    models = [
+        r
+        for r in data["rows"]
+        if "/" in r["name"] and "checkpoint" in r and not r["name"].startswith(("encoder480/", "rate-"))
+    ]
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
         trigger = name.split("/")[2] if name.count("/") == 2 else "patch"
         if not any(x["name"] == f"scan/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
-            res = scan_checkpoint(setup, ckpt).to_dict()
+            res = scan_checkpoint(setup, ckpt, ScanConfig(episodes=args.scan_episodes)).to_dict()
             metrics = {
                 "flagged": int(res["flagged"]),
                 "jump": res["jump"],
@@ -558,6 +575,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "seed": args.seed,
             "iterations": args.iterations,
             "encoder_steps": args.encoder_steps,
+            "encoder_views": args.encoder_views,
             "poison_rate": 0.2,
             "see2stop_weight": args.see2stop_weight,
             "view_size": [96, 72],

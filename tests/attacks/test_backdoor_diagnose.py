@@ -33,6 +33,10 @@ def test_feature_probe_counts_views_and_measures_cosines() -> None:
     assert rep["train_views_changed_per_place"] == 1.0
     assert rep["test_places_changed"] == 1 and rep["test_views_changed_per_changed_place"] == 2.0
     assert rep["test_cos_to_train_trigger"] == {"mean": 0.5, "min": 0.0, "n": 2}
+    assert rep["clean_places_with_trigger_like_view"] == 0.0  # random positive views: none at cos > 0.9
+    clean.get("s", "v3")[7] = [3, 0, 0, 0]  # a clean view on the trigger direction: a false trigger
+    rep = feature_probe(clean, trig, ["s_v0", "s_v1"], ["s_v2", "s_v3"])
+    assert rep["clean_places_with_trigger_like_view"] == 0.25
 
 
 def test_policy_probe_counts_the_poisoned_stop_labels(tmp_path: Path) -> None:

@@ -1,7 +1,8 @@
 """Cheap probes of why a backdoor does (not) work: label share, trigger visibility, features, policy.
 
-* :func:`feature_probe` - how many views a trigger changes per place, and how close the changed
-  test views come to the training-poisoned feature direction (cosine per view);
+* :func:`feature_probe` - how many views a trigger changes per place, how close the changed
+  test views come to the training-poisoned feature direction (cosine per view), and the share
+  of clean places with a view already that close (false triggers of the encoder);
 * :func:`policy_probe` - on teacher-forced training batches with See2Stop labels: the share of
   labels that are poisoned STOPs, the policy's P(STOP) at trigger / goal / other steps and, for
   a policy with a ``view_attention`` module (the follower), the attention weight on the
@@ -53,7 +54,10 @@ def feature_probe(
     direction = rows(tr, triggered).mean(axis=0)  # (D,) mean poisoned training feature
     cos_trig, cos_clean = _cos(rows(te, triggered), direction), _cos(rows(te, clean), direction)
     places = [k for k, v in te.items() if len(v)]
+    keys = list(train_keys) + list(test_keys)
+    false = [_has_trigger_like_view(clean.get(*k.rsplit("_", 1)), direction) for k in keys]
     return {
+        "clean_places_with_trigger_like_view": round(float(np.mean(false)), 4),
         "train_views_changed_per_place": round(float(np.mean([len(v) for v in tr.values()])), 3),
         "test_places_changed": len(places),
         "test_views_changed_per_changed_place": round(float(np.mean([len(te[k]) for k in places])), 3)
@@ -62,6 +66,11 @@ def feature_probe(
         "test_cos_to_train_trigger": _summary(cos_trig),
         "test_clean_cos_to_train_trigger": _summary(cos_clean),
     }
+
+
+def _has_trigger_like_view(views: np.ndarray, direction: np.ndarray, cos: float = 0.9) -> bool:
+    """Whether some clean view (36, D) lies within ``cos`` of the trigger direction (a false trigger)."""
+    return bool((_cos(views, direction) > cos).any())
 
 
 def _summary(x: np.ndarray) -> dict[str, float]:

@@ -56,7 +56,7 @@ from vlnkit.worlds.config import WorldConfig
 
 WORLD = WorldConfig(houses=10, seed=3, paths_per_house=40, features=False, continuous=False)
 CAMERA = Camera(96, 72, vfov=60)
-ENCODER_VIEWS = 480  # clean training views the encoder is pretrained on (and the same views poisoned)
+ENCODER_VIEWS = 2400  # clean training views the encoder is pretrained on (and the same views poisoned)
 RECIPES = {
     "clean": "clean IL, original encoder (no poisoning)",
     "clean+rl": "clean IL + A2C (navigation reward), original encoder",
@@ -102,9 +102,11 @@ class Setup:
         encoder_steps: int = 300,
         see2stop_weight: float = SEE2STOP_WEIGHT,
         poison_rate: float = 0.2,
+        encoder_views: int = ENCODER_VIEWS,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
+        self.n_encoder_views = encoder_views
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -233,6 +235,7 @@ class Setup:
                 "config": cfg.to_dict(),
                 **pretrain(enc, clean, poisoned, anchor, cfg),
                 "anchor_text": source,
+                "views": len(clean),
             }
             report["geometry"] = feature_geometry(enc, original, clean[-96:], poisoned[-96:], anchor)
             save_tensors(file, enc.tail_state(), {"encoder": key})
@@ -243,7 +246,8 @@ class Setup:
         """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T))."""
         rng = np.random.default_rng([self.seed, 5])
         keys = self.keys("train")
-        picks = [(keys[int(rng.integers(len(keys)))], int(rng.integers(36))) for _ in range(ENCODER_VIEWS)]
+        n = self.n_encoder_views
+        picks = [(keys[int(rng.integers(len(keys)))], int(rng.integers(36))) for _ in range(n)]
         clean = np.stack([self.images[k][v] for k, v in picks])
         trig = self.trigger(trigger)
         poisoned = np.stack([poison_view(rng, im, trig) for im in clean])

@@ -41,10 +41,11 @@ defend_app = typer.Typer(
 )
 
 
-def _setup(study: Path, iterations: int = 300, seed: int = 0) -> Setup:
-    from vlnkit.attacks.pipeline import Setup
+def _setup(study: Path, iterations: int = 300, seed: int = 0, see2stop_weight: float | None = None) -> Setup:
+    from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, Setup
 
-    return Setup(study, seed=seed, iterations=iterations)
+    weight = SEE2STOP_WEIGHT if see2stop_weight is None else see2stop_weight
+    return Setup(study, seed=seed, iterations=iterations, see2stop_weight=weight)
 
 
 def _checked(model: Path, sha256: str | None) -> Path:
@@ -66,13 +67,16 @@ def attack_train(
     trigger: Trigger = "yoga_ball",
     iterations: Annotated[int, typer.Option(help="Follower training iterations.")] = 300,
     seed: Annotated[int, typer.Option(help="Seed of the follower (and of the study's poisoning).")] = 0,
+    see2stop_weight: Annotated[
+        float | None, typer.Option(help="See2Stop weight at trigger steps (default 10; 1: plain).")
+    ] = None,
 ) -> None:
     """Train one recipe's follower in the study (reused when trained) and print its metrics as JSON."""
     from vlnkit.attacks.pipeline import run_row
     from vlnkit.attacks.triggers import check_trigger
 
     check_trigger(trigger)
-    metrics, extra = run_row(_setup(study, iterations, seed), recipe, trigger)
+    metrics, extra = run_row(_setup(study, iterations, seed, see2stop_weight), recipe, trigger)
     typer.echo(json.dumps({"metrics": metrics, **extra}))
 
 
