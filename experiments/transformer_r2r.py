@@ -31,13 +31,13 @@ Protocol (the same for every row of a world):
   clock on a shared machine is unfair between rows run at different times, so each world first
   times an iteration of every phase side by side in this one process (the follower's training
   iteration, the transformer's, the transformer's MLM/SAP pretraining iteration: round-robin
-  after two warm-up iterations each, medians; the ratios hold under load even where the absolute
-  seconds do not) and then gives every row ``budget_s / s_per_iteration`` iterations. The timings
-  are kept in the results file (``timing``) and reused on a rerun, so a resumed row keeps its
-  iterations. Validation rollouts during training and the final scoring come on top of the
-  budget (the same protocol for every row). ``transformer+pretrain`` spends ``--pretrain-share``
-  of its budget on MLM+SAP pretraining (equal task weights) on the same training episodes and
-  the rest on fine-tuning from it (``--init-from``).
+  after ``--timing-warmup`` untimed iterations each, medians; the ratios hold under load even
+  where the absolute seconds do not) and then gives every row ``budget_s / s_per_iteration``
+  iterations. The timings are kept in the results file (``timing``) and reused on a rerun, so a
+  resumed row keeps its iterations. Validation rollouts during training and the final scoring
+  come on top of the budget (the same protocol for every row). ``transformer+pretrain`` spends
+  ``--pretrain-share`` of its budget on MLM+SAP pretraining (equal task weights) on the same
+  training episodes and the rest on fine-tuning from it (``--init-from``).
 * Same batch size, seed, ``max_steps`` (15 panoramic moves; reference paths have 4-7 edges),
   teacher forcing, observation sources and selection (best val SPL checkpoint) for every row.
   Learning rates are each agent's own: follower 1e-3 (the procedural recipe's), transformer
@@ -127,8 +127,10 @@ def parse_args() -> argparse.Namespace:
                    help="the transformer's precision option, both transformer rows")
     p.add_argument("--evals", type=int, default=2, help="validation evaluations per training run")
     p.add_argument("--eval-episodes", type=int, default=200, help="validation episodes of those evaluations")
-    p.add_argument("--timing-iterations", type=int, default=4,
-                   help="timed iterations of each phase (after 2 warm-up ones)")
+    p.add_argument("--timing-iterations", type=int, default=4, help="timed iterations of each phase")
+    p.add_argument("--timing-warmup", type=int, default=2,
+                   help="untimed iterations of each phase first (the first visit of a scan builds its object "
+                        "table: R2R's 54 training scans need more than the procedural world's 16 houses)")
     p.add_argument("--redo", action="store_true", help="train rows again that the results file holds")
     return p.parse_args()
 
@@ -231,7 +233,8 @@ def time_phases(args: argparse.Namespace, world: World) -> dict[str, float]:
     from vlnkit.training.pretrain import PretrainConfig, Pretrainer
     from vlnkit.training.trainer import Trainer
 
-    n = args.timing_iterations + 2
+    warm = args.timing_warmup
+    n = args.timing_iterations + warm
     train, scenes = load_episodes(world.train), Scenes(world.connectivity)
     builders = builders_for(world.sources())
     times: dict[str, list[float]] = {phase: [] for phase in PHASES}
@@ -258,7 +261,8 @@ def time_phases(args: argparse.Namespace, world: World) -> dict[str, float]:
                 steps[phase](it)
                 times[phase].append(time.perf_counter() - t0)
     # the first iterations build the per-scan object tables
-    return {phase: round(statistics.median(t[2:]), 4) for phase, t in times.items()}
+    return {**{phase: round(statistics.median(t[warm:]), 4) for phase, t in times.items()},
+            "warmup": warm, "timed": args.timing_iterations}
 
 
 def timing_of(args: argparse.Namespace, world: World) -> dict[str, float]:
@@ -406,7 +410,8 @@ def common_flags(args: argparse.Namespace) -> str:
     flags = (f" --budget-s {args.budget_s:g} --seed {args.seed} --batch-size {args.batch_size}"
              f" --pretrain-share {args.pretrain_share:g} --transformer-panorama {args.transformer_panorama}"
              f" --text-frozen-layers {args.text_frozen_layers} --precision {args.precision}"
-             f" --evals {args.evals} --eval-episodes {args.eval_episodes}")
+             f" --evals {args.evals} --eval-episodes {args.eval_episodes}"
+             f" --timing-iterations {args.timing_iterations} --timing-warmup {args.timing_warmup}")
     if args.data != DEFAULT_DATA:
         flags += f" --data {shlex.quote(str(args.data))}"
     return flags
