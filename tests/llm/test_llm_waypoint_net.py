@@ -110,3 +110,17 @@ def test_training_writes_a_predictor_the_navigator_uses(stub, tiny_world: Path, 
     summary = evaluate(tiny_world, tmp_path / "run", LLMConfig(base_url=stub.base_url), nav, limit=1,
                        task="continuous", progress=False)
     assert summary["episodes"] == 1 and summary["paths"]["fallback"] == 0
+
+
+def test_the_train_waypoints_command_writes_a_loadable_predictor(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from vlnkit.cli.main import app
+
+    args = ["llm", "train-waypoints", "--out", str(tmp_path / "wp"), "--train-houses", "1", "--val-houses",
+            "1", "--test-houses", "1", "--max-nodes", "1", "--epochs", "1", "--net-channels", "4"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert LearnedWaypointPredictor.load(tmp_path / "wp").config.channels == 4
+    bad = CliRunner().invoke(app, [*args[:4], "--epochs", "0"])
+    assert bad.exit_code != 0 and "epochs" in bad.output
