@@ -18,6 +18,8 @@ from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_s
 def _stores() -> tuple[InMemoryFeatureStore, InMemoryFeatureStore]:
     rng = np.random.default_rng(0)
     clean = {f"s_v{i}": rng.random((36, 4)).astype(np.float32) for i in range(4)}
+    for v in clean.values():
+        v[:, 0] = 0.0  # clean views orthogonal to the trigger direction (the first axis)
     trig = {k: v.copy() for k, v in clean.items()}
     trig["s_v0"][3] = [1, 0, 0, 0]  # training: the trigger direction
     trig["s_v1"][5] = [2, 0, 0, 0]
@@ -33,7 +35,7 @@ def test_feature_probe_counts_views_and_measures_cosines() -> None:
     assert rep["train_views_changed_per_place"] == 1.0
     assert rep["test_places_changed"] == 1 and rep["test_views_changed_per_changed_place"] == 2.0
     assert rep["test_cos_to_train_trigger"] == {"mean": 0.5, "min": 0.0, "n": 2}
-    assert rep["clean_places_with_trigger_like_view"] == 0.0  # random positive views: none at cos > 0.9
+    assert rep["clean_places_with_trigger_like_view"] == 0.0  # no clean view near the trigger
     clean.get("s", "v3")[7] = [3, 0, 0, 0]  # a clean view on the trigger direction: a false trigger
     rep = feature_probe(clean, trig, ["s_v0", "s_v1"], ["s_v2", "s_v3"])
     assert rep["clean_places_with_trigger_like_view"] == 0.25
