@@ -240,7 +240,8 @@ def attack_row(
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean")),
     }
-    report = setup.encoder_reports().get(f"{trigger}-{P.ENCODER_OF[recipe]}", {})
+    record = setup.out / "encoders" / f"{trigger}-{P.ENCODER_OF[recipe]}.json"
+    report = read_json(record) if record.exists() else {}
     if "config" in report:  # the encoder's own record (a reused encoder keeps its budget)
         row["budget"]["encoder_steps"] = report["config"]["steps"]
         row["budget"]["encoder_views"] = report.get("views")
@@ -299,7 +300,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     models = [
         r
         for r in data["rows"]
-        if "/" in r["name"] and "checkpoint" in r and not r["name"].startswith(("encoder480/", "rate-"))
+        if "/" in r["name"] and "checkpoint" in r and not r["name"].startswith("encoder480/")
     ]
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
