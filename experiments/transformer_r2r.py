@@ -131,6 +131,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--timing-warmup", type=int, default=2,
                    help="untimed iterations of each phase first (the first visit of a scan builds its object "
                         "table: R2R's 54 training scans need more than the procedural world's 16 houses)")
+    p.add_argument("--timing-from", type=Path, default=None,
+                   help="take the worlds' timings from this results file (another seed's: same iterations)")
     p.add_argument("--redo", action="store_true", help="train rows again that the results file holds")
     return p.parse_args()
 
@@ -269,7 +271,14 @@ def timing_of(args: argparse.Namespace, world: World) -> dict[str, float]:
     """The world's phase timings: from the results file when it has them (a rerun), else timed now."""
     with locked(args.results):
         stored = read_file(args).get("timing", {}).get(world.name)
-    if stored and not args.redo:
+    if args.timing_from is not None and not stored:
+        stored = json.loads(args.timing_from.read_text())["timing"][world.name]
+    if stored and not (args.redo and args.timing_from is None):
+        if args.timing_from is not None:
+            with locked(args.results):
+                data = read_file(args) or new_file(args)
+                data.setdefault("timing", {})[world.name] = stored
+                write_file(args, data)
         return dict(stored)
     print(f"[{world.name}] timing one iteration of each phase side by side ...", flush=True)
     timing = time_phases(args, world)
