@@ -519,7 +519,7 @@ def probe(args: argparse.Namespace, setup: P.Setup) -> None:
         row = next(r for r in data["rows"] if r["name"] == name)
         ckpt = Path(row["checkpoint"])
         variant, trigger = P.model_encoder(ckpt)
-        trigger = trigger or name.split("/")[-1]
+        trigger = trigger or (name.split("/")[-1] if name.count("/") == 2 else "patch")
         clean_file = setup.store(variant, trigger, "clean")
         policy = P.load_checkpoint(ckpt)
         builders = memory_builders(setup.sources(clean_file))
