@@ -304,7 +304,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     ]
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
-        trigger = name.split("/")[2] if name.count("/") == 2 else "patch"
+        trigger = name.split("/")[2].split("-seed")[0] if name.count("/") == 2 else "patch"
         if not any(x["name"] == f"scan/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
             res = scan_checkpoint(setup, ckpt, ScanConfig(episodes=args.scan_episodes)).to_dict()
