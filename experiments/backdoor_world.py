@@ -374,6 +374,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         robust(args, setup, data, name)
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"))
+    if args.results.exists():
+        P.write_table(args.results)
 
 
 def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
