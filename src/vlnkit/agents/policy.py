@@ -84,9 +84,13 @@ class GreedyPolicyAgent:
 
     def act(self, observations: dict[str, Any]) -> np.ndarray:
         """The env actions of the policy's argmax for each agent."""
+        return self.policy.to_env(self.scores(observations).logits.argmax(-1), observations)
+
+    def scores(self, observations: dict[str, Any]) -> StepOutput:
+        """The policy's step on this observation (no gradients); advances the recurrent state."""
         with torch.no_grad():
             batch = self._batch if self._batch is not None else self.policy.prepare(observations, self.device)
             self._batch = None
             out = self.policy.step(batch, self._state)
             self._state = out.state
-            return self.policy.to_env(out.logits.argmax(-1), observations)
+            return out

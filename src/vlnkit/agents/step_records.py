@@ -37,13 +37,9 @@ class RecordingPolicyAgent(GreedyPolicyAgent):
         self.batches.append([[] for _ in range(len(observations["done"]))])
 
     def act(self, observations: dict[str, Any]) -> np.ndarray:
-        with torch.no_grad():
-            batch = self._batch if self._batch is not None else self.policy.prepare(observations, self.device)
-            self._batch = None
-            out = self.policy.step(batch, self._state)
-            self._state = out.state
-            self._record(torch.softmax(out.logits.float(), dim=-1), observations)  # (B, A)
-            return self.policy.to_env(out.logits.argmax(-1), observations)
+        out = self.scores(observations)
+        self._record(torch.softmax(out.logits.float(), dim=-1), observations)  # (B, A)
+        return self.policy.to_env(out.logits.argmax(-1), observations)
 
     def _record(self, probs: torch.Tensor, observations: dict[str, Any]) -> None:
         labels = self._labels(probs.shape[1], observations)  # (A,) per agent: label of each action
