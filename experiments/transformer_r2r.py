@@ -159,20 +159,9 @@ def world_of(name: str, args: argparse.Namespace) -> World:
 
 def r2r_split_files(args: argparse.Namespace) -> dict[str, Path]:
     """R2R train minus the held-out scans, val_seen minus them, and their train episodes (R2R format)."""
-    from vlnkit.datasets.heldout import split_heldout
-    from vlnkit.io import write_json
+    from vlnkit.datasets.heldout import write_heldout_files
 
-    split = split_heldout(json.loads((args.data / "r2r" / "R2R_train.json").read_text()),
-                          json.loads((args.data / "r2r" / "R2R_val_seen.json").read_text()))
-    folder = args.out / "splits"
-    folder.mkdir(parents=True, exist_ok=True)
-    files = {"train": folder / "R2R_train_minus_heldout.json",
-             "val_seen": folder / "R2R_val_seen_minus_heldout.json",
-             "heldout_train_scans": folder / "R2R_heldout.json"}
-    for key, records in (("train", split.train), ("val_seen", split.val_seen),
-                         ("heldout_train_scans", split.heldout)):
-        write_json(files[key], records)
-    return files
+    return write_heldout_files(args.data / "r2r", args.out / "splits")
 
 
 def world_config() -> Any:
