@@ -70,7 +70,7 @@ from typing import Any
 import torch
 from objects_plots import bar_png, line_png
 
-from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, split_heldout
+from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, write_heldout_files
 
 # HELDOUT_TRAIN_SCANS: seven of R2R's 61 train scans (every 10th in sorted order), 571 paths,
 # 1,714 instructions; training keeps the other 54 scans (4,104 paths, 12,325 instructions).
@@ -144,20 +144,8 @@ def parse_args() -> argparse.Namespace:
 
 
 def split_files(args: argparse.Namespace) -> dict[str, Path]:
-    """Train minus the held-out scans, val_seen, and the held-out scans' train episodes (R2R format)."""
-    from vlnkit.io import write_json
-
-    split = split_heldout(json.loads((args.data / "r2r" / "R2R_train.json").read_text()),
-                          json.loads((args.data / "r2r" / "R2R_val_seen.json").read_text()))
-    folder = args.out / "splits"
-    folder.mkdir(parents=True, exist_ok=True)
-    files = {"train": folder / "R2R_train_minus_heldout.json",
-             "val_seen": folder / "R2R_val_seen_minus_heldout.json",
-             "heldout_train_scans": folder / "R2R_heldout.json"}
-    write_json(files["train"], split.train)
-    write_json(files["val_seen"], split.val_seen)
-    write_json(files["heldout_train_scans"], split.heldout)
-    return files
+    """Train minus the held-out scans, val_seen minus them, and the held-out scans' train episodes (R2R)."""
+    return write_heldout_files(args.data / "r2r", args.out / "splits")
 
 
 def train_values(args: argparse.Namespace, row: Row | None = None) -> dict[str, Any]:
