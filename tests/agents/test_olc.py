@@ -100,7 +100,7 @@ def test_angle_vector_repeats_like_envdrop_and_sharpens_the_heading_similarity()
         w = nn.Linear(4 * repeat, 4 * repeat, bias=False)
         a, b = angle_vector(torch.rand(500) * 6, torch.zeros(500), repeat), angle_vector(
             torch.rand(500) * 6, torch.zeros(500), repeat)
-        return float((w(a) * b).sum(-1).std())
+        return float((w(a) * b).sum(-1).std().detach())
 
     assert spread(32) > 3 * spread(1)  # the repeated encoding starts far from uniform weights
     with pytest.raises(ConfigError, match="angle_repeat"):
