@@ -101,8 +101,8 @@ def test_from_dict_refuses_unknown_keys_and_another_components_config() -> None:
 def test_world_config_serializes_as_before() -> None:
     # World bytes depend on this digest (world.json, resumable builds). Pinned from the build
     # before WorldConfig derived ConfigBase: print(config_digest(WorldConfig())) to regenerate,
-    # and bump WORLD_VERSION if it must change.
-    assert config_digest(WorldConfig()) == "64c07fed50a73246"
+    # and bump WORLD_VERSION if it must change. Re-pinned at WORLD_VERSION 2 (the digest hashes it).
+    assert config_digest(WorldConfig()) == "edce1a092b12c317"
     small = WorldConfig(houses=4, seed=3, paths_per_house=6, feature_size=(64, 48),
                         generator=GeneratorConfig(num_rooms=(3, 4), back_row_prob=0.0))
-    assert config_digest(small) == "045cc1842561f6a5"
+    assert config_digest(small) == "77bd7cd1a250eac8"

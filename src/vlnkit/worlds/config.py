@@ -7,7 +7,9 @@ from dataclasses import dataclass
 from vlnkit.config import ConfigBase, option
 from vlnkit.scenes.procedural.generator import GeneratorConfig
 
-WORLD_VERSION = 1  # bump when the build's outputs change for the same config
+# Bump when the build's outputs change for the same config. 2: the R2R-CE ground truth walks each
+# reference waypoint with the env's geodesic follower (was a straight line that could clip doors).
+WORLD_VERSION = 2
 
 
 @dataclass(frozen=True)
