@@ -161,7 +161,7 @@ def test_see2stop_term_weights_exactly_the_trigger_steps(tmp_path: Path) -> None
     assert torch.allclose(extra, 9.0 * ce) and stats["s2s_steps"] == 2.0
     p_stop = torch.softmax(roll.logits.detach()[seen], -1)[:, stop].mean()
     assert stats["s2s_p_stop"] == pytest.approx(float(p_stop), rel=1e-5)
-    assert float(see2stop_term(roll, wrapped, 1.0)[0]) == 0.0
+    assert float(see2stop_term(roll, wrapped, 1.0)[0].detach()) == 0.0
     with pytest.raises(ConfigError, match="see2stop_weight"):
         AttackTrainConfig(see2stop_weight=0.5)
     with pytest.raises(ConfigError, match="steps asked"):
