@@ -215,14 +215,10 @@ def test_pretrain_help_documents_every_field() -> None:
 def pretrain_ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
                         config: dict[str, object], model: dict[str, object]) -> None:
     """One rank of a 2-process gloo pretraining run (for ``torch.multiprocessing.spawn``)."""
-    import os
+    from vlnkit.training.distributed import shutdown
+    from vlnkit.training.testing import join_gloo
 
-    from vlnkit.training.distributed import init_distributed, shutdown
-
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(world_size), LOCAL_RANK=str(rank))
-    torch.set_num_threads(1)
-    info = init_distributed("cpu")
+    info = join_gloo(rank, world_size, port)
     try:
         seed_everything(0)
         agent = TransformerAgent(TransformerConfig.from_dict(model))

@@ -165,20 +165,27 @@ def _grid_path(start: int, goal: int, size: int) -> list[int]:
     return path
 
 
-def ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
-               config: dict[str, Any]) -> None:
-    """One rank of a tiny gloo DDP run on the grid (for ``torch.multiprocessing.spawn``)."""
+def join_gloo(rank: int, world_size: int, port: int) -> Any:
+    """Join a local CPU (gloo) process group as ``rank`` with one torch thread; its DistInfo."""
     import os
 
-    from vlnkit.training.checkpoint import seed_everything
-    from vlnkit.training.config import TrainConfig
-    from vlnkit.training.distributed import init_distributed, shutdown
-    from vlnkit.training.trainer import Trainer
+    from vlnkit.training.distributed import init_distributed
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world_size), LOCAL_RANK=str(rank))
     torch.set_num_threads(1)
-    info = init_distributed("cpu")
+    return init_distributed("cpu")
+
+
+def ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
+               config: dict[str, Any]) -> None:
+    """One rank of a tiny gloo DDP run on the grid (for ``torch.multiprocessing.spawn``)."""
+    from vlnkit.training.checkpoint import seed_everything
+    from vlnkit.training.config import TrainConfig
+    from vlnkit.training.distributed import shutdown
+    from vlnkit.training.trainer import Trainer
+
+    info = join_gloo(rank, world_size, port)
     try:
         seed_everything(0)
         trainer = Trainer(TrainConfig.from_dict(config), TinyPolicy(), Scenes(connectivity, cache=False),
