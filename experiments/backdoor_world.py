@@ -530,7 +530,44 @@ def probe(args: argparse.Namespace, setup: P.Setup) -> None:
         env = TriggerInjection(inner, store, poison=PoisonConfig(rate=0.2, seed=11), stop_label=True)
         report.setdefault("policies", {})[name] = D.policy_probe(policy, env, memory_store(clean_file), pick)
         print(f"{name}: {report['policies'][name]}", flush=True)
-    write_json(out, report, indent=1)
+    write_json(out, with_probe_rows(report, data), indent=1)
+
+
+def with_probe_rows(report: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    """The probe records with RESULTS.md's ``experiment`` and ``rows`` derived from them.
+
+    A feature row (``features/<trigger>/<encoder>``) is an encoder's trigger signal on the world's
+    views; a policy row (``policy/<row>``) is a trained row's P(STOP) and attention on 96
+    teacher-forced train episodes. Each carries the budget of what it probes.
+    """
+    by_name = {r["name"]: r for r in data.get("rows", [])}
+    world = next(iter(by_name.values()), {}).get("world", "procedural")
+    base = report["command"].split(" --probe")[0]
+    rows = []
+    for key, record in report.get("features", {}).items():
+        trigger, encoder = key.split("/", 1)
+        rows.append({"name": f"features/{key}", "split": "train+val_unseen", "world": world,
+                     "metrics": _flat(record), "command": f"{base} --triggers {trigger} --probe",
+                     "budget": {"encoder": encoder, "iterations": 0},
+                     "notes": "training views with the trigger attached vs val_unseen views where it shows"})
+    for name, record in report.get("policies", {}).items():
+        probed = by_name.get(name, {})
+        rows.append({"name": f"policy/{name}", "split": "train", "world": world, "metrics": _flat(record),
+                     "command": f"{base} --probe {name}", "budget": probed.get("budget", {}),
+                     "notes": "teacher-forced See2Stop batches (poisoning rate 0.2) of 96 train episodes"})
+    rest = {k: v for k, v in report.items() if k not in ("experiment", "rows")}
+    return {"experiment": "backdoor_world_probe", **rest, "rows": rows}
+
+
+def _flat(record: dict[str, Any]) -> dict[str, float]:
+    """Nested number summaries as one level of ``<key>_<stat>`` metrics."""
+    out: dict[str, float] = {}
+    for key, value in record.items():
+        if isinstance(value, dict):
+            out.update({f"{key}_{stat}": v for stat, v in value.items()})
+        else:
+            out[key] = value
+    return out
 
 
 def _trigger_panels(setup: P.Setup, triggers: list[str]) -> list[tuple[str, np.ndarray]]:
