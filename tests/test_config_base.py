@@ -106,3 +106,18 @@ def test_world_config_serializes_as_before() -> None:
     small = WorldConfig(houses=4, seed=3, paths_per_house=6, feature_size=(64, 48),
                         generator=GeneratorConfig(num_rooms=(3, 4), back_row_prob=0.0))
     assert config_digest(small) == "77bd7cd1a250eac8"
+
+
+def test_check_above_zero_names_the_field() -> None:
+    @dataclass(frozen=True)
+    class Step(ConfigBase):
+        name: ClassVar[str] = "step"
+        size: float = option(0.25, help="metres")
+
+        def validate(self) -> None:
+            self.check_above_zero("size")
+
+    assert Step(size=1e-9).size == 1e-9
+    for bad in (0.0, -1.0):
+        with pytest.raises(ConfigError, match=r"Step\.size: expected a number > 0"):
+            Step(size=bad)

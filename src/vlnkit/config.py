@@ -164,6 +164,12 @@ class ConfigBase:
             if getattr(self, f) < 1:
                 self.fail(f, "an integer >= 1", getattr(self, f))
 
+    def check_above_zero(self, *fields: str) -> None:
+        """Each field must be a number > 0."""
+        for f in fields:
+            if not getattr(self, f) > 0:
+                self.fail(f, "a number > 0", getattr(self, f))
+
     def check_fraction(self, *fields: str) -> None:
         """Each field must be a probability in [0, 1)."""
         for f in fields:

@@ -71,9 +71,7 @@ class ContinuousConfig(EnvConfig):
 
     def validate(self) -> None:
         super().validate()
-        for name in ("forward_step", "turn_angle"):
-            if not getattr(self, name) > 0:
-                self.fail(name, "a number > 0", getattr(self, name))
+        self.check_above_zero("forward_step", "turn_angle")
 
 
 class ContinuousEnv(NavEnvCore):

@@ -105,9 +105,7 @@ class ContinuousTrainConfig(ConfigBase):
         ):
             if not getattr(self, name) >= 1:
                 self.fail(name, "an integer >= 1", getattr(self, name))
-        for name in ("lr", "dagger_map_gib"):
-            if not getattr(self, name) > 0:
-                self.fail(name, "a number > 0", getattr(self, name))
+        self.check_above_zero("lr", "dagger_map_gib")
         for name in (
             "grad_clip",
             "progress_weight",

@@ -53,9 +53,7 @@ class WaypointNetConfig(ConfigBase):
 
     def validate(self) -> None:
         self.check_positive("channels", "hidden", "nms_bins")
-        for name in ("step", "max_range", "sigma_angle", "sigma_distance"):
-            if not getattr(self, name) > 0:
-                self.fail(name, "a number > 0", getattr(self, name))
+        self.check_above_zero("step", "max_range", "sigma_angle", "sigma_distance")
         if not 0.0 < self.threshold < 1.0:
             self.fail("threshold", "a score in (0, 1)", self.threshold)
 

@@ -70,9 +70,7 @@ class WaypointTrainConfig(ConfigBase):
 
     def validate(self) -> None:
         self.check_positive("train_houses", "val_houses", "test_houses", "max_nodes", "epochs", "batch_size")
-        for name in ("lr", "radius"):
-            if not getattr(self, name) > 0:
-                self.fail(name, "a number > 0", getattr(self, name))
+        self.check_above_zero("lr", "radius")
 
     def seeds(self, split: str) -> list[int]:
         """Generator seeds of a split's houses."""

@@ -39,9 +39,7 @@ class WaypointConfig(ConfigBase):
     nms_deg: int = option(30, help="Kept waypoints are at least this many degrees apart.")
 
     def validate(self) -> None:
-        for name in ("camera_height", "max_range", "min_range", "max_distance", "step"):
-            if not getattr(self, name) > 0:
-                self.fail(name, "a number > 0", getattr(self, name))
+        self.check_above_zero("camera_height", "max_range", "min_range", "max_distance", "step")
         self.check_positive("width_deg", "nms_deg")
 
 
