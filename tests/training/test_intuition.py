@@ -16,7 +16,13 @@ from vlnkit.envs.oracles import LAW_REACH, NO_TARGET, STOP, ContinuousOracle, ge
 from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.scenes.procedural.coords import habitat_to_matterport
 from vlnkit.scenes.procedural.worldmaps import WorldMaps
-from vlnkit.training.continuous import ContinuousTrainConfig, intuition_loss, intuition_weights
+from vlnkit.training.continuous import (
+    ContinuousRollout,
+    ContinuousTrainConfig,
+    continuous_loss,
+    intuition_loss,
+    intuition_weights,
+)
 from vlnkit.training.continuous_runs import episode_maps
 
 
@@ -135,6 +141,24 @@ def test_intuition_loss_is_inflection_weighted_ce_and_skips_missing_targets() ->
     )
 
 
+def test_loss_stats_report_head_zero_comparably_across_intuition_steps() -> None:
+    torch.manual_seed(1)
+    logits = torch.randn(3, 2, 4, 4, requires_grad=True)  # (T, B, I, 4)
+    targets = torch.randint(0, 4, (3, 2, 4))  # (T, B, I)
+    mask = torch.ones(3, 2, dtype=torch.bool)
+    roll = ContinuousRollout(logits, targets, mask, torch.ones(4, 2), progress=None)
+    config = ContinuousTrainConfig(intuition_weighting="decay", intuition_decay=0.5, progress_weight=0.0)
+    loss, stats = continuous_loss(roll, config, omega=1.0)
+    m = intuition_weights(4, "decay", 0.5)
+    torch.testing.assert_close(loss, intuition_loss(logits, targets, mask, m, 1.0) / 2)
+    head0 = intuition_loss(logits, targets, mask, torch.tensor([1.0, 0, 0, 0]), 1.0) / 2
+    assert stats["action_now"] == pytest.approx(float(head0))
+    assert stats["action_now"] != pytest.approx(stats["action"])  # I > 1: not the weighted mean
+    one = ContinuousRollout(logits[:, :, :1], targets[:, :, :1], mask, torch.ones(4, 2), progress=None)
+    _, stats1 = continuous_loss(one, config, omega=1.0)
+    assert stats1["action_now"] == pytest.approx(stats1["action"]) == pytest.approx(float(head0))
+
+
 def test_bad_input_is_refused_before_training(small_ce_world: Path, episodes) -> None:
     with pytest.raises(ConfigError, match="intuition_steps"):
         CMAConfig(intuition_steps=0)
@@ -193,13 +217,17 @@ class FakeViews:
     def spec(self, targets):  # type: ignore[no-untyped-def]
         from vlnkit.envs.core import ArraySpec
 
-        return {"rgb_features": ArraySpec("float32", (1280, 9)),
-                "depth_features": ArraySpec("float32", (32, 9))}
+        return {
+            "rgb_features": ArraySpec("float32", (1280, 9)),
+            "depth_features": ArraySpec("float32", (32, 9)),
+        }
 
     def build(self, state):  # type: ignore[no-untyped-def]
         b = len(state.scan)
-        return {"rgb_features": np.ones((b, 1280, 9), np.float32),
-                "depth_features": np.ones((b, 32, 9), np.float32)}
+        return {
+            "rgb_features": np.ones((b, 1280, 9), np.float32),
+            "depth_features": np.ones((b, 32, 9), np.float32),
+        }
 
 
 def test_the_trainer_runs_real_r2r_ce_episodes_on_a_user_backend(data_root: Path, tmp_path: Path) -> None:
@@ -216,8 +244,16 @@ def test_the_trainer_runs_real_r2r_ce_episodes_on_a_user_backend(data_root: Path
     words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
     text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
     policy = registry.make_policy("cma", CMAConfig(intuition_steps=3, hidden_size=32, text=text))
-    config = ContinuousTrainConfig(iterations=2, batch_size=2, oracle="law", mode="dagger", dagger_rounds=2,
-                                   dagger_episodes=2, max_steps=60, progress_bar=False)
+    config = ContinuousTrainConfig(
+        iterations=2,
+        batch_size=2,
+        oracle="law",
+        mode="dagger",
+        dagger_rounds=2,
+        dagger_episodes=2,
+        max_steps=60,
+        progress_bar=False,
+    )
     trainer = ContinuousTrainer(config, policy, env, eps, tmp_path / "run")  # type: ignore[arg-type]
     stats = trainer.fit()
     trainer.close()

@@ -216,14 +216,20 @@ def intuition_loss(
     logits: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor, m: torch.Tensor, omega: float
 ) -> torch.Tensor:
     """sum_i m_i * (per-episode normalized, inflection-weighted CE of head i), summed over episodes."""
+    return (head_losses(logits, targets, mask, omega) * m.to(logits.device)).sum()
+
+
+def head_losses(
+    logits: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor, omega: float
+) -> torch.Tensor:
+    """(I,) the per-episode normalized, inflection-weighted CE of each head, summed over episodes."""
     inflect = losses.inflection_weights(targets[..., 0].clamp(min=0), mask, omega)  # (T, B)
     norm = inflect / inflect.sum(0, keepdim=True).clamp(min=1e-6)  # (T, B) sums to 1 per episode
     t = targets.masked_fill(~mask[..., None], losses.IGNORE)  # (T, B, I)
     ce = torch.nn.functional.cross_entropy(
         logits.flatten(0, 2), t.flatten(), ignore_index=losses.IGNORE, reduction="none"
     ).view(t.shape)  # (T, B, I)
-    per_head = (ce * norm[..., None]).sum((0, 1))  # (I,)
-    return (per_head * m.to(per_head.device)).sum()
+    return (ce * norm[..., None]).sum((0, 1))  # (I,)
 
 
 def continuous_loss(
@@ -232,8 +238,10 @@ def continuous_loss(
     """The action loss plus alpha * PM, as means over the batch's episodes; and their stats."""
     b = roll.mask.shape[1]
     m = intuition_weights(roll.logits.shape[2], config.intuition_weighting, config.intuition_decay)
-    action = intuition_loss(roll.logits, roll.targets, roll.mask, m, omega) / b
-    stats = {"action": float(action.detach())}
+    heads = head_losses(roll.logits, roll.targets, roll.mask, omega) / b  # (I,)
+    action = (heads * m.to(heads.device)).sum()
+    # action_now: head 0 (the action taken now), comparable across I
+    stats = {"action": float(action.detach()), "action_now": float(heads[0].detach())}
     total = action
     if config.progress_weight > 0 and roll.progress is not None:
         target = losses.progress_targets(roll.distance[:-1], roll.distance[0])  # (T, B)
