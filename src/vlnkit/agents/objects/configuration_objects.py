@@ -24,6 +24,11 @@ class ObjectModuleConfig(ConfigBase):
     angle_repeat: int = option(
         32, help="OLC: the orientation [sin h, cos h, sin e, cos e] repeated this many times, as the "
                  "thesis's EnvDrop angle feature (32: 128-d); 1 was this module's first, unlearned encoding")
+    zero_init: bool = option(
+        False, help="OLC in the follower: zero-initialise the weights that read the objects (the candidate "
+                    "key's object-context columns, the LSTM's summary columns), so the agent starts as the "
+                    "follower and object evidence enters only as it is learned; off: the thesis's plain "
+                    "concatenation, randomly initialised (same architecture either way)")
     summary: bool = option(
         True, help="OLC: object summary W_s flatten(o_red) into the decoder LSTM (eq. 4.12-4.13)")
     heading_similarity: bool = option(

@@ -50,6 +50,18 @@ class RecurrentOLC(nn.Module):
         """S, the size of the summary and of each candidate's object context."""
         return self.config.size
 
+    def init_paths(self, lstm: nn.LSTMCell, key: nn.Linear) -> None:
+        """With ``zero_init``: zero ``key``'s last S input columns (the object context of
+        ``[feature; context]``) and, with the summary, ``lstm``'s last S input columns, so the
+        agent's logits at initialisation are those of the same weights without objects."""
+        if not self.config.zero_init:
+            return
+        s = self.size
+        with torch.no_grad():
+            key.weight[:, -s:].zero_()  # (H, S)
+            if self.config.summary:
+                lstm.weight_ih[:, -s:].zero_()  # (4H, S)
+
     def reduce(self, batch: Batch) -> ReducedObjects:
         """The batch's reduced objects (features augmented in training, when on)."""
         full = batch["object_mask"]  # (B, N)
