@@ -118,6 +118,8 @@ class Follower(nn.Module):
                                    nn.Linear(h, 1)) if config.value_head else None
         self.future = nn.Linear(h, config.future_steps * h) if config.future_steps else None
         self.drop = nn.Dropout(config.dropout)
+        if self.olc is not None:  # objects.zero_init: the object columns of lstm and key start at 0
+            self.olc.init_paths(self.lstm, self.key)
 
     def prepare(self, observations: dict[str, Any], device: torch.device) -> Batch:
         """The panoramic env's observation as tensors.
