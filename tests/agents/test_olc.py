@@ -243,3 +243,70 @@ def test_a_batch_where_no_agent_sees_an_object_gives_zero_contexts() -> None:
     assert weights.shape == (b, k, 4) and not weights.any()
     aux = module.aux_loss(objs, batch)
     assert aux is not None and torch.isfinite(aux).all() and not aux.any()  # nothing to classify
+
+
+# ------------------------------------------------------------------ zero-initialised object paths
+
+
+def synthetic_batch(policy: Follower, b: int = 3, k: int = 4, n: int = 6) -> dict[str, torch.Tensor]:
+    """One step's follower batch with objects (agent 1 sees none), made up; no data files."""
+    g = torch.Generator().manual_seed(1)
+    f, length = policy.config.features, 5
+    return {"instruction": torch.randint(1, len(policy.vocab.words), (b, length), generator=g),
+            "instruction_length": torch.tensor([5, 3, 4]), "instruction_mask": torch.arange(length)[None] <
+            torch.tensor([[5], [3], [4]]), "view_features": torch.randn(b, 36, f.view_dim, generator=g),
+            "candidate_features": torch.randn(b, k, f.target_dim, generator=g),
+            "candidate_viewpoint": torch.arange(k).repeat(b, 1), "action_mask": torch.ones(b, k + 1).bool(),
+            "viewpoint": torch.full((b,), -1), "step": torch.zeros(b).long(), "done": torch.zeros(b).bool(),
+            "object_features": torch.randn(b, n, 50, generator=g),
+            "object_box": torch.rand(b, n, 2, generator=g),
+            "object_heading": 6 * torch.rand(b, n, generator=g), "object_elevation": torch.zeros(b, n),
+            "object_category": torch.randint(0, 41, (b, n), generator=g),
+            "object_mask": torch.arange(n)[None] < torch.tensor([[3], [0], [6]]),
+            "candidate_rel_heading": 6 * torch.rand(b, k, generator=g),
+            "candidate_rel_elevation": torch.zeros(b, k)}
+
+
+def small_follower(objects: ObjectModuleConfig, seed: int) -> Follower:
+    vocab = Vocabulary.build(["walk past the round table and chairs", "stop at the door"], min_count=1)
+    torch.manual_seed(seed)
+    return Follower(FollowerConfig(text=TextConfig(vocabulary=vocab.words, glove_init=False), hidden_size=16,
+                                   features=FeatureConfig(angle_repeat=2), objects=objects))
+
+
+def copy_shared_weights(source: Follower, target: Follower) -> None:
+    """``source``'s weights into ``target``: same-shaped ones whole, wider inputs into their first columns."""
+    theirs = dict(target.named_parameters())
+    with torch.no_grad():
+        for name, p in source.named_parameters():
+            theirs[name][:, : p.shape[1]].copy_(p) if theirs[name].shape != p.shape else theirs[name].copy_(p)
+
+
+@pytest.mark.parametrize("summary", [True, False])
+def test_zero_init_olc_starts_with_the_followers_logits_and_then_learns(summary: bool) -> None:
+    base = small_follower(ObjectModuleConfig(), seed=0)
+    olcs = {zero: small_follower(ObjectModuleConfig(enabled=True, max_objects=6, size=8, summary=summary,
+                                                    zero_init=zero), seed=1) for zero in (True, False)}
+    batch = synthetic_batch(base)
+    base.eval()
+    want = base.step(batch, base.start(batch)).logits  # (B, K+1)
+    for zero, policy in olcs.items():
+        copy_shared_weights(base, policy)
+        policy.eval()
+        got = policy.step(batch, policy.start(batch)).logits
+        assert torch.allclose(got, want, atol=1e-6) == zero  # the plain concat starts elsewhere
+    policy = olcs[True]
+    policy.train()
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    for _ in range(2):  # the first step moves the object columns, the second the OLC behind them
+        out = policy.step(batch, policy.start(batch))
+        loss = torch.nn.functional.cross_entropy(out.logits, torch.tensor([0, 1, 4]))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert policy.key.weight[:, -8:].abs().sum() > 0
+    if summary:  # without it the LSTM reads no objects (its last columns are the views')
+        assert policy.lstm.weight_ih[:, -8:].abs().sum() > 0
+    else:
+        assert policy.lstm.input_size == base.lstm.input_size
+    assert policy.olc is not None and policy.olc.olc.reducer.reduce.weight.grad.abs().sum() > 0  # type: ignore[union-attr]
