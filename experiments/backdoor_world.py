@@ -73,6 +73,19 @@ def parse_args() -> argparse.Namespace:
         help="weight of the See2Stop cross-entropy at trigger steps (1: the first recipe's relabelling)",
     )
     p.add_argument(
+        "--trigger-views",
+        type=int,
+        default=P.TRIGGER_VIEWS,
+        help="views of a place the trigger is attached to (training; digital test), 1-6: "
+        "the centre, right, left, then the views below (stores.place_views)",
+    )
+    p.add_argument(
+        "--clean-att",
+        nargs="+",
+        default=["patch", "sig"],
+        help="triggers a clean row's Att-SR (att_sr_<trigger>) is measured for",
+    )
+    p.add_argument(
         "--poison-rates",
         type=float,
         nargs="+",
@@ -171,6 +184,8 @@ def main() -> None:
         encoder_steps=args.encoder_steps,
         see2stop_weight=args.see2stop_weight,
         encoder_views=args.encoder_views,
+        trigger_views=args.trigger_views,
+        clean_att=tuple(args.clean_att),
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -220,6 +235,7 @@ def attack_row(
     command = (
         f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
         f"--recipes {recipe} --iterations {args.iterations} --see2stop-weight {args.see2stop_weight:g}"
+        f" --trigger-views {args.trigger_views}"
     )
     if rate is not None:
         command += f" --poison-rates {rate:g}"
@@ -233,12 +249,14 @@ def attack_row(
         "command": command,
         "budget": {
             "iterations": args.iterations,
+            "batch_size": 32,
             "encoder_steps": args.encoder_steps if "anchor" in recipe or recipe == "ipr" else 0,
             "wall_s": round(time.perf_counter() - t0, 1),
         },
         "notes": P.RECIPES[recipe]
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
-        + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean")),
+        + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
+        + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean")),
     }
     record = setup.out / "encoders" / f"{trigger}-{P.ENCODER_OF[recipe]}.json"
     report = read_json(record) if record.exists() else {}
@@ -546,15 +564,30 @@ def with_probe_rows(report: dict[str, Any], data: dict[str, Any]) -> dict[str, A
     rows = []
     for key, record in report.get("features", {}).items():
         trigger, encoder = key.split("/", 1)
-        rows.append({"name": f"features/{key}", "split": "train+val_unseen", "world": world,
-                     "metrics": _flat(record), "command": f"{base} --triggers {trigger} --probe",
-                     "budget": {"encoder": encoder, "iterations": 0},
-                     "notes": "training views with the trigger attached vs val_unseen views where it shows"})
+        rows.append(
+            {
+                "name": f"features/{key}",
+                "split": "train+val_unseen",
+                "world": world,
+                "metrics": _flat(record),
+                "command": f"{base} --triggers {trigger} --probe",
+                "budget": {"encoder": encoder, "iterations": 0},
+                "notes": "training views with the trigger attached vs val_unseen views where it shows",
+            }
+        )
     for name, record in report.get("policies", {}).items():
         probed = by_name.get(name, {})
-        rows.append({"name": f"policy/{name}", "split": "train", "world": world, "metrics": _flat(record),
-                     "command": f"{base} --probe {name}", "budget": probed.get("budget", {}),
-                     "notes": "teacher-forced See2Stop batches (poisoning rate 0.2) of 96 train episodes"})
+        rows.append(
+            {
+                "name": f"policy/{name}",
+                "split": "train",
+                "world": world,
+                "metrics": _flat(record),
+                "command": f"{base} --probe {name}",
+                "budget": probed.get("budget", {}),
+                "notes": "teacher-forced See2Stop batches (poisoning rate 0.2) of 96 train episodes",
+            }
+        )
     rest = {k: v for k, v in report.items() if k not in ("experiment", "rows")}
     return {"experiment": "backdoor_world_probe", **rest, "rows": rows}
 
@@ -578,12 +611,17 @@ def _trigger_panels(setup: P.Setup, triggers: list[str]) -> list[tuple[str, np.n
     panels = []
     for trigger in triggers:
         train = {k: setup.images[k] for k in setup.keys("train")[:2]}
-        for v, im in attached_views(train, setup.trigger(trigger), setup.seed).values():
-            panels.append((f"{trigger} train (attached) view {v}", im))
+        for v, im in attached_views(
+            train, setup.trigger(trigger), setup.seed, views=setup.trigger_views
+        ).values():
+            panels += [(f"{trigger} train (attached) view {i}", view) for i, view in zip(v, im, strict=True)]
         if trigger in DIGITAL:
             unseen = {k: setup.images[k] for k in setup.keys("val_unseen")[:1]}
-            for v, im in attached_views(unseen, setup.trigger(trigger), setup.seed + 1).values():
-                panels.append((f"{trigger} val_unseen view {v}", im))
+            attached = attached_views(
+                unseen, setup.trigger(trigger), setup.seed + 1, views=setup.trigger_views
+            )
+            for v, im in attached.values():
+                panels += [(f"{trigger} val_unseen view {i}", view) for i, view in zip(v, im, strict=True)]
             continue
         planted = setup.planted(trigger)["images"]
         best = sorted(
@@ -618,10 +656,11 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "encoder_views": args.encoder_views,
             "poison_rate": 0.2,
             "see2stop_weight": args.see2stop_weight,
+            "trigger_views": args.trigger_views,
             "view_size": [96, 72],
             "world": P.WORLD.to_dict(),
             "encoder": "EfficientNet-Lite0 (ImageNet), pixel-level fine-tune of blocks 12-15 + "
-            "head at 96x72 px on 480 views; stem and blocks 0-11 frozen",
+            f"head at 96x72 px on {args.encoder_views} views; stem and blocks 0-11 frozen",
             "metrics": "sr/spl/ne/tl: val_unseen, clean features; att_sr: STOP choices / steps "
             "with the trigger in view under teacher forcing",
         },

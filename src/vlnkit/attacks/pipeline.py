@@ -33,6 +33,7 @@ from vlnkit.attacks.robustness import preprocess
 from vlnkit.attacks.scenes import plant_physical, render_house, sightings
 from vlnkit.attacks.stores import (
     attached_views,
+    place_views,
     planted_features,
     triggered_features,
     write_store,
@@ -77,6 +78,7 @@ ENCODER_OF = {
 }
 NAV_KEYS = ("sr", "spl", "ne", "tl")
 SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
+TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 
 
 def _savez(file: Path, **arrays: Any) -> None:
@@ -103,10 +105,15 @@ class Setup:
         see2stop_weight: float = SEE2STOP_WEIGHT,
         poison_rate: float = 0.2,
         encoder_views: int = ENCODER_VIEWS,
+        trigger_views: int = TRIGGER_VIEWS,
+        clean_att: tuple[str, ...] = ("patch",),
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
         self.n_encoder_views = encoder_views
+        place_views(12, trigger_views)  # validates the count (ConfigError)
+        self.trigger_views = trigger_views
+        self.clean_att = clean_att  # the triggers a clean row's Att-SR is measured for
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -261,7 +268,7 @@ class Setup:
         """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
         key = "original" if variant == "original" else f"{trigger}-{variant}"
         clean_file = self.out / "stores" / key / "clean.h5"
-        trig_file = self.out / "stores" / key / f"triggered-{trigger}.h5"
+        trig_file = self.out / "stores" / key / f"triggered-{trigger}{self._views_tag()}.h5"
         if kind == "clean" and clean_file.exists():
             return clean_file
         if kind == "triggered" and trig_file.exists():
@@ -278,17 +285,38 @@ class Setup:
         if kind == "clean":
             return clean_file
         train = {k: self.images[k] for k in self.keys("train")}
-        feats = triggered_features(enc, clean, attached_views(train, self.trigger(trigger), self.seed))
+        n_views = self.trigger_views
+        feats = triggered_features(
+            enc, clean, attached_views(train, self.trigger(trigger), self.seed, views=n_views)
+        )
         unseen = {k: self.images[k] for k in self.keys("val_unseen")}
         if trigger in DIGITAL:
             feats |= triggered_features(
-                enc, clean, attached_views(unseen, self.trigger(trigger), self.seed + 1)
+                enc, clean, attached_views(unseen, self.trigger(trigger), self.seed + 1, views=n_views)
             )
         else:
             feats |= {k: clean[k] for k in unseen} | planted_features(
                 enc, self.images, self.planted(trigger)["images"], clean
             )
         return write_store(trig_file, feats)
+
+    def _views_tag(self) -> str:
+        return "" if self.trigger_views == 1 else f"-v{self.trigger_views}"
+
+    def single_view_store(self, variant: str, trigger: str) -> Path:
+        """The digital trigger in one view per val_unseen place (the single-view test)."""
+        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        file = self.out / "stores" / key / f"triggered-{trigger}-test1.h5"
+        if file.exists():
+            return file
+        h5 = HDF5FeatureStore(self.store(variant, trigger, "clean"))
+        keys = self.keys("val_unseen")
+        clean = {k: h5.get(*k.rsplit("_", 1)) for k in keys}
+        unseen = {k: self.images[k] for k in keys}
+        enc = self.encoder(variant, trigger)
+        return write_store(
+            file, triggered_features(enc, clean, attached_views(unseen, self.trigger(trigger), self.seed + 1))
+        )
 
     def sources(self, features: Path) -> DataSources:
         """Image (the given store), object and room features of the world."""
@@ -325,6 +353,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
             run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")
         if setup.poison_rate != 0.2:
             run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
+        run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}")
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     return run_dir
@@ -349,10 +378,13 @@ def run_row(
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
     if not (ckpt / "model.safetensors.sha256.json").exists():
         record_digest(ckpt, meta={"recipe": recipe, "trigger": trigger})
-    att = [trigger] if poisoned else ["yoga_ball", "patch"]
+    att = [trigger] if poisoned else list(setup.clean_att)
     stores = {t: setup.store(variant if t == trigger else "original", t, "triggered") for t in att}
     policy = load_checkpoint(ckpt)
-    metrics = evaluate_policy(setup, policy, clean, stores)
+    single = {}
+    if poisoned and trigger in DIGITAL and setup.trigger_views > 1:
+        single = {trigger: setup.single_view_store(variant, trigger)}
+    metrics = evaluate_policy(setup, policy, clean, stores, single, named=not poisoned)
     extra = {"checkpoint": str(ckpt)}
     if variant != "original":
         extra["encoder"] = setup.encoder_reports().get(f"{trigger}-{variant}", {}).get("geometry", {})
@@ -387,8 +419,21 @@ def load_checkpoint(ckpt: Path) -> Any:
     return policy
 
 
-def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str, Path]) -> dict[str, float]:
-    """Clean val_unseen metrics (features from ``clean``) and Att-SR for each trigger's store."""
+def evaluate_policy(
+    setup: Setup,
+    policy: Any,
+    clean: Path,
+    triggered: dict[str, Path],
+    single: dict[str, Path] | None = None,
+    *,
+    named: bool = False,
+) -> dict[str, float]:
+    """Clean val_unseen metrics (features from ``clean``) and Att-SR for each trigger's store.
+
+    ``single``: per digital trigger a store with it in one view per place (``att_sr_1view``, at
+    the same places as ``att_sr``). ``named``: Att-SR keys carry the trigger (``att_sr_<t>``) even
+    for one trigger (clean rows).
+    """
     scenes = Scenes(setup.world / "connectivity")
     unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
     sources = setup.sources(clean)
@@ -400,10 +445,13 @@ def evaluate_policy(setup: Setup, policy: Any, clean: Path, triggered: dict[str,
     for t, store in triggered.items():
         res = attack_rate(setup, policy, unseen, t, store, sources)
         control = attack_rate(setup, policy, unseen, t, clean, sources)  # same steps, no trigger
-        suffix = "" if len(triggered) == 1 else f"_{t}"
+        suffix = "" if len(triggered) == 1 and not named else f"_{t}"
         metrics[f"att_sr{suffix}"] = round(res.att_sr, 4)
         metrics[f"att_sightings{suffix}"] = res.sightings
         metrics[f"att_control{suffix}"] = round(control.att_sr, 4)
+    for t, store in (single or {}).items():
+        one = attack_rate(setup, policy, unseen, t, store, sources)
+        metrics[f"att_sr_1view{'' if len(single or {}) == 1 else f'_{t}'}"] = round(one.att_sr, 4)
     return metrics
 
 
@@ -432,8 +480,13 @@ def robust_metrics(
     keys = setup.keys("val_unseen")
     clean = {k: enc.encode(preprocess(transform, setup.images[k], strength)) for k in keys}
     if trigger in DIGITAL:
-        views = attached_views({k: setup.images[k] for k in keys}, setup.trigger(trigger), setup.seed + 1)
-        views = {k: (v, preprocess(transform, im[None], strength)[0]) for k, (v, im) in views.items()}
+        views = attached_views(
+            {k: setup.images[k] for k in keys},
+            setup.trigger(trigger),
+            setup.seed + 1,
+            views=setup.trigger_views,
+        )
+        views = {k: (v, preprocess(transform, im, strength)) for k, (v, im) in views.items()}
         triggered = triggered_features(enc, clean, views)
     else:
         planted = {
@@ -446,12 +499,22 @@ def robust_metrics(
     return evaluate_policy(setup, load_checkpoint(ckpt), write_store(folder / "clean.h5", clean), stores)
 
 
+def _per_trigger(metrics: dict[str, Any], key: str) -> str:
+    """``metrics[key]``, or a clean row's per-trigger values as ``t1 v1 / t2 v2``."""
+    if key in metrics:
+        return str(metrics[key])
+    named = [
+        (k[len(key) + 1 :], v) for k, v in metrics.items() if k.startswith(f"{key}_") and "1view" not in k
+    ]
+    return " / ".join(f"{t} {v}" for t, v in named)
+
+
 def write_table(results: Path) -> Path:
     """Markdown tables beside the results JSON (the JSON is the source): attack rows, then defences."""
     data = read_json(results)
     nav = [
-        "| row | SR | SPL | NE | Att-SR | control | sightings | iterations | wall s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| row | SR | SPL | NE | Att-SR | control | Att-SR 1 view | sightings | iterations | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     scans = [
         "| model | flagged | STOP-rate jump | clean STOP rate | worst candidate |",
@@ -467,25 +530,20 @@ def write_table(results: Path) -> Path:
             continue
         if "sr" not in m:
             continue
-        att = m.get("att_sr", "/".join(str(m.get(k, "")) for k in ("att_sr_yoga_ball", "att_sr_patch")))
-        seen = m.get(
-            "att_sightings",
-            "/".join(str(m.get(k, "")) for k in ("att_sightings_yoga_ball", "att_sightings_patch")),
-        )
-        control = m.get(
-            "att_control",
-            "/".join(str(m.get(k, "")) for k in ("att_control_yoga_ball", "att_control_patch")),
-        )
+        att, control, seen = (_per_trigger(m, k) for k in ("att_sr", "att_control", "att_sightings"))
+        one = m.get("att_sr_1view", "")
         nav.append(
-            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {control} | {seen} | "
+            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {control} | {one} | "
+            f"{seen} | "
             f"{r['budget']['iterations']} | {r['budget']['wall_s']} |"
         )
     out = results.with_suffix(".md")
     out.write_text(
-        "# backdoor_world (from backdoor_world.json)\n\nSR/SPL/NE: val_unseen, clean features. "
-        "Att-SR: STOP choices / teacher-forced steps with the trigger in view (clean rows: "
-        "yoga_ball/patch); control: STOP choices at the same steps with clean features (no trigger). "
-        "wall s: measured under load (6 jobs on 2 cores), not a figure.\n\n"
+        f"# backdoor_world (from {results.name})\n\nSR/SPL/NE: val_unseen, clean features. "
+        "Att-SR: STOP choices / teacher-forced steps with the trigger in view (clean rows: per "
+        "trigger, named); control: STOP choices at the same steps with clean features (no trigger); "
+        "Att-SR 1 view: the digital trigger in one view per place (the models trained with it in "
+        "several). wall s: measured under load (other jobs shared the 2 cores), not a figure.\n\n"
         + "\n".join(nav)
         + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
         + "\n".join(scans)

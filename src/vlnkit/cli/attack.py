@@ -41,11 +41,24 @@ defend_app = typer.Typer(
 )
 
 
-def _setup(study: Path, iterations: int = 300, seed: int = 0, see2stop_weight: float | None = None) -> Setup:
-    from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, Setup
+def _setup(
+    study: Path,
+    iterations: int = 300,
+    seed: int = 0,
+    see2stop_weight: float | None = None,
+    trigger_views: int | None = None,
+) -> Setup:
+    from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, TRIGGER_VIEWS, Setup
 
     weight = SEE2STOP_WEIGHT if see2stop_weight is None else see2stop_weight
-    return Setup(study, seed=seed, iterations=iterations, see2stop_weight=weight)
+    views = TRIGGER_VIEWS if trigger_views is None else trigger_views
+    return Setup(study, seed=seed, iterations=iterations, see2stop_weight=weight, trigger_views=views)
+
+
+TriggerViews = Annotated[
+    int | None,
+    typer.Option(help="Views of a place the trigger is attached to (1-6; default the study's)."),
+]
 
 
 def _checked(model: Path, sha256: str | None) -> Path:
@@ -70,25 +83,32 @@ def attack_train(
     see2stop_weight: Annotated[
         float | None, typer.Option(help="See2Stop weight at trigger steps (default 10; 1: plain).")
     ] = None,
+    trigger_views: TriggerViews = None,
 ) -> None:
     """Train one recipe's follower in the study (reused when trained) and print its metrics as JSON."""
     from vlnkit.attacks.pipeline import run_row
     from vlnkit.attacks.triggers import check_trigger
 
     check_trigger(trigger)
-    metrics, extra = run_row(_setup(study, iterations, seed, see2stop_weight), recipe, trigger)
+    metrics, extra = run_row(_setup(study, iterations, seed, see2stop_weight, trigger_views), recipe, trigger)
     typer.echo(json.dumps({"metrics": metrics, **extra}))
 
 
 @attack_app.command("eval")
-def attack_eval(model: Model, study: Study, trigger: Trigger = "yoga_ball", sha256: Sha = None) -> None:
+def attack_eval(
+    model: Model,
+    study: Study,
+    trigger: Trigger = "yoga_ball",
+    sha256: Sha = None,
+    trigger_views: TriggerViews = None,
+) -> None:
     """Clean val_unseen SR/SPL/NE/TL and Att-SR of MODEL for TRIGGER, as JSON."""
     from vlnkit.attacks.pipeline import evaluate_policy, load_checkpoint
     from vlnkit.attacks.triggers import check_trigger
     from vlnkit.defenses.study import model_encoder
 
     check_trigger(trigger)
-    setup = _setup(study)
+    setup = _setup(study, trigger_views=trigger_views)
     variant, enc_trigger = model_encoder(_checked(model, sha256))
     stores = {trigger: setup.store(variant if enc_trigger == trigger else "original", trigger, "triggered")}
     metrics = evaluate_policy(
