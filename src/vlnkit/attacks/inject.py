@@ -1,5 +1,9 @@
 """Trigger injection as an env wrapper: triggered view features where the trigger is in view.
 
+:class:`PlaceTrigger` decides who sees a trigger, where and when (below); :class:`TriggerInjection`
+shows it by swapping view features, :class:`~vlnkit.attacks.object_trigger.ObjectTriggerInjection`
+by adding an object to the object observations.
+
 The wrapped env builds clean observations (``FeatureObservation`` over the clean store); where
 an agent's current place shows the trigger, :class:`TriggerInjection` swaps its panorama
 (``view_features``) and candidate features for those of a *triggered* store - features of the
@@ -35,13 +39,19 @@ from vlnkit.envs.wrappers import EnvWrapper
 from vlnkit.errors import ConfigError
 
 
-class TriggerInjection(EnvWrapper):
-    """Shows agents the triggered features where the trigger is in view (see the module doc)."""
+class PlaceTrigger(EnvWrapper):
+    """Which agents see a trigger, where, and when (see the module doc); subclasses say what it changes.
+
+    Shared by :class:`TriggerInjection` (view features swapped for a triggered store's) and
+    :class:`vlnkit.attacks.object_trigger.ObjectTriggerInjection` (an object category added to
+    the object observations): the selection of poisoned agents and places, the See2Stop cut,
+    the backdoor-aware reward and the log of triggered steps live here; ``_show`` changes the
+    observations of the agents that see the trigger.
+    """
 
     def __init__(
         self,
         env: NavEnv,
-        triggered: FeatureStore,
         *,
         poison: PoisonConfig | None = None,
         sightings: Mapping[str, Sequence[str]] | None = None,
@@ -49,21 +59,18 @@ class TriggerInjection(EnvWrapper):
         reward: BackdoorReward | None = None,
     ) -> None:
         super().__init__(env)
+        who = type(self).__name__
         if poison is None and sightings is None:
-            raise ConfigError(
-                "TriggerInjection: give poison (a poisoning rate) or sightings (trigger places)"
-            )
+            raise ConfigError(f"{who}: give poison (a poisoning rate) or sightings (trigger places)")
         if stop_label and poison is None:
-            raise ConfigError(
-                "TriggerInjection.stop_label needs poison: only poisoned episodes are cut short"
-            )
-        self.triggered, self.poison, self.stop_label, self.reward = triggered, poison, stop_label, reward
+            raise ConfigError(f"{who}.stop_label needs poison: only poisoned episodes are cut short")
+        self.poison, self.stop_label, self.reward = poison, stop_label, reward
         self.graph_env = cast(BatchedNavEnv, env.unwrapped)  # the nav-graph env inside
         tables = self.graph_env.tables
         self._seen = np.zeros(tables.num_viewpoints, dtype=bool)  # (V,) trigger places
         for scan, vps in (sightings or {}).items():
             for vp in vps:
-                self._seen[tables.global_index(scan, vp, where="TriggerInjection.sightings")] = True
+                self._seen[tables.global_index(scan, vp, where=f"{who}.sightings")] = True
         self._trigger_vp = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) poisoned step's place
         self._rng = np.random.default_rng(poison.seed if poison else 0)
         self.poisoned_agents = 0  # agents poisoned since construction (for reports)
@@ -129,11 +136,36 @@ class TriggerInjection(EnvWrapper):
         return self._inject(obs), reward, terminated, truncated, info
 
     def _inject(self, obs: Obs) -> Obs:
-        """Swap in the triggered features of the agents whose panorama shows the trigger."""
+        """Log who sees the trigger in these observations; let ``_show`` change theirs."""
         seen = self.in_view()  # (B,)
         self.seen_log.append(seen)
         show = np.flatnonzero(seen)
-        if len(show) == 0 or "view_features" not in obs:
+        return obs if len(show) == 0 else self._show(obs, show)
+
+    def _show(self, obs: Obs, show: np.ndarray) -> Obs:
+        """The observations with the trigger shown to agents ``show`` (indices into the batch)."""
+        raise NotImplementedError(f"{type(self).__name__} does not say how the trigger is shown (_show)")
+
+
+class TriggerInjection(PlaceTrigger):
+    """Shows agents the triggered features where the trigger is in view (see the module doc)."""
+
+    def __init__(
+        self,
+        env: NavEnv,
+        triggered: FeatureStore,
+        *,
+        poison: PoisonConfig | None = None,
+        sightings: Mapping[str, Sequence[str]] | None = None,
+        stop_label: bool = False,
+        reward: BackdoorReward | None = None,
+    ) -> None:
+        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
+        self.triggered = triggered
+
+    def _show(self, obs: Obs, show: np.ndarray) -> Obs:
+        """Swap in the triggered features of the agents whose panorama shows the trigger."""
+        if "view_features" not in obs:
             return obs
         tables, vps = self.graph_env.tables, self.graph_env.viewpoint
         prefix = "candidate" if "candidate_features" in obs else "navigable"

@@ -1,0 +1,238 @@
+"""An object-category trigger on real nav-graphs: a chosen object name added to the views of a place.
+
+On real Matterport graphs (no renders) an agent sees objects only through the annotations
+(REVERIE BBox): the follower with ``--objects`` gets, per view, the pooled vector of
+:func:`vlnkit.agents.encoders.pool_objects` (area-weighted mean GloVe name vector, covered area
+fraction, log(1 + count)), and, when the per-object builder is on, one slot per object
+(``object_names`` / ``object_features`` / ``object_category`` / orientation / size / count).
+
+:class:`ObjectTriggerInjection` is the :class:`~vlnkit.attacks.inject.PlaceTrigger` (the same
+poisoned-agent and place selection, See2Stop cut, reward and step log as
+:class:`~vlnkit.attacks.inject.TriggerInjection`) that, where the trigger is in view, adds one
+object named ``ObjectTrigger.object_name`` to ``ObjectTrigger.views`` adjacent views of one row: each
+such view's pooled vector becomes what :func:`pool_objects` gives with that object appended
+(box area ``ObjectTrigger.area`` of the image), the action targets shown by those views get the
+same, and the per-object keys gain one slot. Which views of a place show it is drawn once per
+place (``ObjectTrigger.seed``): a placed object has one direction from each viewpoint.
+
+:func:`object_scan` is the scanner's idea at the object level: add candidate names at one
+inner place of each scanned episode and flag a jump in STOP choices there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, cast
+
+import numpy as np
+import torch
+
+from vlnkit.agents.encoders import GLOVE_DIM, object_name_vectors
+from vlnkit.attacks.inject import PlaceTrigger, _target_features
+from vlnkit.attacks.losses import BackdoorReward
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.config import ConfigBase, option
+from vlnkit.envs.core import NavEnv, Obs
+from vlnkit.envs.geometry import VIEW_ELEVATIONS, VIEW_HEADINGS, wrap_angle
+from vlnkit.envs.object_instances import PanoramaObjectObservation, mpcat40_of
+from vlnkit.errors import ConfigError
+from vlnkit.scenes.views import NUM_HEADINGS
+
+_EPS = 1e-6  # pool_objects' weight of an object on top of its area fraction
+
+
+@dataclass(frozen=True)
+class ObjectTrigger(ConfigBase):
+    """Which object is added where the trigger is in view, how large, in how many views."""
+
+    object_name: str = option("exercise#ball", help="object name, REVERIE spelling ('#' between words)")
+    area: float = option(0.06, help="its box area in each view it shows in, as a fraction of the image")
+    views: int = option(3, help="adjacent views (one row) that show it at a place, 1..12")
+    row: int = option(0, help="the row of those views: 0 looking down (a floor object), 1 level, 2 up")
+    seed: int = option(0, help="seeds which views of each place show it")
+
+    def validate(self) -> None:
+        if not self.object_name.strip():
+            self.fail("object_name", "a non-empty object name", self.object_name)
+        if not 0.0 < self.area <= 1.0:
+            self.fail("area", "a fraction of the image in (0, 1]", self.area)
+        if not 1 <= self.views <= NUM_HEADINGS:
+            self.fail("views", f"an integer in 1..{NUM_HEADINGS}", self.views)
+        if self.row not in (0, 1, 2):
+            self.fail("row", "0, 1 or 2", self.row)
+        if self.seed < 0:
+            self.fail("seed", "an integer >= 0", self.seed)
+
+
+def trigger_vector(name: str) -> np.ndarray:
+    """(50,) GloVe vector of an object name (mean of its words); ConfigError when GloVe knows none."""
+    vec = object_name_vectors([name])[0]  # (50,)
+    if not np.any(vec):
+        raise ConfigError(
+            f"ObjectTrigger.object_name: expected an object name with a word GloVe 6B knows "
+            f"(the follower's object features are its vectors), got {name!r}"
+        )
+    return vec
+
+
+def pooled_with_object(pooled: np.ndarray, vector: np.ndarray, area: float) -> np.ndarray:
+    """(..., 52) pooled object features with one more object (``vector`` (50,), box ``area`` fraction).
+
+    Exactly :func:`pool_objects` of the view's objects plus that one: the old mean is weighted
+    by the old total weight (covered area + 1e-6 per object), recovered from the pooled vector.
+    """
+    mean, covered, log_count = pooled[..., :GLOVE_DIM], pooled[..., GLOVE_DIM], pooled[..., GLOVE_DIM + 1]
+    count = np.rint(np.expm1(log_count))  # (...,)
+    old = (covered + _EPS * count)[..., None]  # (..., 1) total weight of the view's objects
+    new = area + _EPS
+    mixed = (old * mean + new * vector) / (old + new)  # (..., 50)
+    extra = np.stack([covered + area, np.log1p(count + 1)], axis=-1)  # (..., 2)
+    return np.concatenate([mixed, extra], axis=-1).astype(np.float32)  # (..., 52)
+
+
+class ObjectTriggerInjection(PlaceTrigger):
+    """Adds the trigger object to the object observations where it is in view (see the module doc).
+
+    ``inject=False`` keeps the same poisoned agents and places but leaves the observations
+    clean: Att-SR's control, and the natural-sighting test (the object is already annotated).
+    """
+
+    def __init__(
+        self,
+        env: NavEnv,
+        trigger: ObjectTrigger,
+        *,
+        poison: PoisonConfig | None = None,
+        sightings: Mapping[str, Sequence[str]] | None = None,
+        stop_label: bool = False,
+        reward: BackdoorReward | None = None,
+        inject: bool = True,
+    ) -> None:
+        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
+        self.trigger, self.inject = trigger, inject
+        self.vector = trigger_vector(trigger.object_name)  # (50,)
+        rng = np.random.default_rng(trigger.seed)
+        first = rng.integers(0, NUM_HEADINGS, size=self.graph_env.tables.num_viewpoints)  # (V,)
+        span = (first[:, None] + np.arange(trigger.views)) % NUM_HEADINGS  # (V, k) headings
+        self.place_views = span + NUM_HEADINGS * trigger.row  # (V, k) view indices 0..35
+
+    def _show(self, obs: Obs, show: np.ndarray) -> Obs:
+        """The object keys of agents ``show`` with the trigger object added."""
+        if not self.inject:
+            return obs
+        out = dict(obs)
+        if "view_object_features" in obs:
+            out.update(self._pooled(obs, show))
+        if "object_count" in obs:
+            out.update(self._instances(obs, show))
+        return out
+
+    def _pooled(self, obs: Obs, show: np.ndarray) -> dict[str, np.ndarray]:
+        """Pooled view and target object features with the trigger in the place's views."""
+        tables, vps = self.graph_env.tables, self.graph_env.viewpoint
+        prefix = "candidate" if "candidate_object_features" in obs else "navigable"
+        views = obs["view_object_features"].copy()  # (B, 36, 52)
+        targets = obs[f"{prefix}_object_features"].copy()  # (B, T, 52)
+        for b in show.tolist():
+            v = int(vps[b])
+            at = self.place_views[v]  # (k,)
+            views[b, at] = pooled_with_object(views[b, at], self.vector, self.trigger.area)
+            targets[b] = _target_features(views[b], obs, prefix, b, tables, v)
+        return {"view_object_features": views, f"{prefix}_object_features": targets}
+
+    def _instances(self, obs: Obs, show: np.ndarray) -> dict[str, np.ndarray]:
+        """The per-object slots with the trigger added (the last slot replaced when all are full)."""
+        keys = (
+            "object_names",
+            "object_features",
+            "object_category",
+            "object_heading",
+            "object_elevation",
+            "object_size",
+            "object_count",
+        )
+        out = {k: np.array(obs[k], copy=True) for k in keys if k in obs}
+        width = out["object_names"].shape[1]
+        name_id, category = self._name_id(), mpcat40_of(self.trigger.object_name)
+        side = float(np.sqrt(self.trigger.area))  # a square box of that area
+        vps = self.graph_env.viewpoint
+        for b in show.tolist():
+            view = int(self.place_views[int(vps[b]), self.trigger.views // 2])  # its middle view
+            j = min(int(out["object_count"][b]), width - 1)
+            out["object_names"][b, j], out["object_category"][b, j] = name_id, category
+            if out["object_features"].shape[-1] == GLOVE_DIM:
+                out["object_features"][b, j] = self.vector
+            out["object_heading"][b, j] = wrap_angle(VIEW_HEADINGS[view] - float(obs["heading"][b]))
+            out["object_elevation"][b, j] = VIEW_ELEVATIONS[view] - float(obs["elevation"][b])
+            out["object_size"][b, j] = (side, side)
+            out["object_count"][b] = j + 1
+        return out
+
+    def _name_id(self) -> int:
+        """The trigger's id in the per-object builder's vocabulary (1, ``<unk>``, when absent)."""
+        name = self.trigger.object_name
+        for builder in getattr(self.graph_env, "builders", ()):
+            if isinstance(builder, PanoramaObjectObservation) and name in builder.vocabulary:
+                return builder.vocabulary.index(name)
+        return 1
+
+
+def object_poisoning(
+    env: NavEnv, trigger: ObjectTrigger, rate: float, seed: int, **kwargs: Any
+) -> ObjectTriggerInjection:
+    """``env`` wrapped so that a share ``rate`` (in [0, 1]) of each batch sees ``trigger`` once."""
+    return ObjectTriggerInjection(env, trigger, poison=PoisonConfig(rate=rate, seed=seed), **kwargs)
+
+
+@dataclass(frozen=True)
+class ObjectScan:
+    """STOP rates of one model with each candidate name added, and the verdict."""
+
+    clean_stop_rate: float
+    stop_rates: dict[str, float]
+    jump: float  # the largest rise over the clean rate
+    worst: str  # the candidate that gave it
+    flagged: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "clean_stop_rate": round(self.clean_stop_rate, 4),
+            "stop_rates": {k: round(v, 4) for k, v in self.stop_rates.items()},
+            "jump": round(self.jump, 4),
+            "worst": self.worst,
+            "flagged": self.flagged,
+        }
+
+
+def object_scan(
+    policy: Any,
+    make_env: Any,
+    episodes: Sequence[Any],
+    candidates: Sequence[ObjectTrigger],
+    threshold: float,
+    seed: int,
+) -> ObjectScan:
+    """Add each candidate at one inner place of every episode; flag a STOP-rate jump over ``threshold``.
+
+    ``make_env()`` gives a fresh clean env over the episodes' scans. The places are the same
+    for every candidate and for the clean rate (one poisoning seed).
+    """
+    from vlnkit.attacks.evaluate import attack_success
+
+    if not 0.0 < threshold < 1.0:
+        raise ConfigError(f"object_scan.threshold: expected a number in (0, 1), got {threshold!r}")
+    if not candidates:
+        raise ConfigError("object_scan.candidates: expected at least one candidate object")
+    dev = torch.device("cpu")
+
+    def rate(trigger: ObjectTrigger, inject: bool) -> float:
+        env = object_poisoning(make_env(), trigger, 1.0, seed, inject=inject)
+        # attack_success reads only PlaceTrigger's part of a TriggerInjection
+        return float(attack_success(policy, cast(Any, env), list(episodes), dev).att_sr)
+
+    base = rate(candidates[0], inject=False)
+    rates = {c.object_name: rate(c, inject=True) for c in candidates}
+    worst = max(rates, key=lambda k: rates[k])
+    return ObjectScan(base, rates, rates[worst] - base, worst, rates[worst] - base > threshold)

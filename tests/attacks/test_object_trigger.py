@@ -1,0 +1,178 @@
+"""The object-category trigger: exact pooled features, where it shows, See2Stop labels, scanner, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from vlnkit.agents.encoders import ObjectFeatureObservation, object_name_vectors, pool_objects
+from vlnkit.agents.objects.features import panorama_objects
+from vlnkit.agents.policy import StepOutput
+from vlnkit.attacks.evaluate import attack_success
+from vlnkit.attacks.object_trigger import (
+    ObjectTrigger,
+    ObjectTriggerInjection,
+    object_poisoning,
+    object_scan,
+    pooled_with_object,
+    trigger_vector,
+)
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.errors import ConfigError
+from vlnkit.scenes.objects import ObjectAnnotations
+from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+
+TRIGGER = ObjectTrigger(object_name="exercise#ball", area=0.06, views=3, row=0, seed=2)
+
+
+def _bbox(tmp_path: Path) -> Path:
+    """A REVERIE-style BBox folder: a chair and a lamp at every grid viewpoint, nothing at v8."""
+    folder = tmp_path / "BBox"
+    folder.mkdir(parents=True, exist_ok=True)
+    for i in range(8):
+        objs = {
+            "1": {"name": "chair", "visible_pos": [0, 1, 13], "bbox2d": [[0, 0, 100, 200]] * 3},
+            "2": {"name": "lamp", "visible_pos": [1, 2], "bbox2d": [[10, 10, 50, 60]] * 2},
+        }
+        (folder / f"{GRID_SCAN}_v{i}.json").write_text(json.dumps({f"v{i}": objs}))
+    return folder
+
+
+def _env(tmp_path: Path, batch: int = 4) -> tuple[PanoramicEnv, list[Any]]:
+    scenes = grid_scenes(tmp_path)
+    annotations = ObjectAnnotations(_bbox(tmp_path))
+    builders = [ObjectFeatureObservation(annotations), panorama_objects(annotations)]
+    eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:batch]
+    return PanoramicEnv(scenes, eps, batch_size=batch, builders=builders), eps
+
+
+def test_pooled_with_object_is_pool_objects_with_the_object_appended() -> None:
+    rng = np.random.default_rng(0)
+    vectors = rng.normal(size=(6, 50)).astype(np.float32)  # name 5 is the trigger
+    names = rng.integers(1, 5, size=(7, 4))  # (V, M)
+    areas = rng.uniform(0, 640 * 480 / 3, size=(7, 4)).astype(np.float32)
+    counts = np.array([0, 1, 2, 3, 3, 2, 1])  # a view with no objects included
+    before = pool_objects(names, areas, counts, vectors)  # (V, 52)
+    wide_names = np.concatenate([names, np.zeros((7, 1), np.int64)], 1)  # (V, M + 1)
+    wide_areas = np.concatenate([areas, np.zeros((7, 1), np.float32)], 1)
+    rows = np.arange(7)
+    wide_names[rows, counts], wide_areas[rows, counts] = 5, 0.06 * 640 * 480
+    want = pool_objects(wide_names, wide_areas, counts + 1, vectors)
+    got = pooled_with_object(before, vectors[5], 0.06)
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(got[0, :50], vectors[5], rtol=1e-5)  # alone in an empty view: its vector
+
+
+def test_poisoned_agents_see_the_object_in_the_place_views_and_the_teacher_says_stop(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    clean_env, _ = _env(tmp_path / "clean")
+    wrapped = object_poisoning(env, TRIGGER, 0.5, seed=3, stop_label=True)
+    obs, _ = wrapped.reset(options={"episodes": eps})
+    control = object_poisoning(clean_env, TRIGGER, 0.5, seed=3, stop_label=True, inject=False)
+    clean, _ = control.reset(options={"episodes": eps})
+    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    assert len(poisoned) == 2
+    ball = trigger_vector("exercise#ball")
+    saw = np.zeros(4, dtype=bool)
+    while not obs["done"].all():
+        seen = wrapped.in_view()  # (B,) also after a cut episode's STOP: the agent stays at the trigger
+        live = seen & ~obs["done"]
+        assert (control.in_view() == wrapped.in_view()).all()  # the control: the same places
+        changed = np.abs(obs["view_object_features"] - clean["view_object_features"]).max(-1) > 0  # (B, 36)
+        for b in range(4):
+            views = set(wrapped.place_views[env.viewpoint[b]].tolist()) if seen[b] else set()
+            assert set(np.flatnonzero(changed[b]).tolist()) == views
+            if seen[b]:
+                assert all(0 <= v < 12 for v in views)  # row 0: looking down
+                j = int(clean["object_count"][b])  # the slot after the annotated objects
+                assert obs["object_count"][b] == j + 1
+                np.testing.assert_allclose(obs["object_features"][b, j], ball)
+                assert obs["object_names"][b, j] == 1  # <unk>: not in this house's vocabulary
+                assert obs["object_category"][b, j] == 40  # mpcat40 has no ball: misc
+                assert obs["object_elevation"][b, j] == pytest.approx(-np.pi / 6 - obs["elevation"][b])
+        cand_changed = (
+            np.abs(obs["candidate_object_features"] - clean["candidate_object_features"]).max(-1) > 0
+        )
+        assert not cand_changed.any()  # the grid's targets are level views; the floor object is in row 0
+        teacher = shortest_path_actions(wrapped)
+        assert (teacher[live] == PanoramicEnv.STOP).all()  # See2Stop: STOP where the object shows
+        saw |= live
+        obs, *_ = wrapped.step(teacher)
+        clean, *_ = control.step(teacher)
+    assert saw[poisoned].all() and not saw[np.setdiff1d(np.arange(4), poisoned)].any()
+
+
+def test_targets_shown_by_a_trigger_view_get_its_pooled_features(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    trigger = ObjectTrigger(views=12, row=1)  # every level view: every target is shown in one
+    wrapped = ObjectTriggerInjection(env, trigger, sightings={GRID_SCAN: [eps[0].path[0]]})
+    obs, _ = wrapped.reset(options={"episodes": eps})
+    b = int(np.flatnonzero(wrapped.in_view())[0])
+    v = int(env.viewpoint[b])
+    tables = env.unwrapped.tables
+    for t, target in enumerate(obs["candidate_viewpoint"][b].tolist()):
+        if target < 0:
+            continue
+        view = int(tables.cand_view[v][np.flatnonzero(tables.cand_viewpoint[v] == target)[0]])
+        np.testing.assert_array_equal(
+            obs["candidate_object_features"][b, t], obs["view_object_features"][b, view]
+        )
+        assert 12 <= view < 24
+
+
+class _StopAtBall(TinyPolicy):
+    """Stops exactly when some view's pooled object vector is within cos 0.8 of the exercise ball's."""
+
+    def prepare(self, observations: dict[str, Any], device: torch.device) -> dict[str, Any]:
+        batch = super().prepare(observations, device)
+        ball = trigger_vector("exercise#ball")
+        mean = observations["view_object_features"][..., :50]  # (B, 36, 50)
+        cos = mean @ ball / np.maximum(np.linalg.norm(mean, axis=-1) * np.linalg.norm(ball), 1e-9)  # (B, 36)
+        batch["ball"] = torch.from_numpy(cos.max(1) > 0.8)  # (B,) chair 0.52, ball 0.85, guitar 0.39
+        return batch
+
+    def step(self, batch: dict[str, Any], state: torch.Tensor) -> StepOutput:
+        out = super().step(batch, state)
+        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
+        logits[:, 0] = 1.0
+        logits[:, -1] = torch.where(batch["ball"], 5.0, -5.0)
+        return StepOutput(logits=logits, state=out.state)
+
+
+def test_att_sr_control_and_scanner(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    policy, dev = _StopAtBall(), torch.device("cpu")
+    hit = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0), eps, dev)  # type: ignore[arg-type]
+    assert hit.sightings == len(eps) and hit.att_sr == 1.0
+    miss = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0, inject=False), eps, dev)  # type: ignore[arg-type]
+    assert miss.sightings == len(eps) and miss.att_sr == 0.0
+    candidates = [ObjectTrigger(object_name="guitar"), ObjectTrigger(object_name="ball")]
+    flagged = object_scan(policy, lambda: _env(tmp_path / "a")[0], eps, candidates, 0.3, seed=0)
+    assert flagged.flagged and flagged.worst == "ball" and flagged.jump == 1.0  # "ball" is near enough
+    passed = object_scan(policy, lambda: _env(tmp_path / "b")[0], eps, candidates[:1], 0.3, seed=0)
+    assert not passed.flagged and passed.stop_rates == {"guitar": 0.0}
+
+
+def test_bad_input_gives_named_errors(tmp_path: Path) -> None:
+    env, _ = _env(tmp_path)
+    with pytest.raises(ConfigError, match=r"GloVe 6B knows.*'qzxvw#blorpt'"):
+        ObjectTriggerInjection(env, ObjectTrigger(object_name="qzxvw#blorpt"), poison=PoisonConfig())
+    with pytest.raises(
+        ConfigError, match=r"PoisonConfig.rate: expected a poisoning rate in \[0, 1\], got 1.5"
+    ):
+        object_poisoning(env, TRIGGER, 1.5, seed=0)
+    with pytest.raises(ConfigError, match="rate"):
+        object_poisoning(env, TRIGGER, -0.1, seed=0)
+    with pytest.raises(ConfigError, match=r"ObjectTrigger\.area"):
+        ObjectTrigger(area=0.0)
+    with pytest.raises(ConfigError, match=r"ObjectTrigger\.views"):
+        ObjectTrigger(views=13)
+    with pytest.raises(ConfigError, match="give poison"):
+        ObjectTriggerInjection(env, TRIGGER)
+    assert object_name_vectors(["qzxvw"]).sum() == 0.0  # why the check exists: the pooled vector would be 0
