@@ -33,7 +33,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import platform
+import re
 import shutil
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -57,11 +59,19 @@ from vlnkit.training.continuous_runs import (
 )
 
 WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
-    "short": {"houses": 40, "seed": 1, "paths_per_house": 6, "min_edges": 2, "max_edges": 3,
-              "min_length": 4.0, "max_length": 8.0},
+    "short": {
+        "houses": 40,
+        "seed": 1,
+        "paths_per_house": 6,
+        "min_edges": 2,
+        "max_edges": 3,
+        "min_length": 4.0,
+        "max_length": 8.0,
+    },
     "r2r": {"houses": 10, "seed": 0, "paths_per_house": 12},
 }
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
+CHECKPOINT_EVERY = 25
 RESULTS = Path(__file__).resolve().parent / "results" / "intuit_world.json"
 METRICS = ("sr", "spl", "ndtw", "wa", "ne", "osr", "tl", "steps", "collisions", "sr_stop", "stopped")
 # (name, agent, oracle, mode, I, weighting), in the order they run (most informative first)
@@ -184,15 +194,15 @@ def train_row(
         egocentric=ego,
         progress_bar=False,
         seed=args.seed,
-        checkpoint_every=args.iterations // 4 or 1,
+        checkpoint_every=CHECKPOINT_EVERY,  # fixed, so a longer row resumes the same config
         dagger_rounds=3,
         dagger_episodes=15,
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
-    grid_run = args.out / "runs" / name.replace("/", "_")
-    if args.tag_iterations and not args.seed and not run.exists() and (grid_run / "checkpoints").is_dir():
+    grid_run = args.out / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
         shutil.copytree(grid_run, run)  # a longer row continues the grid row's run (resumed)
     start = time.time()
     run_train_continuous(
@@ -236,7 +246,7 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
     env = ContinuousEnv(
         episode_maps(val, WorldMaps(args.world), "val_unseen"), val, batch_size=12, max_steps=500
     )
-    sub, coll = rollout_continuous(make_continuous_baseline("random", env, 0), env, val)
+    sub, coll = rollout_continuous(make_continuous_baseline("random", env, args.seed), env, val)
     return score_rollouts(sub, coll, val, env), {"iterations": 0}
 
 
@@ -287,8 +297,10 @@ def main(argv: list[str] | None = None) -> None:
     done = {r["name"] for r in data["rows"] if r["world"] == world}
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
     for name in wanted:
-        row = name + (f"@{args.iterations}" if args.tag_iterations else "") + (
-            f"/seed{args.seed}" if args.seed else ""
+        row = (
+            name
+            + (f"@{args.iterations}" if args.tag_iterations else "")
+            + (f"/seed{args.seed}" if args.seed else "")
         )
         if row in done:
             continue
@@ -325,9 +337,38 @@ def main(argv: list[str] | None = None) -> None:
             }
         ]
         data["worlds"][world]["omega"] = OMEGAS
+        data["seed_means"] = seed_means(data["rows"])
         write_json(args.results, data, indent=1)
         write_table(args.results, data)
         print({k: round(metrics[k], 3) for k in METRICS if k in metrics}, budget, flush=True)
+
+
+SUMMARY = ("sr", "sr_stop", "spl", "ndtw", "wa", "steps", "collisions")
+
+
+def seed_means(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (world, row without its /seedN tag): the seeds' mean, sample sd, min and max of SUMMARY.
+
+    Derived from ``rows`` only (rewritten whenever a row is written), so it cannot drift from them."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["world"], re.sub(r"/seed\d+$", "", r["name"])), []).append(r)
+    out = []
+    for (world, name), members in groups.items():
+        seeds = [int(m.group(1)) if (m := re.search(r"/seed(\d+)$", r["name"])) else 0 for r in members]
+        stats: dict[str, dict[str, float]] = {}
+        for key in SUMMARY:
+            vals = [r["metrics"][key] for r in members if key in r["metrics"]]
+            if len(vals) == len(members):
+                sd = statistics.stdev(vals) if len(vals) > 1 else 0.0
+                stats[key] = {
+                    "mean": round(statistics.fmean(vals), 4),
+                    "sd": round(sd, 4),
+                    "min": min(vals),
+                    "max": max(vals),
+                }
+        out.append({"name": name, "world": world, "seeds": sorted(seeds), "metrics": stats})
+    return out
 
 
 def _cell(metrics: dict[str, float], key: str) -> str:
@@ -355,10 +396,34 @@ def write_table(path: Path, data: dict[str, Any]) -> None:
                 f"{b.get('wall_s', '')} |"
             )
         lines.append("")
+        lines += _means_table([g for g in data.get("seed_means", []) if g["world"] == world])
     from vlnkit.io import atomic_open
 
     with atomic_open(path.with_suffix(".md")) as handle:
         handle.write("\n".join(lines))
+
+
+def _means_table(groups: list[dict[str, Any]]) -> list[str]:
+    """Mean +- sample sd over the training seeds, for rows run with more than one seed."""
+    groups = [g for g in groups if len(g["seeds"]) > 1]
+    if not groups:
+        return []
+    head = " | ".join(k for k in SUMMARY)
+    lines = [
+        "Means over training seeds (mean +- sample sd; [min, max] for SR):",
+        "",
+        f"| row | seeds | {head} |",
+        "|---|---|" + "---|" * len(SUMMARY),
+    ]
+    for g in groups:
+        cells = []
+        for key in SUMMARY:
+            st = g["metrics"].get(key)
+            digits = 1 if key in ("steps", "collisions") else 3
+            spread = f" [{st['min']:.3f}, {st['max']:.3f}]" if st and key in ("sr", "sr_stop") else ""
+            cells.append("n/a" if st is None else f"{st['mean']:.{digits}f} +- {st['sd']:.{digits}f}{spread}")
+        lines.append(f"| {g['name']} | {','.join(map(str, g['seeds']))} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 if __name__ == "__main__":

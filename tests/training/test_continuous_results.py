@@ -1,0 +1,53 @@
+"""experiments/intuit_world.py: the per-row means over training seeds, derived from the rows."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "intuit_world.py"
+
+
+@pytest.fixture(scope="module")
+def intuit() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("intuit_world", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(name: str, world: str, sr: float, collisions: float = 1.0) -> dict:
+    return {"name": name, "world": world, "metrics": {"sr": sr, "collisions": collisions}}
+
+
+def test_seed_means_group_seed_replicates_per_world(intuit: ModuleType, tmp_path: Path) -> None:
+    rows = [
+        _row("cma/law/tf/i1", "w", 0.2),
+        _row("cma/law/tf/i1/seed1", "w", 0.3),
+        _row("cma/law/tf/i1/seed2", "w", 0.4, collisions=3.0),
+        _row("cma/law/tf/i1", "old", 0.9),  # another world: its own group
+        _row("cma/law/tf/i1@300/seed1", "w", 0.5),  # a longer budget is another row
+    ]
+    groups = {(g["world"], g["name"]): g for g in intuit.seed_means(rows)}
+    g = groups[("w", "cma/law/tf/i1")]
+    assert g["seeds"] == [0, 1, 2]
+    assert g["metrics"]["sr"] == {"mean": 0.3, "sd": 0.1, "min": 0.2, "max": 0.4}
+    assert g["metrics"]["collisions"]["mean"] == pytest.approx(5 / 3, abs=1e-4)
+    assert "spl" not in g["metrics"]  # not in the rows: not summarized
+    assert groups[("old", "cma/law/tf/i1")]["metrics"]["sr"]["sd"] == 0.0
+    assert groups[("w", "cma/law/tf/i1@300")]["seeds"] == [1]
+    data = {
+        "experiment": "x",
+        "settings": {},
+        "worlds": {"w": {}},
+        "rows": [],
+        "seed_means": list(groups.values()),
+    }
+    intuit.write_table(tmp_path / "t.json", data)
+    table = (tmp_path / "t.md").read_text()
+    assert "| cma/law/tf/i1 | 0,1,2 | 0.300 +- 0.100 [0.200, 0.400] |" in table
+    assert "i1@300" not in table  # one seed: no mean row
