@@ -203,7 +203,7 @@ def train_row(
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = args.out / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
-        shutil.copytree(grid_run, run)  # a longer row continues the grid row's run (resumed)
+        shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues the grid row's run (resumed)
     start = time.time()
     run_train_continuous(
         agent,
