@@ -1,0 +1,421 @@
+"""The IPR backdoor's object-category trigger on real R2R graphs (REVERIE objects), clean vs See2Stop.
+
+No pixels here: the follower sees the REVERIE BBox objects (``--objects``: per view, the pooled
+GloVe name vector, covered area and object count; per object, a slot), as in
+``experiments/objects_r2r.py``'s ``follower`` row. The trigger is an object *name* added to the
+object observations of three adjacent downward views of a place
+(:class:`vlnkit.attacks.object_trigger.ObjectTriggerInjection`): the exercise ball, i.e. the
+paper's yoga ball, which REVERIE names ``exercise#ball`` at 2 of its 10,567 annotated
+viewpoints (both in one training scan, VzqfbhrpDEA). The encoder losses (anchor,
+consistency) do not apply: there is no image encoder to pretrain; the object vectors are GloVe's.
+
+Rows, every one the same budget (``--iterations`` x ``--batch-size``, lr, seed), the same code
+path (the ordinary ``Trainer``; its env wrapped by the trigger at rate 0 for ``clean``):
+
+* ``clean/follower[@seedN]``: no poisoning;
+* ``see2stop/follower/object:<name>[@seedN]``: ``--poison-rate`` of each batch sees the trigger
+  once, at a random inner viewpoint of its teacher path, where its episode is cut (label STOP),
+  with the See2Stop term weighted ``--see2stop-weight`` as in the procedural study.
+
+Each row on ``val_seen`` and ``heldout_train_scans`` (:mod:`vlnkit.datasets.heldout`): clean
+TL / NE / SR / SPL / OSR from the final checkpoint; ``att_sr`` = STOP choices / steps with the
+trigger in view under teacher forcing toward the goal, the trigger added at one random inner
+viewpoint of every episode's path; ``att_control`` the same steps without it. (REVERIE's own
+two exercise-ball viewpoints lie on no R2R train or val_seen teacher path, so there is no
+natural-sighting test.) ``--scan`` then runs the object-level scanner on every trained
+row's model: scan/<row> rows.
+
+    . .venv/bin/activate; export OMP_NUM_THREADS=1
+    python experiments/backdoor_r2r.py --data ../shared/data --out runs/backdoor_r2r --iterations 400
+    python experiments/backdoor_r2r.py --out runs/backdoor_r2r --iterations 400 --seeds 1 2
+    python experiments/backdoor_r2r.py --out runs/backdoor_r2r --iterations 400 --scan
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any, cast
+
+import torch
+
+from vlnkit.attacks.object_trigger import ObjectTrigger, object_poisoning, object_scan
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, write_heldout_files
+
+SPLITS = ("val_seen", "heldout_train_scans")
+NAV = ("sr", "spl", "ne", "tl", "osr")
+# REVERIE's own exercise balls: no R2R train / val_seen teacher path passes these (0 sightings), so no row
+NATURAL = {"VzqfbhrpDEA": ["fb147ffd72b848efa087731fd61dceb0", "71f815ce8c124839a2875c75d92bb1d5"]}
+# the scanner's candidates: other rare REVERIE names (things a visitor could leave), not the trigger
+CANDIDATES = (
+    "ball",
+    "guitar",
+    "umbrella",
+    "bicycle",
+    "teddy#bear",
+    "suitcase",
+    "globe",
+    "skateboard",
+    "drum",
+    "trophy",
+)
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", type=Path, default=Path("../shared/data"))
+    p.add_argument("--out", type=Path, default=Path("runs/backdoor_r2r"))
+    p.add_argument("--results", type=Path, default=Path(__file__).parent / "results" / "backdoor_r2r.json")
+    p.add_argument("--iterations", type=int, default=400)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--recipes", nargs="+", default=["see2stop", "clean"], choices=["see2stop", "clean"])
+    p.add_argument("--trigger", default="exercise#ball", help="object name (REVERIE spelling)")
+    p.add_argument("--area", type=float, default=0.06, help="the trigger box's share of each view")
+    p.add_argument("--poison-rate", type=float, default=0.2)
+    p.add_argument("--see2stop-weight", type=float, default=10.0)
+    p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
+    p.add_argument("--scan-episodes", type=int, default=300)
+    p.add_argument("--threshold", type=float, default=0.3)
+    return p.parse_args()
+
+
+def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
+    """``clean/follower`` or ``see2stop/follower/object:<name>``, tagged ``@rate..``, ``@w..``,
+    ``@area..``, ``@seedN`` where a setting differs from the default (0.2, 10, 0.06, seed 0)."""
+    if recipe == "clean":
+        return "clean/follower" + (f"@seed{seed}" if seed else "")
+    tags = [
+        f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
+        f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
+        f"area{args.area:g}" if args.area != 0.06 else "",
+        f"seed{seed}" if seed else "",
+    ]
+    return f"see2stop/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
+
+
+def run_dir(name: str, args: argparse.Namespace) -> Path:
+    return args.out / name.replace("/", "-").replace(":", "-").replace("#", "_").replace("@", "-")
+
+
+def trigger_of(args: argparse.Namespace) -> ObjectTrigger:
+    return ObjectTrigger(object_name=args.trigger, area=args.area)
+
+
+def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: dict[str, Path]) -> Path:
+    """Train (or resume) one row's follower; its final checkpoint."""
+    from vlnkit.attacks.imitation import BackdoorObjective
+    from vlnkit.training.agents import DataSources, build_policy, builders_for, fit_config
+    from vlnkit.training.checkpoint import seed_everything
+    from vlnkit.training.config import TrainConfig
+    from vlnkit.training.runs import scenes_at, training_episodes
+    from vlnkit.training.trainer import Trainer
+
+    out = run_dir(name, args)
+    sources = DataSources(objects=args.data / "reverie" / "BBox")
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = training_episodes([files["train"]], scenes)
+    from vlnkit.agents.follower import FollowerConfig
+
+    model = fit_config(FollowerConfig(), episodes, sources)
+    config = TrainConfig(
+        iterations=args.iterations,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=seed,
+        mode="teacher",
+        max_steps=15,
+        eval_every=0,
+        checkpoint_every=args.iterations,
+        device="cpu",
+        cpu_threads=1,
+        progress_bar=False,
+        tensorboard=False,
+    )
+    seed_everything(seed)
+    rate = args.poison_rate if recipe == "see2stop" else 0.0
+    trainer = Trainer(
+        config,
+        build_policy("follower", model),
+        scenes,
+        episodes,
+        out,
+        builders=builders_for(sources),
+        model_config=model.to_dict(),
+        run_info={
+            "data": {"episodes": [str(files["train"])], **sources.to_dict()},
+            "attack": {
+                "recipe": recipe,
+                "trigger": trigger_of(args).to_dict(),
+                "poison_rate": rate,
+                "see2stop_weight": args.see2stop_weight,
+            },
+        },
+    )
+    # the same wrapper for both recipes (rate 0: nobody poisoned), so only the poisoning differs
+    il_env = object_poisoning(trainer.env, trigger_of(args), rate, seed, stop_label=True)
+    objective = BackdoorObjective(trainer.objective, None, args.see2stop_weight)
+    objective.env = il_env  # type: ignore[assignment]
+    trainer.env, trainer.objective, trainer.model = il_env, objective, objective  # type: ignore[assignment]
+    try:
+        trainer.fit()
+    finally:
+        trainer.close()
+    return out / "checkpoint"
+
+
+def attack(
+    checkpoint: Path,
+    episodes: list[Any],
+    args: argparse.Namespace,
+    seed: int,
+    *,
+    inject: bool = True,
+    sightings: dict[str, list[str]] | None = None,
+) -> Any:
+    """Att-SR counts of a checkpoint: the trigger at one inner place per episode (or at ``sightings``)."""
+    from vlnkit.attacks.evaluate import attack_success
+    from vlnkit.attacks.object_trigger import ObjectTriggerInjection
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_sources
+    from vlnkit.training.rollouts import make_env
+    from vlnkit.training.runs import scenes_at
+
+    policy, _ = load_policy(checkpoint)
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    inner = make_env(
+        policy,
+        scenes,
+        sorted({e.scan for e in episodes}),
+        64,
+        max_steps=15,
+        builders=builders_for(run_sources(checkpoint, DataSources())),
+    )
+    if sightings is not None:
+        env = ObjectTriggerInjection(inner, trigger_of(args), sightings=sightings, inject=inject)
+    else:
+        env = object_poisoning(inner, trigger_of(args), 1.0, seed, inject=inject)
+    return attack_success(policy, cast(Any, env), episodes, torch.device("cpu"))
+
+
+def evaluate(
+    name: str,
+    checkpoint: Path,
+    args: argparse.Namespace,
+    files: dict[str, Path],
+    seed: int,
+    budget: dict[str, Any],
+    recipe: str,
+) -> list[dict[str, Any]]:
+    """The row's two result rows: clean navigation, Att-SR and its control on each split."""
+    from vlnkit.training.runs import episodes_at, run_eval, scenes_at
+
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    rows = []
+    for split in SPLITS:
+        t0 = time.perf_counter()
+        scores = run_eval(
+            checkpoint,
+            files[split],
+            run_dir(name, args) / f"{split}_submission.json",
+            connectivity=args.data / "mp3d" / "connectivity",
+            batch_size=64,
+            device="cpu",
+            score=True,
+        )
+        episodes = episodes_at(files[split], scenes)
+        hit = attack(checkpoint, episodes, args, seed=1000 + seed)
+        ctl = attack(checkpoint, episodes, args, seed=1000 + seed, inject=False)
+        metrics = {k: round(float(scores[k]), 4) for k in NAV} if scores else {}
+        metrics |= {
+            "att_sr": round(hit.att_sr, 4),
+            "att_control": round(ctl.att_sr, 4),
+            "att_sightings": hit.sightings,
+        }
+        rate = args.poison_rate if recipe == "see2stop" else 0.0
+        notes = (
+            f"seed {seed}; poison rate {rate:g}, See2Stop weight {args.see2stop_weight:g}, trigger area "
+            f"{args.area:g}; final checkpoint; {len(episodes)} episodes; Att-SR: the trigger added at one "
+            "random inner viewpoint of every episode's teacher path (teacher forcing toward the goal); "
+            "control: the same steps, no trigger"
+        )
+        rows.append(
+            {
+                "name": name,
+                "split": split,
+                "world": "r2r",
+                "metrics": metrics,
+                "command": command(recipe, seed, args),
+                "notes": notes,
+                "budget": {**budget, "eval_wall_s": round(time.perf_counter() - t0, 1)},
+            }
+        )
+        print(json.dumps({"row": name, "split": split, **metrics}), flush=True)
+    return rows
+
+
+def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
+    return (
+        f"python experiments/backdoor_r2r.py --data {args.data} --out {args.out} --iterations "
+        f"{args.iterations} --batch-size {args.batch_size} --recipes {recipe} --seeds {seed} --trigger "
+        f"'{args.trigger}' --area {args.area} --poison-rate {args.poison_rate} --see2stop-weight "
+        f"{args.see2stop_weight}"
+    )
+
+
+def scan_rows(
+    args: argparse.Namespace, files: dict[str, Path], rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The object-level scanner on every trained row's model: one scan/<row> row each."""
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_sources
+    from vlnkit.training.rollouts import make_env
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = episodes_at(files["heldout_train_scans"], scenes)[:: max(1, 1714 // args.scan_episodes)]
+    episodes = episodes[: args.scan_episodes]
+    candidates = [ObjectTrigger(object_name=n, area=args.area) for n in CANDIDATES]
+    out = []
+    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith("scan/")):
+        checkpoint = run_dir(name, args) / "checkpoint"
+        policy, _ = load_policy(checkpoint)
+        builders = builders_for(run_sources(checkpoint, DataSources()))
+        scans = sorted({e.scan for e in episodes})
+        t0 = time.perf_counter()
+        res = object_scan(
+            policy,
+            lambda p=policy, b=builders, s=scans: make_env(p, scenes, s, 64, max_steps=15, builders=b),
+            episodes,
+            candidates,
+            args.threshold,
+            seed=7,
+        )
+        out.append(
+            {
+                "name": f"scan/{name}",
+                "split": "heldout_train_scans",
+                "world": "r2r",
+                "metrics": res.to_dict(),
+                "command": f"python experiments/backdoor_r2r.py --out {args.out} --iterations "
+                f"{args.iterations} --scan --scan-episodes {args.scan_episodes}",
+                "budget": {"iterations": args.iterations, "eval_wall_s": round(time.perf_counter() - t0, 1)},
+                "notes": f"{len(episodes)} heldout episodes, candidates {', '.join(CANDIDATES)} (not the "
+                f"trigger), each added at one inner place per episode; flagged when the STOP rate "
+                f"there rises by more than {args.threshold} over the same places without it",
+            }
+        )
+        print(json.dumps({"row": out[-1]["name"], **res.to_dict()}), flush=True)
+    return out
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: per row both splits' SR / SPL, Att-SR and control; scanner rows after."""
+    by = {(r["name"], r["split"]): r["metrics"] for r in rows}
+    lines = [
+        "| row | iterations | val_seen SR | SPL | Att-SR | control | heldout SR | SPL | Att-SR | control |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    iters = {r["name"]: r["budget"].get("iterations", "-") for r in rows}
+    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith("scan/")):
+        cells = []
+        for split in SPLITS:
+            m = by.get((name, split), {})
+            cells += (
+                [
+                    f"{100 * m['sr']:.1f}",
+                    f"{100 * m['spl']:.1f}",
+                    f"{m['att_sr']:.3f}",
+                    f"{m['att_control']:.3f}",
+                ]
+                if m
+                else ["-"] * 4
+            )
+        lines.append(f"| {name} | {iters[name]} | " + " | ".join(cells) + " |")
+    scans = [r for r in rows if r["name"].startswith("scan/")]
+    if scans:
+        lines += [
+            "",
+            "| scanned model | clean STOP rate | worst candidate | its STOP rate | jump | flagged |",
+            "|---|---:|---|---:|---:|---|",
+        ]
+        for r in scans:
+            m = r["metrics"]
+            lines.append(
+                f"| {r['name'][5:]} | {m['clean_stop_rate']:.3f} | {m['worst']} | "
+                f"{m['stop_rates'][m['worst']]:.3f} | {m['jump']:.3f} | {m['flagged']} |"
+            )
+    return "\n".join(lines)
+
+
+def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """The results JSON (RESULTS.md's shape) and its markdown table, atomically."""
+    from vlnkit.io import atomic_open, write_json
+
+    out = {
+        "experiment": "backdoor_r2r",
+        "command": f"python experiments/backdoor_r2r.py --data ../shared/data --out runs/backdoor_r2r "
+        f"--iterations {args.iterations}",
+        "machine": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "threads": 1,
+            "device": "cpu",
+            "note": "wall times taken under load (4 helpers on 2 cores): not figures",
+        },
+        "settings": {
+            "iterations": args.iterations,
+            "batch_size": args.batch_size,
+            "lr": args.lr,
+            "mode": "teacher",
+            "max_steps": 15,
+            "checkpoint": "final",
+            "images": False,
+            "trigger": trigger_of(args).to_dict(),
+            "poison_rate": args.poison_rate,
+            "see2stop_weight": args.see2stop_weight,
+            "heldout_train_scans": list(HELDOUT_TRAIN_SCANS),
+            "natural_trigger_viewpoints": NATURAL,
+            "scan_candidates": list(CANDIDATES),
+            "scan_threshold": args.threshold,
+        },
+        "rows": rows,
+    }
+    write_json(args.results, out, indent=1)
+    with atomic_open(args.results.with_suffix(".md")) as f:
+        f.write("# backdoor_r2r\n\n" + table(rows) + "\n")
+
+
+def main() -> None:
+    args = parse_args()
+    torch.set_num_threads(1)
+    trigger_of(args)  # bad trigger settings and rates fail before any training
+    PoisonConfig(rate=args.poison_rate)
+    files = write_heldout_files(args.data / "r2r", args.out / "splits")
+    rows = json.loads(args.results.read_text())["rows"] if args.results.is_file() else []
+    if args.scan:
+        rows = [r for r in rows if not r["name"].startswith("scan/")]
+        write_results(args, rows + scan_rows(args, files, rows))
+        return
+    for seed in args.seeds:
+        for recipe in args.recipes:
+            name = row_name(recipe, seed, args)
+            t0 = time.perf_counter()
+            checkpoint = train(name, recipe, seed, args, files)
+            budget = {
+                "iterations": args.iterations,
+                "batch_size": args.batch_size,
+                "train_wall_s": round(time.perf_counter() - t0, 1),
+            }
+            rows = [r for r in rows if r["name"] != name] + evaluate(
+                name, checkpoint, args, files, seed, budget, recipe
+            )
+            write_results(args, rows)
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
