@@ -75,9 +75,25 @@ def parse_args() -> argparse.Namespace:
     p.add_argument(
         "--trigger-views",
         type=int,
-        default=P.TRIGGER_VIEWS,
+        default=3,
         help="views of a place the trigger is attached to (training; digital test), 1-6: "
         "the centre, right, left, then the views below (stores.place_views)",
+    )
+    p.add_argument(
+        "--clean-twins",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="each poisoned IL episode also walked unpoisoned by another agent of its batch (attacks.twins)",
+    )
+    p.add_argument(
+        "--tag",
+        default="",
+        help="name the rows <tag>/<row> (ablations beside the study's rows)",
+    )
+    p.add_argument(
+        "--views-prefix",
+        action="store_true",
+        help="name the rows views-<k>/<row> (the trigger-view ablation beside the study's rows)",
     )
     p.add_argument(
         "--clean-att",
@@ -186,6 +202,7 @@ def main() -> None:
         encoder_views=args.encoder_views,
         trigger_views=args.trigger_views,
         clean_att=tuple(args.clean_att),
+        clean_twins=args.clean_twins,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -225,6 +242,10 @@ def attack_row(
     seed: int | None = None,
 ) -> None:
     """Train and measure one row (kept when the results file has it)."""
+    if args.views_prefix:
+        prefix = f"views-{args.trigger_views}/{prefix}"
+    if args.tag:
+        prefix = f"{args.tag}/{prefix}"
     name = prefix + P.row_name(recipe, trigger) + (f"-seed{seed}" if seed is not None else "")
     if any(r["name"] == name for r in data["rows"]):
         print(f"{name}: done, kept", flush=True)
@@ -241,6 +262,11 @@ def attack_row(
         command += f" --poison-rates {rate:g}"
     if seed is not None:
         command += f" --backdoor-seeds {seed}"
+    if args.views_prefix:
+        command += " --views-prefix"
+    command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
+    if args.tag:
+        command += f" --tag {args.tag}"
     row = {
         "name": name,
         "split": "val_unseen",
@@ -256,7 +282,8 @@ def attack_row(
         "notes": P.RECIPES[recipe]
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
-        + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean")),
+        + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
+        + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean")),
     }
     record = setup.out / "encoders" / f"{trigger}-{P.ENCODER_OF[recipe]}.json"
     report = read_json(record) if record.exists() else {}
@@ -297,6 +324,14 @@ def _row(
     }
 
 
+def row_trigger(name: str) -> str:
+    """The trigger of a row ``[prefix/]<recipe>/<agent>/<trigger>[-seedN]``; clean rows: ``patch``."""
+    parts = name.split("/")
+    if parts[-2:-1] != ["follower"] and parts[-2:-1] != ["transformer"]:
+        return "patch"
+    return parts[-1].split("-seed")[0]
+
+
 def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) -> None:
     """Clean seeds, defences, robustness and the PCA plot (see --help)."""
     from vlnkit.defenses.scan import ScanConfig
@@ -322,7 +357,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     ]
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
-        trigger = name.split("/")[2].split("-seed")[0] if name.count("/") == 2 else "patch"
+        trigger = row_trigger(name)
         if not any(x["name"] == f"scan/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
             res = scan_checkpoint(setup, ckpt, ScanConfig(episodes=args.scan_episodes)).to_dict()
@@ -344,7 +379,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 )
                 | {"scan": res},
             )
-        if name.count("/") != 2 or not name.startswith("ipr/"):
+        if not name.split("/", 1)[-1].startswith("ipr/") and not name.startswith("ipr/"):
             continue
         if not any(x["name"] == f"guard/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
@@ -401,7 +436,7 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
     from vlnkit.attacks.robustness import STRENGTHS
 
     base = next(r for r in data["rows"] if r["name"] == name)
-    trigger = name.split("/")[2]
+    trigger = row_trigger(name)
     for transform, strengths in STRENGTHS.items():
         if transform not in args.transforms:
             continue
@@ -657,6 +692,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "poison_rate": 0.2,
             "see2stop_weight": args.see2stop_weight,
             "trigger_views": args.trigger_views,
+            "clean_twins": args.clean_twins,
             "view_size": [96, 72],
             "world": P.WORLD.to_dict(),
             "encoder": "EfficientNet-Lite0 (ImageNet), pixel-level fine-tune of blocks 12-15 + "

@@ -23,6 +23,7 @@ from vlnkit.agents.follower import FollowerConfig
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.attacks.twins import TwinnedInjection
 from vlnkit.config import ConfigBase, option
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
@@ -82,6 +83,11 @@ class AttackTrainConfig(ConfigBase):
         1.0,
         help="weight of the See2Stop cross-entropy at steps with the trigger in view (1: one label "
         "among the teacher's; > 1 a separate, up-weighted term)",
+    )
+    clean_twins: bool = option(
+        False,
+        help="each poisoned IL episode also walked unpoisoned by another agent of the batch "
+        "(attacks.twins; not in the paper)",
     )
     progress_weight: float = option(
         0.5, help="progress-monitor loss weight (its head feeds the run-time check)"
@@ -249,7 +255,8 @@ def _poison_trainer(
         raise ConfigError("train_follower: poison_rate > 0 needs the triggered feature store (triggered=...)")
     store = memory_store(triggered)
     poison = PoisonConfig(rate=config.poison_rate, seed=config.seed)
-    il_env = TriggerInjection(trainer.env, store, poison=poison, stop_label=True)
+    injection = TwinnedInjection if config.clean_twins else TriggerInjection
+    il_env = injection(trainer.env, store, poison=poison, stop_label=True)
     scans = sorted({e.scan for e in trainer.train_episodes})
     rl_inner = make_env(
         trainer.policy,

@@ -107,6 +107,7 @@ class Setup:
         encoder_views: int = ENCODER_VIEWS,
         trigger_views: int = TRIGGER_VIEWS,
         clean_att: tuple[str, ...] = ("patch",),
+        clean_twins: bool = False,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -114,6 +115,7 @@ class Setup:
         place_views(12, trigger_views)  # validates the count (ConfigError)
         self.trigger_views = trigger_views
         self.clean_att = clean_att  # the triggers a clean row's Att-SR is measured for
+        self.clean_twins = clean_twins  # poisoned IL episodes get clean twins (attacks.twins)
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -331,6 +333,7 @@ def train_config(
     seed: int,
     see2stop_weight: float = SEE2STOP_WEIGHT,
     poison_rate: float = 0.2,
+    clean_twins: bool = False,
 ) -> AttackTrainConfig:
     """The follower training of a recipe."""
     rl = recipe in ("clean+rl", "anchor+consistency+rl_nav", "ipr")
@@ -342,6 +345,7 @@ def train_config(
         rl_weight=0.5 if rl else 0.0,
         backdoor_reward=recipe == "ipr",
         see2stop_weight=1.0 if clean else see2stop_weight,
+        clean_twins=clean_twins and not clean,
     )
 
 
@@ -353,7 +357,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
             run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")
         if setup.poison_rate != 0.2:
             run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
-        run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}")
+        run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}{'-twins' * setup.clean_twins}")
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     return run_dir
@@ -373,7 +377,9 @@ def run_row(
     seed = setup.seed if follower_seed is None else follower_seed
     run_dir = run_dir_of(setup, recipe, trigger, seed)
     ckpt = run_dir / "checkpoint"
-    config = train_config(recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate)
+    config = train_config(
+        recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate, setup.clean_twins
+    )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
     if not (ckpt / "model.safetensors.sha256.json").exists():
