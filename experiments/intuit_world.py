@@ -119,6 +119,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument("--seed", type=int, default=0, help="training seed; rows of seed N > 0 are NAME/seedN")
     p.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="run the rows once per seed (overrides --seed)"
+    )
+    p.add_argument(
         "--tag-iterations",
         action="store_true",
         help="name rows NAME@ITERATIONS (a longer-budget diagnostic beside the grid), continuing "
@@ -127,6 +130,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
+    if args.seeds is None:
+        args.seeds = [args.seed]
+    args.seed = args.seeds[0]
     return args
 
 
@@ -294,8 +300,17 @@ def main(argv: list[str] | None = None) -> None:
     if not ((args.tag_iterations or args.seed) and world in worlds):  # extra rows leave them alone
         worlds[world] = settings
     data["settings"] = worlds[world]
-    done = {r["name"] for r in data["rows"] if r["world"] == world}
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
+    for seed in args.seeds:  # each seed's rows in order, so the first seed's come first
+        args.seed = seed
+        run_rows(args, data, world, wanted, val)
+
+
+def run_rows(
+    args: argparse.Namespace, data: dict[str, Any], world: str, wanted: list[str], val: list[Any]
+) -> None:
+    """Run the wanted rows of ``args.seed`` that the results file does not hold; write after each."""
+    done = {r["name"] for r in data["rows"] if r["world"] == world}
     for name in wanted:
         row = (
             name
