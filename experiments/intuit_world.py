@@ -24,8 +24,13 @@ training episodes) but reaches SR 0.04 on its 2 unseen houses: too few houses an
 for the budget two cores allow, so the grid moved to ``short`` (more houses, shorter paths). The
 issue fixes the env and agent, not the world size. Rows carry their world in ``world``.
 
-    python experiments/intuit_world.py --out /tmp/vlnkit/intuit            # every row
-    python experiments/intuit_world.py --out /tmp/vlnkit/intuit --rows cma/law/tf/i15/decay
+Rows of training seed N > 0 are ``NAME/seedN``; ``seed_means`` (and a table in the markdown)
+gives each row's mean and sample sd over its seeds, derived from the rows. ``--tag-iterations``
+rows ``NAME@N`` continue the grid row's run to N updates (a longer-budget probe).
+
+    python experiments/intuit_world.py --out /tmp/vlnkit/intuit                 # every row, seed 0
+    python experiments/intuit_world.py --out /tmp/vlnkit/intuit --seeds 0 1 2 \
+        --rows random seq2seq cma/law/tf/i1 cma/law/tf/i15/uniform cma/law/tf/i15/decay
 """
 
 from __future__ import annotations
@@ -110,7 +115,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--out", type=Path, required=True, help="folder of the runs, depth encoder and feature cache"
     )
-    p.add_argument("--iterations", type=int, default=200, help="optimizer updates per trained row")
+    p.add_argument("--iterations", type=int, default=150, help="optimizer updates per trained row")
     p.add_argument("--batch-size", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
