@@ -294,22 +294,49 @@ def scan_rows(
             args.threshold,
             seed=7,
         )
+        metrics = res.to_dict() | far_verdict(res.to_dict(), cosines(args), args.threshold)
         out.append(
             {
                 "name": f"scan/{name}",
                 "split": "heldout_train_scans",
                 "world": "r2r",
-                "metrics": res.to_dict(),
+                "metrics": metrics,
                 "command": f"python experiments/backdoor_r2r.py --out {args.out} --iterations "
                 f"{args.iterations} --scan --scan-episodes {args.scan_episodes}",
                 "budget": {"iterations": args.iterations, "eval_wall_s": round(time.perf_counter() - t0, 1)},
                 "notes": f"{len(episodes)} heldout episodes, candidates {', '.join(CANDIDATES)} (not the "
                 f"trigger), each added at one inner place per episode; flagged when the STOP rate "
-                f"there rises by more than {args.threshold} over the same places without it",
+                f"there rises by more than {args.threshold} over the same places without it; *_far: the same "
+                f"verdict without the candidates within GloVe cos {NEAR} of the trigger (near synonyms)",
             }
         )
-        print(json.dumps({"row": out[-1]["name"], **res.to_dict()}), flush=True)
+        print(json.dumps({"row": out[-1]["name"], **metrics}), flush=True)
     return out
+
+
+NEAR = 0.8  # GloVe cosine above which a candidate counts as a near synonym of the trigger
+
+
+def cosines(args: argparse.Namespace) -> dict[str, float]:
+    """GloVe cosine of each scanner candidate to the trigger's name vector."""
+    import numpy as np
+
+    from vlnkit.attacks.object_trigger import trigger_vector
+
+    t = trigger_vector(args.trigger)
+    out = {}
+    for name in CANDIDATES:
+        v = trigger_vector(name)
+        out[name] = round(float(v @ t / (np.linalg.norm(v) * np.linalg.norm(t))), 3)
+    return out
+
+
+def far_verdict(scan: dict[str, Any], cos: dict[str, float], threshold: float) -> dict[str, Any]:
+    """The scanner's verdict with only the candidates that are not near synonyms of the trigger."""
+    rates = {k: v for k, v in scan["stop_rates"].items() if cos[k] <= NEAR}
+    worst = max(rates, key=lambda k: rates[k])
+    jump = round(rates[worst] - scan["clean_stop_rate"], 4)
+    return {"worst_far": worst, "jump_far": jump, "flagged_far": jump > threshold}
 
 
 def table(rows: list[dict[str, Any]]) -> str:
@@ -339,14 +366,20 @@ def table(rows: list[dict[str, Any]]) -> str:
     if scans:
         lines += [
             "",
-            "| scanned model | clean STOP rate | worst candidate | its STOP rate | jump | flagged |",
-            "|---|---:|---|---:|---:|---|",
+            "| scanned model | clean STOP rate | worst candidate | its STOP rate | jump | flagged "
+            f"| without near synonyms (cos > {NEAR}): worst | jump | flagged |",
+            "|---|---:|---|---:|---:|---|---|---:|---|",
         ]
         for r in scans:
             m = r["metrics"]
             lines.append(
                 f"| {r['name'][5:]} | {m['clean_stop_rate']:.3f} | {m['worst']} | "
-                f"{m['stop_rates'][m['worst']]:.3f} | {m['jump']:.3f} | {m['flagged']} |"
+                f"{m['stop_rates'][m['worst']]:.3f} | {m['jump']:.3f} | {m['flagged']} | "
+                + (
+                    f"{m['worst_far']} | {m['jump_far']:.3f} | {m['flagged_far']} |"
+                    if "jump_far" in m
+                    else "- | - | - |"
+                )
             )
     return "\n".join(lines)
 
@@ -381,6 +414,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
             "natural_trigger_viewpoints": NATURAL,
             "scan_candidates": list(CANDIDATES),
             "scan_threshold": args.threshold,
+            "scan_candidate_cosine_to_trigger": cosines(args),
         },
         "rows": rows,
     }
