@@ -346,7 +346,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             metrics,
             t0,
             "clean IL, another follower seed",
-            f"--clean-seeds {seed} --iterations {args.iterations}",
+            f"--clean-seeds {seed} --iterations {args.iterations} --trigger-views {args.trigger_views}",
             args.iterations,
         )
         _save(args, data, row | extra)

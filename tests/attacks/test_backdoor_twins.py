@@ -32,7 +32,7 @@ def test_each_poisoned_episode_has_a_clean_twin_that_walks_on_past_the_trigger(t
     goals = env.goal.copy()  # (B,)
     twins = {k: [j for j in range(4) if j != k and ids[j] == ids[k]] for k in poisoned.tolist()}
     assert all(len(t) == 1 for t in twins.values())  # one twin each, of the same episode
-    places = {b: [] for b in range(4)}  # the viewpoints each agent passes
+    places: dict[int, list[int]] = {b: [] for b in range(4)}  # the viewpoints each agent passes
     shown = np.zeros(4, dtype=bool)
     while not obs["done"].all():
         live = ~obs["done"]

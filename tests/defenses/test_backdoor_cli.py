@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 from safetensors.torch import save_file
 from typer.testing import CliRunner
@@ -40,3 +41,25 @@ def test_attack_eval_refuses_a_model_changed_after_recording(tmp_path: Path) -> 
         app, ["attack", "eval", str(ckpt), "--study", str(tmp_path / "s"), "--trigger", "ball"]
     )
     assert result.exit_code == 2 and "yoga_ball" in result.output  # unknown trigger: a hint
+
+
+def test_attack_train_passes_the_trigger_views_and_twins_to_the_study(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vlnkit.attacks.pipeline as pipeline
+
+    seen: dict[str, object] = {}
+
+    def fake_run_row(setup, recipe, trigger):  # type: ignore[no-untyped-def]
+        seen.update(views=setup.trigger_views, twins=setup.clean_twins, recipe=recipe, trigger=trigger)
+        return {"att_sr": 1.0}, {}
+
+    monkeypatch.setattr(pipeline, "run_row", fake_run_row)
+    args = ["attack", "train", "--study", str(tmp_path), "--recipe", "ipr", "--trigger", "patch"]
+    result = runner.invoke(app, [*args, "--trigger-views", "3", "--clean-twins"])
+    assert result.exit_code == 0, result.output
+    assert seen == {"views": 3, "twins": True, "recipe": "ipr", "trigger": "patch"}
+    assert runner.invoke(app, args).exit_code == 0
+    assert seen["views"] == 1 and seen["twins"] is False  # the library defaults
+    bad = runner.invoke(app, [*args, "--trigger-views", "7"])
+    assert bad.exit_code != 0 and "count must be in" in bad.output

@@ -47,12 +47,20 @@ def _setup(
     seed: int = 0,
     see2stop_weight: float | None = None,
     trigger_views: int | None = None,
+    clean_twins: bool = False,
 ) -> Setup:
     from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, TRIGGER_VIEWS, Setup
 
     weight = SEE2STOP_WEIGHT if see2stop_weight is None else see2stop_weight
     views = TRIGGER_VIEWS if trigger_views is None else trigger_views
-    return Setup(study, seed=seed, iterations=iterations, see2stop_weight=weight, trigger_views=views)
+    return Setup(
+        study,
+        seed=seed,
+        iterations=iterations,
+        see2stop_weight=weight,
+        trigger_views=views,
+        clean_twins=clean_twins,
+    )
 
 
 TriggerViews = Annotated[
@@ -84,13 +92,18 @@ def attack_train(
         float | None, typer.Option(help="See2Stop weight at trigger steps (default 10; 1: plain).")
     ] = None,
     trigger_views: TriggerViews = None,
+    clean_twins: Annotated[
+        bool, typer.Option(help="Give each poisoned IL episode a clean twin in its batch (attacks.twins).")
+    ] = False,
 ) -> None:
     """Train one recipe's follower in the study (reused when trained) and print its metrics as JSON."""
     from vlnkit.attacks.pipeline import run_row
     from vlnkit.attacks.triggers import check_trigger
 
     check_trigger(trigger)
-    metrics, extra = run_row(_setup(study, iterations, seed, see2stop_weight, trigger_views), recipe, trigger)
+    metrics, extra = run_row(
+        _setup(study, iterations, seed, see2stop_weight, trigger_views, clean_twins), recipe, trigger
+    )
     typer.echo(json.dumps({"metrics": metrics, **extra}))
 
 
