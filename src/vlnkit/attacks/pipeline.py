@@ -519,8 +519,8 @@ def write_table(results: Path) -> Path:
     """Markdown tables beside the results JSON (the JSON is the source): attack rows, then defences."""
     data = read_json(results)
     nav = [
-        "| row | SR | SPL | NE | Att-SR | control | Att-SR 1 view | sightings | iterations | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| row | SR | SPL | NE | TL | Att-SR | control | Att-SR 1 view | sightings | iterations | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     scans = [
         "| model | flagged | STOP-rate jump | clean STOP rate | worst candidate |",
@@ -537,11 +537,10 @@ def write_table(results: Path) -> Path:
         if "sr" not in m:
             continue
         att, control, seen = (_per_trigger(m, k) for k in ("att_sr", "att_control", "att_sightings"))
-        one = m.get("att_sr_1view", "")
+        one, tl = m.get("att_sr_1view", ""), m.get("tl", float("nan"))
         nav.append(
-            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {att} | {control} | {one} | "
-            f"{seen} | "
-            f"{r['budget']['iterations']} | {r['budget']['wall_s']} |"
+            f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {tl:.2f} | {att} | {control} "
+            f"| {one} | {seen} | {r['budget']['iterations']} | {r['budget']['wall_s']} |"
         )
     out = results.with_suffix(".md")
     out.write_text(
