@@ -20,7 +20,11 @@ Rows (names as issue 10 asks):
 * ``follower``: geometry + the pooled REVERIE object vector per view (``features.use_objects``,
   the system of ``experiments/r2r_objects.py``);
 * ``follower+olc``: the same + the OLC module (reducer, summary in the LSTM, heading
-  similarity, object attention, candidate logits over [feature; object context]);
+  similarity, object attention, candidate logits over [feature; object context]), with the
+  weights that read the objects zero-initialised (``objects.zero_init``: the candidate key's
+  object-context columns and the LSTM's summary columns start at 0, so the agent starts as the
+  follower); every ``follower+olc...`` row uses this recipe, ``...@concat`` rows the thesis's
+  plain, randomly initialised concatenation (the recipe of every OLC row before 2026-12-23);
 * ``follower+olc-summary``: OLC without the object summary (the thesis's "w/o summary");
 * ``follower+olc+aux``: OLC + object classification (mpcat40, weight 0.1 as in the thesis).
   Room classification is not in it: the real Matterport region labels (``house_segmentations``)
@@ -37,6 +41,11 @@ Reproduce (one CPU core; timings were taken while other jobs shared the machine'
     . .venv/bin/activate
     python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r
     python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r --only follower+olc
+
+Seeds: ``@seed1`` rows repeat a row with seed 1; ``--compare`` writes paired SR differences
+(bootstrap over R2R paths) of rows and of two-seed means (``a & b``). That interval is over
+episodes only: at this budget two seeds of one row differ by up to ~7.6 SR points on the
+held-out scans, so single-seed differences are not evidence of a system difference.
 
 A row whose run folder holds a finished run is re-evaluated, not retrained; the results file
 (``experiments/results/objects_r2r.json`` + ``.md``) is rewritten atomically after every row.
@@ -93,23 +102,35 @@ class Row:
 # experiments/transformer_r2r.py's settings, with issue 9's cheap-row switches (its /tmp note, commit 420aa3d)
 TRANSFORMER = {"panorama": "keys", "text_init": "minilm", "history": "hamt", "layers": 4, "hidden_size": 256,
                "text_frozen_layers": 4, "precision": "bfloat16"}
-ANGLE1 = {**OLC, "angle_repeat": 1}  # the first, 4-d orientation encoding (see the module docstring)
+ZERO = {**OLC, "zero_init": True}  # the rows' recipe since 2026-12-23: the OLC starts as the follower
+CONCAT = {**OLC, "zero_init": False}  # the thesis's plain concatenation, randomly initialised
+ANGLE1 = {**CONCAT, "angle_repeat": 1}  # the first, 4-d orientation encoding (see the module docstring)
 ROWS = (
     Row("follower", {}, "pooled object vector per view (features.use_objects), no OLC"),
-    Row("follower+olc", {**OLC}, "OLC with summary, heading similarity and object attention"),
-    Row("follower+olc-summary", {**OLC, "summary": False}, "OLC without the object summary"),
-    Row("follower+olc+aux", {**OLC, "object_weight": 0.1}, "OLC + object classification (weight 0.1)"),
-    Row("follower+olc+augment", {**OLC, "augment": 0.5},
-        "OLC + object augmentation: in training each object's feature is swapped, with probability 0.5 "
-        "per step, with another same-category object's of the batch"),
+    Row("follower+olc", ZERO, "OLC with summary, heading similarity and object attention; its object paths "
+        "zero-initialised (objects.zero_init: the candidate key's object-context columns and the LSTM's "
+        "summary columns start at 0, so the agent starts as the follower)"),
+    Row("follower+olc-summary", {**ZERO, "summary": False}, "OLC without the object summary (zero_init)"),
+    Row("follower+olc+aux", {**ZERO, "object_weight": 0.1},
+        "OLC + object classification (weight 0.1; zero_init)"),
+    Row("follower+olc+augment", {**ZERO, "augment": 0.5},
+        "OLC + object augmentation (zero_init): in training each object's feature is swapped, with "
+        "probability 0.5 per step, with another same-category object's of the batch"),
     Row("follower@seed1", {}, "the follower row with seed 1 (training-seed noise)", seed=1),
-    Row("follower+olc@seed1", {**OLC}, "the follower+olc row with seed 1 (training-seed noise)", seed=1),
+    Row("follower+olc@seed1", ZERO, "the follower+olc row with seed 1 (training-seed noise)", seed=1),
     Row("transformer", {}, "the transformer agent (experiments/transformer_r2r.py's settings)",
         agent="transformer", model=TRANSFORMER, transformer=True),
     Row("transformer+objtf", {**OLC}, "+ object tokens (the thesis's object transformer)",
         agent="transformer", model=TRANSFORMER, transformer=True),
     Row("transformer+objtf+aux", {**OLC, "object_weight": 0.1}, "+ object tokens, object classification 0.1",
         agent="transformer", model=TRANSFORMER, transformer=True),
+    Row("follower+olc@concat", CONCAT, "OLC as the thesis builds it: candidate logits over the plain "
+        "concatenation [feature; object context], randomly initialised (objects.zero_init off)"),
+    Row("follower+olc@concat@seed1", CONCAT, "follower+olc@concat with seed 1", seed=1),
+    Row("follower+olc-summary@concat", {**CONCAT, "summary": False},
+        "OLC without the summary, plain concatenation"),
+    Row("follower+olc+augment@concat", {**CONCAT, "augment": 0.5},
+        "OLC + object augmentation (rate 0.5), plain concatenation"),
     Row("follower+olc@angle1", ANGLE1, "OLC as first built: 4-d orientation [sin h, cos h, sin e, cos e]"),
     Row("follower+olc-summary@angle1", {**ANGLE1, "summary": False}, "OLC w/o summary, 4-d orientation"),
     Row("follower+olc+aux@angle1", {**ANGLE1, "object_weight": 0.1}, "OLC + object cls 0.1, 4-d orientation"),
@@ -133,7 +154,11 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--transformer-lr", type=float, default=1e-4, help="experiments/transformer_r2r.py's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="row names to run (others kept from the file)")
-    p.add_argument("--noise", action="store_true", help="only the detector-noise curve of follower+olc")
+    p.add_argument("--noise", action="store_true", help="only the detector-noise curve of --noise-source")
+    p.add_argument("--noise-source", default="follower+olc", help="the row whose checkpoint --noise perturbs")
+    p.add_argument("--rename", nargs="*", default=None, metavar="OLD=NEW",
+                   help="only rename rows in the results file (their noise rows and paired differences too) "
+                        "and move their run folders; NEW's command is that of its row definition")
     p.add_argument("--plots", action="store_true", help="only redraw the PNGs from the results file")
     p.add_argument("--compare", action="store_true",
                    help="only the paired SR differences (path bootstrap) of the rows' submissions")
@@ -268,8 +293,7 @@ def noise_row(args: argparse.Namespace, source: str, checkpoint: Path, split: st
     """One result row of :func:`noise_rows`."""
     return {"name": f"{source}@{kind}{rate:g}", "split": split, "world": "r2r",
             "metrics": {k: round(float(scores[k]), 4) for k in METRICS},
-            "command": f"python experiments/objects_r2r.py --data {args.data} --out {args.out} "
-                       f"--iterations {args.iterations} --noise",
+            "command": noise_command(args, source),
             "budget": {"iterations": args.iterations, "eval_wall_s": wall},
             "notes": f"{source}'s checkpoint {checkpoint.name} (trained on clean annotations) with the noisy "
                      f"detector {kind} = {rate:g} on its per-object input, seed {args.seed}; the noise is "
@@ -277,8 +301,13 @@ def noise_row(args: argparse.Namespace, source: str, checkpoint: Path, split: st
                      f"follower's feature) stays clean; {int(scores['num_episodes'])} episodes"}
 
 
-def noise_rows(args: argparse.Namespace, files: dict[str, Path], source: str = "follower+olc"
-               ) -> list[dict[str, Any]]:
+def noise_command(args: argparse.Namespace, source: str) -> str:
+    """The command line that reruns :func:`noise_rows` of ``source``."""
+    return (f"python experiments/objects_r2r.py --data {args.data} --out {args.out} "
+            f"--iterations {args.iterations} --noise --noise-source {source}")
+
+
+def noise_rows(args: argparse.Namespace, files: dict[str, Path], source: str) -> list[dict[str, Any]]:
     """``source``'s checkpoint on both splits under a noisy detector: each kind at each rate."""
     from vlnkit.envs.object_instances import PanoramaObjectObservation
     from vlnkit.envs.object_noise import DetectorNoiseConfig, NoisyObjectObservation
@@ -316,12 +345,17 @@ def is_noise_row(name: str) -> bool:
 
 
 PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("follower+olc+aux", "follower"),
-         ("follower+olc+augment", "follower+olc"), ("follower@seed1", "follower"),
-         ("follower+olc", "follower+olc@angle1"), ("follower+olc@angle1", "follower"),
+         ("follower@seed1", "follower"), ("follower+olc@seed1", "follower@seed1"),
+         ("follower+olc & follower+olc@seed1", "follower & follower@seed1"),
+         ("follower+olc", "follower+olc@concat"), ("follower+olc@seed1", "follower+olc@concat@seed1"),
+         ("follower+olc & follower+olc@seed1", "follower+olc@concat & follower+olc@concat@seed1"),
+         ("follower+olc@concat", "follower"), ("follower+olc@concat@seed1", "follower@seed1"),
+         ("follower+olc@concat & follower+olc@concat@seed1", "follower & follower@seed1"),
+         ("follower+olc-summary", "follower+olc"), ("follower+olc+augment", "follower+olc"),
+         ("follower+olc+augment@concat", "follower+olc@concat"), ("follower+olc@angle1", "follower"),
          ("follower+olc-summary@angle1", "follower"), ("follower+olc+aux@angle1", "follower"),
-         ("follower+olc+augment", "follower"), ("follower+olc@seed1", "follower+olc"),
-         ("follower+olc@seed1", "follower@seed1"), ("transformer+objtf", "transformer"),
-         ("transformer+objtf+aux", "transformer"))
+         ("transformer+objtf", "transformer"), ("transformer+objtf+aux", "transformer"))
+# A side "a & b" is the per-episode mean success of rows a and b (here: two training seeds).
 
 
 def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: int = 2000
@@ -339,7 +373,7 @@ def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: i
     for split in SPLITS:
         episodes = episodes_at(files[split], scenes)
         success: dict[str, dict[str, float]] = {}
-        for name in {n for pair in PAIRS for n in pair}:
+        for name in {n for pair in PAIRS for side in pair for n in side.split(" & ")}:
             path = args.out / name / f"{split}_submission.json"
             if path.is_file():
                 scores, _ = score_submission(read_submission(path), episodes, scenes)
@@ -347,6 +381,10 @@ def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: i
         paths = sorted({e.instr_id.rsplit("_", 1)[0] for e in episodes})
         rng = np.random.default_rng(0)
         draws = rng.integers(0, len(paths), size=(reps, len(paths)))  # (R, P) resampled paths
+        for side in {side for pair in PAIRS for side in pair if " & " in side}:
+            names = side.split(" & ")
+            if all(n in success for n in names):
+                success[side] = {i: sum(success[n][i] for n in names) / len(names) for i in success[names[0]]}
         for row, base in PAIRS:
             if row not in success or base not in success:
                 continue
@@ -360,19 +398,23 @@ def paired_differences(args: argparse.Namespace, files: dict[str, Path], reps: i
             lo, hi = np.percentile(boot, [2.5, 97.5])
             out[f"{row} - {base} @ {split}"] = {
                 "sr_points": round(100 * total.sum() / count.sum(), 1),
-                "ci95_points": [round(100 * lo, 1), round(100 * hi, 1)], "episodes": int(count.sum())}
+                "ci95_points": [round(100 * lo, 1), round(100 * hi, 1)], "episodes": int(count.sum()),
+                "date": time.strftime("%Y-%m-%d")}  # when compared (entries without one: 2026-12-16)
     return out
 
 
 def noise_png(args: argparse.Namespace, noisy: list[dict[str, Any]]) -> None:
-    """``objects_r2r_noise.png``: SR of follower+olc against each noise kind's rate, on both splits."""
+    """``objects_r2r_noise.png``: SR of the noise rows' source against each kind's rate, on both splits."""
+    if not noisy:
+        return
+    source = noisy[0]["name"].rsplit("@", 1)[0]
     sr = {(r["name"], r["split"]): r["metrics"]["sr"] for r in noisy}
     short = {"val_seen": "seen", "heldout_train_scans": "heldout"}
     line_png(args.results.with_name("objects_r2r_noise.png"), list(NOISE_RATES),
-             {f"{k} {short[s]}": [sr[(f"follower+olc@{k}{x:g}", s)] for x in NOISE_RATES]
+             {f"{k} {short[s]}": [sr[(f"{source}@{k}{x:g}", s)] for x in NOISE_RATES]
               for s in SPLITS for k in NOISE_KINDS},
              "noise rate (drop, confuse: probability; jitter: std, radians)", "SR",
-             "follower+olc under a noisy detector (trained on clean annotations)", y_range=(0.15, 0.32))
+             f"{source} under a noisy detector (trained on clean annotations)", y_range=(0.15, 0.32))
 
 
 def augment_png(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
@@ -418,8 +460,6 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
 
     if paired is None and args.results.is_file():
         paired = json.loads(args.results.read_text()).get("paired_sr_differences")
-    trained = {r.name for r in ROWS}  # a trained row whose run folder is gone (renamed, removed) is dropped
-    rows = [r for r in rows if r["name"] not in trained or (args.out / r["name"]).is_dir()]
 
     out = {"experiment": "objects_r2r",
            "command": "python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r "
@@ -443,6 +483,55 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
         f.write("# objects_r2r\n\n" + table(rows) + "\n")
 
 
+def _pair_rows(key: str) -> list[str]:
+    """The row names of a paired-difference key ``"a & b - c @ split"``."""
+    return [n for side in key.rsplit(" @ ", 1)[0].split(" - ") for n in side.split(" & ")]
+
+
+def _renamed(name: str, names: dict[str, str]) -> str:
+    """``name`` under ``names`` (OLD -> NEW), noise rows (``OLD@drop0.25``) included."""
+    if name in names:
+        return names[name]
+    head, _, tail = name.rpartition("@")
+    return f"{names[head]}@{tail}" if head in names and is_noise_row(name) else name
+
+
+def rename_rows(args: argparse.Namespace, files: dict[str, Path], names: dict[str, str]) -> None:
+    """Rows OLD -> NEW in the results file (metrics kept, the command and a note updated), the paired
+    differences that name them, and their run folders under ``--out``."""
+    defined = {r.name: r for r in ROWS}
+    missing = [new for new in names.values() if new not in defined]
+    if missing:
+        raise SystemExit(f"--rename: {missing[0]!r} is not a row of this script (add its Row first)")
+    data = json.loads(args.results.read_text())
+    clash = sorted(({r["name"] for r in data["rows"]} - set(names)) & set(names.values()))
+    if clash:
+        raise SystemExit(f"--rename: the results file already has a row {clash[0]!r}")
+    rows = []
+    for r in data["rows"]:
+        new = _renamed(r["name"], names)
+        if new != r["name"]:
+            old = r["name"]
+            note = r.get("notes", "") + f"; this row was named {old} until 2026-12-23"
+            r = {**r, "name": new, "notes": note,
+                 "command": noise_command(args, new.rsplit("@", 1)[0]) if new not in defined
+                 else command(defined[new], args, files, r["split"])}
+        rows.append(r)
+    paired = {}
+    for key, value in (data.get("paired_sr_differences") or {}).items():
+        pair, split = key.rsplit(" @ ", 1)
+        row, base = pair.split(" - ")
+        row, base = (" & ".join(_renamed(n, names) for n in side.split(" & ")) for side in (row, base))
+        paired[f"{row} - {base} @ {split}"] = value
+    moving = [(old, new) for old, new in names.items() if (args.out / old).is_dir()]
+    for old, _ in moving:  # through a temporary name, so OLD -> NEW and NEW -> OTHER may go together
+        (args.out / old).rename(args.out / f".renaming-{old}")
+    for old, new in moving:
+        (args.out / f".renaming-{old}").rename(args.out / new)
+    write_results(args, rows, paired)
+    print(table(rows))
+
+
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
@@ -450,7 +539,9 @@ def main() -> None:
     kept: list[dict[str, Any]] = []
     if (args.only is not None or args.noise) and args.results.is_file():
         kept = [r for r in json.loads(args.results.read_text())["rows"]
-                if r["name"] not in (args.only or []) and not (args.noise and is_noise_row(r["name"]))]
+                if r["name"] not in (args.only or [])
+                and not (args.noise and is_noise_row(r["name"])
+                         and r["name"].rsplit("@", 1)[0] == args.noise_source)]
     rows = list(kept)
     if args.merge is not None:
         merged = {(r["name"], r["split"]): r for r in json.loads(args.results.read_text())["rows"]}
@@ -463,21 +554,28 @@ def main() -> None:
         print(table(rows))
         return
     if args.compare:
-        paired = paired_differences(args, files)
-        rows = json.loads(args.results.read_text())["rows"]
+        old = json.loads(args.results.read_text())
+        kept = {k: v for k, v in (old.get("paired_sr_differences") or {}).items()
+                if "date" in v or not any((args.out / n).is_dir() for n in _pair_rows(k))}
+        paired = {**kept, **paired_differences(args, files)}  # undated entries of rerun rows are stale
+        rows = old["rows"]
         write_results(args, rows, paired)
         augment_png(args, rows)
         print(json.dumps(paired, indent=1))
         return
+    if args.rename is not None:
+        rename_rows(args, files, dict(pair.split("=", 1) for pair in args.rename))
+        return
     if args.noise:
-        noisy = noise_rows(args, files)
+        noisy = noise_rows(args, files, args.noise_source)
         write_results(args, rows + noisy)
         noise_png(args, noisy)
         print(table(rows + noisy))
         return
     if args.plots:
         rows = _results(args)
-        noise_png(args, [r for r in rows if is_noise_row(r["name"])])
+        noise_png(args, [r for r in rows if is_noise_row(r["name"])
+                         and r["name"].rsplit("@", 1)[0] == args.noise_source])
         augment_png(args, rows)
         return
     for row in ROWS:
