@@ -27,8 +27,9 @@ class ObjectModuleConfig(ConfigBase):
     zero_init: bool = option(
         False, help="OLC in the follower: zero-initialise the weights that read the objects (the candidate "
                     "key's object-context columns, the LSTM's summary columns), so the agent starts as the "
-                    "follower and object evidence enters only as it is learned; off: the thesis's plain "
-                    "concatenation, randomly initialised (same architecture either way)")
+                    "follower and object evidence enters only as it is learned; off (default): the "
+                    "thesis's plain concatenation, randomly initialised (same architecture; on real R2R "
+                    "the two trained to within ~1 SR point, two seeds each)")
     summary: bool = option(
         True, help="OLC: object summary W_s flatten(o_red) into the decoder LSTM (eq. 4.12-4.13)")
     heading_similarity: bool = option(
