@@ -152,11 +152,11 @@ def test_loss_stats_report_head_zero_comparably_across_intuition_steps() -> None
     m = intuition_weights(4, "decay", 0.5)
     torch.testing.assert_close(loss, intuition_loss(logits, targets, mask, m, 1.0) / 2)
     head0 = intuition_loss(logits, targets, mask, torch.tensor([1.0, 0, 0, 0]), 1.0) / 2
-    assert stats["action_now"] == pytest.approx(float(head0))
+    assert stats["action_now"] == pytest.approx(float(head0.detach()))
     assert stats["action_now"] != pytest.approx(stats["action"])  # I > 1: not the weighted mean
     one = ContinuousRollout(logits[:, :, :1], targets[:, :, :1], mask, torch.ones(4, 2), progress=None)
     _, stats1 = continuous_loss(one, config, omega=1.0)
-    assert stats1["action_now"] == pytest.approx(stats1["action"]) == pytest.approx(float(head0))
+    assert stats1["action_now"] == pytest.approx(stats1["action"]) == pytest.approx(float(head0.detach()))
 
 
 def test_bad_input_is_refused_before_training(small_ce_world: Path, episodes) -> None:
