@@ -404,7 +404,8 @@ def write_table(path: Path, data: dict[str, Any]) -> None:
             "",
             f"Settings: {settings}",
             "",
-            "| row | SR | SR (STOP called) | SPL | nDTW | WA | NE | steps | collisions | updates | train s (under load) |",
+            "| row | SR | SR (STOP called) | SPL | nDTW | WA | NE | steps | collisions | updates "
+            "| train s (under load) |",
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in (r for r in data["rows"] if r["world"] == world or not world):
