@@ -355,6 +355,10 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         for r in data["rows"]
         if "/" in r["name"] and "checkpoint" in r and not r["name"].startswith("encoder480/")
     ]
+    defend_args = (
+        f"--defend --iterations {args.iterations} --trigger-views {args.trigger_views} "
+        f"--mitigate-iterations {args.mitigate_iterations} --scan-episodes {args.scan_episodes}"
+    )
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
         trigger = row_trigger(name)
@@ -375,7 +379,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                     metrics,
                     t0,
                     f"scanner; worst candidate {res['worst']}; stop rates {res['stop_rates']}",
-                    "--defend",
+                    defend_args,
                 )
                 | {"scan": res},
             )
@@ -393,7 +397,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                     metrics | log,
                     t0,
                     "run-time progress guard: STOP vetoed when the progress estimate < 0.5",
-                    "--defend",
+                    defend_args,
                 ),
             )
         for frac in (0.0, 0.2):
@@ -419,7 +423,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                     t0,
                     f"prune {frac:.0%} of encoder output channels (least active on clean train views), "
                     f"then clean fine-tuning",
-                    "--defend",
+                    defend_args,
                     args.mitigate_iterations,
                 ),
             )
