@@ -42,8 +42,8 @@ Reproduce (one CPU core; timings were taken while other jobs shared the machine'
     python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r
     python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r --only follower+olc
 
-Seeds: ``@seed1`` rows repeat a row with seed 1; ``--compare`` writes paired SR differences
-(bootstrap over R2R paths) of rows and of two-seed means (``a & b``). That interval is over
+Seeds: ``@seed1`` / ``@seed2`` rows repeat a row with seed 1 / 2; ``--compare`` writes paired SR differences
+(bootstrap over R2R paths) of rows and of seed means (``a & b``, ``a & b & c``). That interval is over
 episodes only: at this budget two seeds of one row differ by up to ~7.6 SR points on the
 held-out scans, so single-seed differences are not evidence of a system difference.
 
@@ -118,6 +118,8 @@ ROWS = (
         "probability 0.5 per step, with another same-category object's of the batch"),
     Row("follower@seed1", {}, "the follower row with seed 1 (training-seed noise)", seed=1),
     Row("follower+olc@seed1", ZERO, "the follower+olc row with seed 1 (training-seed noise)", seed=1),
+    Row("follower@seed2", {}, "the follower row with seed 2 (training-seed noise)", seed=2),
+    Row("follower+olc@seed2", ZERO, "the follower+olc row with seed 2 (training-seed noise)", seed=2),
     Row("transformer", {}, "the transformer agent (experiments/transformer_r2r.py's settings)",
         agent="transformer", model=TRANSFORMER, transformer=True),
     Row("transformer+objtf", {**OLC}, "+ object tokens (the thesis's object transformer)",
@@ -347,6 +349,8 @@ def is_noise_row(name: str) -> bool:
 PAIRS = (("follower+olc", "follower"), ("follower+olc-summary", "follower"), ("follower+olc+aux", "follower"),
          ("follower@seed1", "follower"), ("follower+olc@seed1", "follower@seed1"),
          ("follower+olc & follower+olc@seed1", "follower & follower@seed1"),
+         ("follower+olc@seed2", "follower@seed2"), ("follower@seed2", "follower"),
+         ("follower+olc & follower+olc@seed1 & follower+olc@seed2", "follower & follower@seed1 & follower@seed2"),
          ("follower+olc", "follower+olc@concat"), ("follower+olc@seed1", "follower+olc@concat@seed1"),
          ("follower+olc & follower+olc@seed1", "follower+olc@concat & follower+olc@concat@seed1"),
          ("follower+olc@concat", "follower"), ("follower+olc@concat@seed1", "follower@seed1"),
