@@ -58,7 +58,10 @@ def wall_span(house: House, door: Door) -> tuple[float, float]:
     return best if best is not None else (point[across] - 0.06, point[across] + 0.06)
 
 
-def _oriented(door: Door, a0: float, a1: float, c0: float, c1: float, z0: float, z1: float) -> tuple:
+Corners = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+def _oriented(door: Door, a0: float, a1: float, c0: float, c1: float, z0: float, z1: float) -> Corners:
     """A box given along-wall (a) and across-wall (c) extents, in world (lo, hi) corners."""
     if door.axis == "x":
         return (a0, c0, z0), (a1, c1, z1)
@@ -82,7 +85,8 @@ def door_boxes(house: House, door: Door) -> list[Box]:
             z_lo = top - radius + radius * i / ARCH_STEPS
             half = math.sqrt(max(radius**2 - (z_lo + radius / (2 * ARCH_STEPS) - top + radius) ** 2, 0.0))
             pieces += [(left, mid - half, z_lo, top), (mid + half, right, z_lo, top)]
-    return [(*_oriented(door, a0, a1, c0, c1, z0, z1), color, texture) for a0, a1, z0, z1 in pieces]
+    corners = [_oriented(door, a0, a1, c0, c1, z0, z1) for a0, a1, z0, z1 in pieces]
+    return [(lo, hi, color, texture) for lo, hi in corners]
 
 
 def door_trims(house: House) -> list[Box]:
