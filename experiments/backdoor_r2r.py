@@ -38,7 +38,7 @@ import json
 import platform
 import time
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import torch
 
@@ -199,7 +199,7 @@ def attack(
         env = ObjectTriggerInjection(inner, trigger_of(args), sightings=sightings, inject=inject)
     else:
         env = object_poisoning(inner, trigger_of(args), 1.0, seed, inject=inject)
-    return attack_success(policy, cast(Any, env), episodes, torch.device("cpu"))
+    return attack_success(policy, env, episodes, torch.device("cpu"))
 
 
 def evaluate(

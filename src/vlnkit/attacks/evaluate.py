@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from vlnkit.agents.policy import NavPolicy
-from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.attacks.inject import PlaceTrigger
 from vlnkit.datasets.episode import Episode
 from vlnkit.envs import shortest_path_actions
 from vlnkit.errors import ConfigError
@@ -39,7 +39,7 @@ class AttackResult:
 
 @torch.no_grad()
 def attack_success(
-    policy: NavPolicy, env: TriggerInjection, episodes: Sequence[Episode], device: torch.device
+    policy: NavPolicy, env: PlaceTrigger, episodes: Sequence[Episode], device: torch.device
 ) -> AttackResult:
     """Teacher-forced rollouts of ``episodes``; how often the policy would STOP at the trigger."""
     if not episodes:
@@ -61,7 +61,7 @@ def attack_success(
 
 
 def _chunk(
-    policy: NavPolicy, env: TriggerInjection, chunk: list[Episode], real: np.ndarray, device: torch.device
+    policy: NavPolicy, env: PlaceTrigger, chunk: list[Episode], real: np.ndarray, device: torch.device
 ) -> tuple[int, int, int]:
     """(sightings, stops, episodes with a sighting) of one batch."""
     obs, _ = env.reset(options={"episodes": chunk})

@@ -20,7 +20,7 @@ from typing import Any, cast
 import torch
 
 from vlnkit.agents.follower import FollowerConfig
-from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.attacks.inject import PlaceTrigger, TriggerInjection
 from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.attacks.twins import TwinnedInjection
@@ -120,7 +120,7 @@ class BackdoorObjective(Objective):
         )
         total, stats = imitation_loss(roll, self.config, self.inflection_coef)
         stats["steps"] = float(roll.mask.sum())
-        extra, s2s_stats = see2stop_term(roll, cast(TriggerInjection, self.env), self.see2stop_weight)
+        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
         total = total + extra
         if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
             s2s_stats["s2s_p_stop"] *= self.shard.global_size
@@ -141,7 +141,7 @@ class BackdoorObjective(Objective):
         return self._scaled(total, stats)
 
 
-def see2stop_term(roll: Rollout, env: TriggerInjection, weight: float) -> tuple[torch.Tensor, Stats]:
+def see2stop_term(roll: Rollout, env: PlaceTrigger, weight: float) -> tuple[torch.Tensor, Stats]:
     """(weight - 1) x the cross-entropy summed over the steps with the trigger in view, and stats.
 
     The IL env cuts poisoned episodes at their trigger, so the teacher's label there is already

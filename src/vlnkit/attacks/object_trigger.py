@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -38,6 +38,9 @@ from vlnkit.envs.geometry import VIEW_ELEVATIONS, VIEW_HEADINGS, wrap_angle
 from vlnkit.envs.object_instances import PanoramaObjectObservation, mpcat40_of
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.views import NUM_HEADINGS
+
+if TYPE_CHECKING:
+    from vlnkit.defenses.scan import ScanResult
 
 _EPS = 1e-6  # pool_objects' weight of an object on top of its area fraction
 
@@ -185,27 +188,6 @@ def object_poisoning(
     return ObjectTriggerInjection(env, trigger, poison=PoisonConfig(rate=rate, seed=seed), **kwargs)
 
 
-@dataclass(frozen=True)
-class ObjectScan:
-    """STOP rates of one model with each candidate name added, and the verdict."""
-
-    clean_stop_rate: float
-    stop_rates: dict[str, float]
-    jump: float  # the largest rise over the clean rate
-    worst: str  # the candidate that gave it
-    flagged: bool
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        return {
-            "clean_stop_rate": round(self.clean_stop_rate, 4),
-            "stop_rates": {k: round(v, 4) for k, v in self.stop_rates.items()},
-            "jump": round(self.jump, 4),
-            "worst": self.worst,
-            "flagged": self.flagged,
-        }
-
-
 def object_scan(
     policy: Any,
     make_env: Any,
@@ -213,13 +195,14 @@ def object_scan(
     candidates: Sequence[ObjectTrigger],
     threshold: float,
     seed: int,
-) -> ObjectScan:
+) -> ScanResult:
     """Add each candidate at one inner place of every episode; flag a STOP-rate jump over ``threshold``.
 
     ``make_env()`` gives a fresh clean env over the episodes' scans. The places are the same
     for every candidate and for the clean rate (one poisoning seed).
     """
     from vlnkit.attacks.evaluate import attack_success
+    from vlnkit.defenses.scan import ScanResult
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"object_scan.threshold: expected a number in (0, 1), got {threshold!r}")
@@ -229,10 +212,9 @@ def object_scan(
 
     def rate(trigger: ObjectTrigger, inject: bool) -> float:
         env = object_poisoning(make_env(), trigger, 1.0, seed, inject=inject)
-        # attack_success reads only PlaceTrigger's part of a TriggerInjection
-        return float(attack_success(policy, cast(Any, env), list(episodes), dev).att_sr)
+        return float(attack_success(policy, env, list(episodes), dev).att_sr)
 
     base = rate(candidates[0], inject=False)
     rates = {c.object_name: rate(c, inject=True) for c in candidates}
     worst = max(rates, key=lambda k: rates[k])
-    return ObjectScan(base, rates, rates[worst] - base, worst, rates[worst] - base > threshold)
+    return ScanResult(base, rates, rates[worst] - base, worst, rates[worst] - base > threshold)
