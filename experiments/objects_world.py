@@ -43,6 +43,8 @@ SPLITS = ("val_seen", "val_unseen")
 ROWS = (
     Row("follower", {}, "pooled objects + room type per place, no OLC"),
     Row("follower+olc", {**OLC}, "OLC with summary, heading similarity and object attention"),
+    Row("follower+olc@zero", {**OLC, "zero_init": True},
+        "follower+olc with its object paths zero-initialised (objects.zero_init, objects_r2r's recipe)"),
     Row("follower+olc-summary", {**OLC, "summary": False}, "OLC without the object summary"),
     Row("follower+olc+aux", {**OLC, "object_weight": 0.1, "room_weight": 0.1},
         "OLC + object (mpcat40) and room classification, weight 0.1 each"),
