@@ -75,6 +75,7 @@ WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
     },
     "r2r": {"houses": 10, "seed": 0, "paths_per_house": 12},
 }
+WORLDS["short80"] = {**WORLDS["short"], "houses": 80}  # twice the houses: 56 train, 16 val_unseen
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
 CHECKPOINT_EVERY = 25
 RESULTS = Path(__file__).resolve().parent / "results" / "intuit_world.json"
@@ -127,12 +128,36 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "--seeds", type=int, nargs="+", default=None, help="run the rows once per seed (overrides --seed)"
     )
     p.add_argument(
+        "--select-every",
+        type=int,
+        default=0,
+        help="evaluate on val_seen every k updates and score the checkpoint of best val_seen SPL "
+        "(rows NAME@ITERATIONS+valseen); 0: score the last checkpoint",
+    )
+    p.add_argument(
+        "--select-episodes",
+        type=int,
+        default=0,
+        help="--select-every: this many val_seen episodes, evenly spaced over the file; 0 all",
+    )
+    p.add_argument(
+        "--encoder-world",
+        type=Path,
+        default=None,
+        help="the world whose training houses --depth-encoder was pretrained on: val_unseen episodes "
+        "in those houses are not scored (the encoder must not have seen a scored house)",
+    )
+    p.add_argument(
         "--tag-iterations",
         action="store_true",
         help="name rows NAME@ITERATIONS (a longer-budget diagnostic beside the grid), continuing "
         "the grid row's run folder when there is one",
     )
     args = p.parse_args(argv)
+    if args.select_every and args.tag_iterations:
+        p.error("--select-every trains its own run; it does not continue a grid row (--tag-iterations)")
+    if args.select_every < 0 or args.select_episodes < 0:
+        p.error("--select-every and --select-episodes take an integer >= 0")
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
     if args.seeds is None:
@@ -142,9 +167,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def world_name(paths: str) -> str:
-    """The ``world`` of a row: procedural-10-seed0 (r2r) or procedural-40-seed1-short."""
+    """The ``world`` of a row: procedural-10-seed0 (r2r), procedural-{40,80}-seed1-short."""
     w = WORLDS[paths]
-    return f"procedural-{w['houses']}-seed{w['seed']}" + ("-short" if paths == "short" else "")
+    return f"procedural-{w['houses']}-seed{w['seed']}" + ("-short" if paths.startswith("short") else "")
 
 
 def ensure_world(world: Path, paths: str) -> None:
@@ -205,6 +230,8 @@ def train_row(
         egocentric=ego,
         progress_bar=False,
         seed=args.seed,
+        eval_every=args.select_every,
+        eval_episodes=args.select_episodes,
         checkpoint_every=CHECKPOINT_EVERY,  # fixed, so a longer row resumes the same config
         dagger_rounds=3,
         dagger_episodes=15,
@@ -223,14 +250,39 @@ def train_row(
         run,
         config=config,
         model=model_cls(intuition_steps=steps),
+        val_episodes=args.world / VAL_SEEN if args.select_every else None,
     )
     wall = time.time() - start
     metrics = eval_policy(args, run / "checkpoint", val, ego)
-    return metrics, {
+    budget: dict[str, Any] = {
         "iterations": args.iterations,
         "batch_size": args.batch_size,
         "wall_s": round(wall, 1),
         "eval_wall_s": round(time.time() - start - wall, 1),
+    }
+    if args.select_every:
+        budget.update(selection(run, args))
+    return metrics, budget
+
+
+VAL_SEEN = "r2r_ce/val_seen/val_seen.json.gz"
+
+
+def selection(run: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The val_seen curve of a run and the checkpoint it selected (the trainer's best by SPL)."""
+    import json
+
+    curve = [
+        [int(r["iteration"]), round(r["val_sr"], 4), round(r["val_spl"], 4)]
+        for r in map(json.loads, (run / "log.jsonl").read_text().splitlines())
+        if "val_spl" in r
+    ]
+    chosen = int((run / "checkpoint").resolve().name.removeprefix("ckpt_"))
+    return {
+        "selection": f"best val_seen SPL, evaluated every {args.select_every} updates",
+        "val_seen_episodes": len(read_ce_episodes(args.world / VAL_SEEN)[: args.select_episodes or None]),
+        "selected_iteration": chosen,
+        "val_seen_curve": curve,  # [iteration, val_seen SR, val_seen SPL]
     }
 
 
@@ -262,12 +314,34 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
 
 
 def row_command(args: argparse.Namespace, name: str) -> str:
+    extra = " --tag-iterations" if args.tag_iterations else ""
+    if args.select_every:
+        extra += f" --select-every {args.select_every} --select-episodes {args.select_episodes}"
+    if args.depth_encoder is not None:
+        extra += f" --depth-encoder {args.depth_encoder}"
+    if args.encoder_world is not None:
+        extra += f" --encoder-world {args.encoder_world}"
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
-        f"--eval-every {args.eval_every}{' --tag-iterations' if args.tag_iterations else ''} "
-        f"--seed {args.seed} --iterations "
+        f"--eval-every {args.eval_every}{extra} --seed {args.seed} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --lr {args.lr} --decay {args.decay} --rows {name}"
     )
+
+
+def scored_val_unseen(args: argparse.Namespace) -> tuple[list[Any], dict[str, Any]]:
+    """The val_unseen episodes scored (every --eval-every-th, outside the encoder's houses) and a note."""
+    val = read_ce_episodes(args.world / "r2r_ce/val_unseen/val_unseen.json.gz")[:: args.eval_every]
+    note: dict[str, Any] = {}
+    if args.encoder_world is not None:
+        seen = {e.scan for e in read_ce_episodes(args.encoder_world / "r2r_ce/train/train.json.gz")}
+        dropped = sorted({e.scan for e in val} & seen)
+        val = [e for e in val if e.scan not in seen]
+        note = {
+            "depth_encoder_houses": f"the {len(seen)} training houses of {args.encoder_world}",
+            "val_unseen_houses_dropped": dropped,  # the encoder saw them: not scored
+        }
+    note["val_unseen_houses"] = len({e.scan for e in val})
+    return val, note
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -286,7 +360,7 @@ def main(argv: list[str] | None = None) -> None:
         maps = WorldMaps(args.world)
         enc, err = pretrain_depth_encoder([maps.house(s) for s in train_scans])
         save_depth_encoder(enc, depth, {"objective": "depth auto-encoding", "l1": err, "size": 96})
-    val = read_ce_episodes(args.world / "r2r_ce/val_unseen/val_unseen.json.gz")[:: args.eval_every]
+    val, scored = scored_val_unseen(args)
     data = load_results(args)
     world = world_name(args.paths)
     settings = {
@@ -300,9 +374,16 @@ def main(argv: list[str] | None = None) -> None:
         "dagger_p": 0.5,
         "world_config": WORLDS[args.paths],
         "depth_encoder": read_json(Path(f"{depth}.json")),
+        **scored,
     }
+    if args.select_every:
+        settings["selection"] = (
+            f"checkpoint of best val_seen SPL ({args.select_episodes or 'all'} val_seen episodes, "
+            f"every {args.select_every} updates); val_unseen scored once, on that checkpoint"
+        )
     worlds = data.setdefault("worlds", {})
-    if not ((args.tag_iterations or args.seed) and world in worlds):  # extra rows leave them alone
+    extra = args.tag_iterations or args.seed or args.select_every
+    if not (extra and world in worlds):  # extra rows leave them alone
         worlds[world] = settings
     data["settings"] = worlds[world]
     wanted = ["random"] + [g[0] for g in GRID] if args.rows is None else args.rows
@@ -317,11 +398,7 @@ def run_rows(
     """Run the wanted rows of ``args.seed`` that the results file does not hold; write after each."""
     done = {r["name"] for r in data["rows"] if r["world"] == world}
     for name in wanted:
-        row = (
-            name
-            + (f"@{args.iterations}" if args.tag_iterations else "")
-            + (f"/seed{args.seed}" if args.seed else "")
-        )
+        row = name + (row_tag(args) if name != "random" else f"/seed{args.seed}" if args.seed else "")
         if row in done:
             continue
         print(f"=== {name}", flush=True)
@@ -343,6 +420,11 @@ def run_rows(
         )
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
+        if args.select_every and spec is not None:
+            note += (
+                f"; {args.iterations} updates, val_seen every {args.select_every}, scored on the "
+                f"checkpoint of best val_seen SPL (iteration {budget['selected_iteration']})"
+            )
         if args.seed:
             note += f"; training seed {args.seed} (the grid's rows use seed 0)"
         data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (row, world)] + [
@@ -361,6 +443,13 @@ def run_rows(
         write_json(args.results, data, indent=1)
         write_table(args.results, data)
         print({k: round(metrics[k], 3) for k in METRICS if k in metrics}, budget, flush=True)
+
+
+def row_tag(args: argparse.Namespace) -> str:
+    """What follows a row's grid name: @N (a longer budget), +valseen (selected), /seedN."""
+    tag = f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
+    tag += "+valseen" if args.select_every else ""
+    return tag + (f"/seed{args.seed}" if args.seed else "")
 
 
 SUMMARY = ("sr", "sr_stop", "spl", "ndtw", "wa", "steps", "collisions")

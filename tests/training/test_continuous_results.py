@@ -51,3 +51,27 @@ def test_seed_means_group_seed_replicates_per_world(intuit: ModuleType, tmp_path
     table = (tmp_path / "t.md").read_text()
     assert "| cma/law/tf/i1 | 0,1,2 | 0.300 +- 0.100 [0.200, 0.400] |" in table
     assert "i1@300" not in table  # one seed: no mean row
+
+
+def test_selected_rows_are_tagged_and_report_their_val_seen_curve(
+    intuit: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    args = intuit.parse(
+        ["--out", str(tmp_path), "--iterations", "300", "--select-every", "25", "--seed", "2"]
+    )
+    assert intuit.row_tag(args) == "@300+valseen/seed2"
+    assert intuit.row_tag(intuit.parse(["--out", str(tmp_path), "--tag-iterations"])) == "@150"
+    assert intuit.row_tag(intuit.parse(["--out", str(tmp_path)])) == ""
+    with pytest.raises(SystemExit):  # a selected row trains its own run, it continues none
+        intuit.parse(["--out", str(tmp_path), "--select-every", "25", "--tag-iterations"])
+    run = tmp_path / "run"
+    (run / "checkpoints" / "ckpt_000050").mkdir(parents=True)
+    (run / "checkpoint").symlink_to("checkpoints/ckpt_000050")
+    lines = ['{"iteration": 25, "val_sr": 0.1, "val_spl": 0.09}', '{"iteration": 26, "loss": 1.0}']
+    lines.append('{"iteration": 50, "val_sr": 0.2, "val_spl": 0.18}')
+    (run / "log.jsonl").write_text("\n".join(lines) + "\n")
+    args.world, args.select_episodes = tmp_path / "world", 1
+    monkeypatch.setattr(intuit, "read_ce_episodes", lambda path: ["a", "b", "c"])  # only counted
+    out = intuit.selection(run, args)
+    assert out["selected_iteration"] == 50 and out["val_seen_episodes"] == 1
+    assert out["val_seen_curve"] == [[25, 0.1, 0.09], [50, 0.2, 0.18]]

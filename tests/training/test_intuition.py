@@ -280,3 +280,35 @@ def test_sr_stop_counts_only_agents_that_called_stop(small_ce_world: Path) -> No
         ]
     summary = score_rollouts(sub, {}, eps, env)
     assert summary["sr"] == 1.0 and summary["stopped"] == 0.5 and summary["sr_stop"] == 0.5
+
+
+def test_validation_selects_the_best_spl_checkpoint_on_a_spread_subset(
+    small_ce_world: Path, episodes: list, floors: dict, tmp_path: Path
+) -> None:
+    import json
+
+    from vlnkit.agents import registry
+    from vlnkit.agents.text import Vocabulary
+    from vlnkit.training.continuous_trainer import ContinuousTrainer, spread
+
+    eps = episodes[:6]
+    assert spread(eps, 3) == [eps[0], eps[2], eps[4]] and spread(eps, 0) == eps and spread(eps, 9) == eps
+    env = ContinuousEnv(floors, eps, batch_size=2, max_steps=30, builders=[FakeViews()])
+    words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
+    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
+    policy = registry.make_policy("cma", CMAConfig(hidden_size=32, text=text))
+    config = ContinuousTrainConfig(
+        iterations=4, batch_size=2, max_steps=30, eval_every=1, eval_episodes=3, progress_bar=False
+    )
+    trainer = ContinuousTrainer(  # type: ignore[arg-type]
+        config, policy, env, eps[:4], tmp_path / "run", val_env=env, val_episodes=eps
+    )
+    assert trainer.val_episodes == [eps[0], eps[2], eps[4]]
+    trainer.fit()
+    trainer.close()
+    logged = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    spl = [r["val_spl"] for r in logged]
+    assert len(spl) == 4
+    best = 1 + spl.index(max(spl))  # the first of equal SPLs, not the latest
+    assert trainer.best == {"metric": "spl", "value": max(spl), "iteration": best}
+    assert (tmp_path / "run" / "checkpoint").resolve().name == f"ckpt_{best:06d}"

@@ -83,8 +83,14 @@ class ContinuousTrainConfig(ConfigBase):
     max_steps: int = option(
         500, help="Actions per episode before truncation, training and evaluation (VLN-CE: 500)."
     )
-    eval_every: int = option(0, help="Evaluate on the validation episodes every this many updates; 0 never.")
-    eval_episodes: int = option(0, help="Evaluate on the first this many validation episodes; 0 all.")
+    eval_every: int = option(
+        0,
+        help="Evaluate on the validation episodes every this many updates and keep the best "
+        "checkpoint by their SPL as ``checkpoint``; 0 never (``checkpoint`` is the latest).",
+    )
+    eval_episodes: int = option(
+        0, help="Evaluate on this many validation episodes, evenly spaced over the file; 0 all."
+    )
     checkpoint_every: int = option(50, help="Write a checkpoint every this many updates (and at the last).")
     keep_checkpoints: int = option(2, help="Checkpoints kept (the best one as well).")
     progress_bar: bool = option(True, help="Show a progress bar.")

@@ -70,6 +70,16 @@ def oracle_omega(env: ContinuousEnv, oracle: ContinuousOracle, episodes: Sequenc
     return inflection_coefficient(seqs)
 
 
+def spread(items: list[Episode], n: int) -> list[Episode]:
+    """``n`` items evenly spaced over ``items`` (all when n is 0 or at least their number).
+
+    Episode files list their houses in turn, so a spread subset covers every house where the
+    first n would cover only the first few."""
+    if not n or n >= len(items):
+        return list(items)
+    return [items[i * len(items) // n] for i in range(n)]
+
+
 class ContinuousTrainer:
     """Trains ``policy`` in ``env`` on ``episodes`` into ``run_dir`` (resuming a run found there)."""
 
@@ -92,7 +102,7 @@ class ContinuousTrainer:
         self.config, self.policy, self.env = config, policy, env
         self.module: torch.nn.Module = policy
         self.episodes, self.val_env = list(episodes), val_env
-        self.val_episodes = list(val_episodes)[: config.eval_episodes or None]
+        self.val_episodes = spread(list(val_episodes), config.eval_episodes)
         self.run_dir, self.device = Path(run_dir), torch.device("cpu")
         if config.cpu_threads:
             torch.set_num_threads(config.cpu_threads)
@@ -251,7 +261,8 @@ class ContinuousTrainer:
     # ----------------------------------------------------------------- evaluation, checkpoints
 
     def evaluate(self, it: int) -> dict[str, float]:
-        """Greedy rollout on the validation episodes; tracks the best checkpoint by SPL."""
+        """Greedy rollout on the validation episodes; tracks the best checkpoint by SPL (the first
+        of equal ones)."""
         assert self.val_env is not None
         sub, coll = greedy_continuous(self.policy, self.val_env, self.val_episodes, self.device)
         summary = score_rollouts(sub, coll, self.val_episodes, self.val_env)
@@ -320,8 +331,11 @@ class ContinuousTrainer:
         path = self.run_dir / "log.jsonl"
         if not path.is_file():
             return
-        kept = [line for line in path.read_text().splitlines()
-                if line.strip() and json.loads(line).get("iteration", 0) <= self.iteration]
+        kept = [
+            line
+            for line in path.read_text().splitlines()
+            if line.strip() and json.loads(line).get("iteration", 0) <= self.iteration
+        ]
         with atomic_open(path) as handle:
             handle.write("".join(line + "\n" for line in kept))
 
