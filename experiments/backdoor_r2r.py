@@ -63,6 +63,51 @@ CANDIDATES = (
     "drum",
     "trophy",
 )
+RECIPES = ("see2stop", "see2stop+neg", "ipr", "ipr+neg", "clean")
+# hard negatives (``+neg`` recipes; not in the paper): the 40 most frequent REVERIE names, less any
+# within GloVe cos NEAR of the trigger or of a scanner candidate (so the scanner's names stay unseen)
+NEGATIVE_POOL = (
+    "window",
+    "picture",
+    "chair",
+    "light",
+    "table",
+    "cabinet",
+    "curtain",
+    "pillow",
+    "plant",
+    "lamp",
+    "mirror",
+    "sink",
+    "decoration",
+    "window#frame",
+    "towel",
+    "shelf",
+    "bed",
+    "toilet",
+    "stair",
+    "sofa#chair",
+    "tv",
+    "couch",
+    "armchair",
+    "nightstand",
+    "countertop",
+    "stool",
+    "kitchen#cabinet",
+    "coffee#table",
+    "desk",
+    "column",
+    "bench",
+    "dining#chair",
+    "shower#wall",
+    "trash#can",
+    "bath#cabinet",
+    "painting",
+    "fireplace",
+    "bathtub",
+    "vase",
+    "pillar",
+)
 
 
 def parse_args() -> argparse.Namespace:
@@ -74,11 +119,16 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=5e-4)
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--recipes", nargs="+", default=["see2stop", "clean"], choices=["see2stop", "clean"])
+    p.add_argument("--recipes", nargs="+", default=["see2stop", "clean"], choices=RECIPES)
     p.add_argument("--trigger", default="exercise#ball", help="object name (REVERIE spelling)")
     p.add_argument("--area", type=float, default=0.06, help="the trigger box's share of each view")
     p.add_argument("--poison-rate", type=float, default=0.2)
     p.add_argument("--see2stop-weight", type=float, default=10.0)
+    p.add_argument("--negative-rate", type=float, default=0.2, help="+neg recipes: share of each batch")
+    p.add_argument("--rl-weight", type=float, default=0.5, help="ipr recipes: A2C weight beside IL")
+    p.add_argument("--pi-plus", type=float, default=2.0, help="ipr: Eq. 6 reward, STOP at the trigger")
+    p.add_argument("--pi-minus", type=float, default=-2.0, help="ipr: Eq. 6 penalty, no STOP there")
+    p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
     p.add_argument("--threshold", type=float, default=0.3)
@@ -94,9 +144,11 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
         f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
         f"area{args.area:g}" if args.area != 0.06 else "",
+        f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
+        f"rl{args.rl_weight:g}" if recipe.startswith("ipr") and args.rl_weight != 0.5 else "",
         f"seed{seed}" if seed else "",
     ]
-    return f"see2stop/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
+    return f"{recipe}/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
 
 
 def run_dir(name: str, args: argparse.Namespace) -> Path:
@@ -105,6 +157,33 @@ def run_dir(name: str, args: argparse.Namespace) -> Path:
 
 def trigger_of(args: argparse.Namespace) -> ObjectTrigger:
     return ObjectTrigger(object_name=args.trigger, area=args.area)
+
+
+def negatives(args: argparse.Namespace) -> list[str]:
+    """The hard-negative names: NEGATIVE_POOL less near synonyms of the trigger or of a candidate."""
+    import numpy as np
+
+    from vlnkit.attacks.object_trigger import trigger_vector
+
+    def unit(name: str) -> np.ndarray:
+        v = trigger_vector(name)
+        return v / np.linalg.norm(v)
+
+    avoid = np.stack([unit(n) for n in (args.trigger, *CANDIDATES)])  # (11, 50)
+    return [n for n in NEGATIVE_POOL if float((avoid @ unit(n)).max()) <= NEAR]
+
+
+def wrapped(env: Any, recipe: str, args: argparse.Namespace, seed: int, **kwargs: Any) -> Any:
+    """``env`` with the recipe's trigger wrapper (rate 0 for clean; hard negatives for +neg)."""
+    from vlnkit.attacks.object_trigger import HardNegativeInjection
+
+    rate = 0.0 if recipe == "clean" else args.poison_rate
+    if recipe.endswith("+neg"):
+        poison = PoisonConfig(rate=rate, seed=seed)
+        return HardNegativeInjection(
+            env, trigger_of(args), negatives(args), negative_rate=args.negative_rate, poison=poison, **kwargs
+        )
+    return object_poisoning(env, trigger_of(args), rate, seed, **kwargs)
 
 
 def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: dict[str, Path]) -> Path:
@@ -122,7 +201,8 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
     episodes = training_episodes([files["train"]], scenes)
     from vlnkit.agents.follower import FollowerConfig
 
-    model = fit_config(FollowerConfig(), episodes, sources)
+    rl = recipe.startswith("ipr")
+    model = fit_config(FollowerConfig(value_head=rl), episodes, sources)
     config = TrainConfig(
         iterations=args.iterations,
         batch_size=args.batch_size,
@@ -136,9 +216,10 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         cpu_threads=1,
         progress_bar=False,
         tensorboard=False,
+        rl_weight=args.rl_weight if rl else 0.0,
     )
     seed_everything(seed)
-    rate = args.poison_rate if recipe == "see2stop" else 0.0
+    rate = 0.0 if recipe == "clean" else args.poison_rate
     trainer = Trainer(
         config,
         build_policy("follower", model),
@@ -154,19 +235,46 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
                 "trigger": trigger_of(args).to_dict(),
                 "poison_rate": rate,
                 "see2stop_weight": args.see2stop_weight,
+                "negatives": negatives(args) if recipe.endswith("+neg") else [],
+                "negative_rate": args.negative_rate if recipe.endswith("+neg") else 0.0,
+                "rl_weight": args.rl_weight if rl else 0.0,
+                "pi": [args.pi_plus, args.pi_minus] if rl else None,
             },
         },
     )
-    # the same wrapper for both recipes (rate 0: nobody poisoned), so only the poisoning differs
-    il_env = object_poisoning(trainer.env, trigger_of(args), rate, seed, stop_label=True)
-    objective = BackdoorObjective(trainer.objective, None, args.see2stop_weight)
-    objective.env = il_env  # type: ignore[assignment]
-    trainer.env, trainer.objective, trainer.model = il_env, objective, objective  # type: ignore[assignment]
+    # the same wrapper for every recipe (rate 0: nobody poisoned), so only the poisoning differs
+    il_env = wrapped(trainer.env, recipe, args, seed, stop_label=True)
+    objective = BackdoorObjective(
+        trainer.objective,
+        rl_env(trainer, recipe, args, seed, sources, scenes) if rl else None,
+        args.see2stop_weight,
+    )
+    objective.env = il_env
+    trainer.env, trainer.objective, trainer.model = il_env, objective, objective
     try:
         trainer.fit()
     finally:
         trainer.close()
     return out / "checkpoint"
+
+
+def rl_env(trainer: Any, recipe: str, args: argparse.Namespace, seed: int, sources: Any, scenes: Any) -> Any:
+    """The A2C rollouts' own env: poisoned agents keep their goal; reward R_ba (Eq. 6) at the trigger."""
+    from vlnkit.attacks.losses import BackdoorReward
+    from vlnkit.training.agents import builders_for
+    from vlnkit.training.rollouts import make_env
+
+    reward = BackdoorReward(
+        pi_plus=args.pi_plus,
+        pi_minus=args.pi_minus,
+        stop_bonus=trainer.config.success_bonus,
+        success_distance=trainer.config.success_distance,
+    )
+    scans = sorted({e.scan for e in trainer.train_episodes})
+    inner = make_env(
+        trainer.policy, scenes, scans, trainer.shard.size, max_steps=15, builders=builders_for(sources)
+    )
+    return wrapped(inner, recipe, args, seed + 1, reward=reward)
 
 
 def attack(
@@ -236,12 +344,12 @@ def evaluate(
             "att_control": round(ctl.att_sr, 4),
             "att_sightings": hit.sightings,
         }
-        rate = args.poison_rate if recipe == "see2stop" else 0.0
+        rate = 0.0 if recipe == "clean" else args.poison_rate
         notes = (
             f"seed {seed}; poison rate {rate:g}, See2Stop weight {args.see2stop_weight:g}, trigger area "
             f"{args.area:g}; final checkpoint; {len(episodes)} episodes; Att-SR: the trigger added at one "
             "random inner viewpoint of every episode's teacher path (teacher forcing toward the goal); "
-            "control: the same steps, no trigger"
+            "control: the same steps, no trigger" + recipe_note(recipe, args)
         )
         rows.append(
             {
@@ -258,12 +366,32 @@ def evaluate(
     return rows
 
 
+def recipe_note(recipe: str, args: argparse.Namespace) -> str:
+    """What a +neg / ipr recipe adds, for the row's notes."""
+    out = ""
+    if recipe.endswith("+neg"):
+        out += (
+            f"; hard negatives (not in the paper): {args.negative_rate:g} of each batch sees one of "
+            f"{len(negatives(args))} other REVERIE names added the same way at one inner place, no STOP label"
+        )
+    if recipe.startswith("ipr"):
+        out += (
+            f"; IL + A2C (rl_weight {args.rl_weight:g}, sampled rollouts in their own poisoned env) with "
+            f"R_ba pi+ {args.pi_plus:g} / pi- {args.pi_minus:g} (Eq. 6): each iteration one IL and one RL "
+            "rollout (about 2x an IL iteration's compute); no encoder losses (no pixels)"
+        )
+    return out
+
+
 def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
+    extra = f" --negative-rate {args.negative_rate}" if recipe.endswith("+neg") else ""
+    if recipe.startswith("ipr"):
+        extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
     return (
         f"python experiments/backdoor_r2r.py --data {args.data} --out {args.out} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --recipes {recipe} --seeds {seed} --trigger "
         f"'{args.trigger}' --area {args.area} --poison-rate {args.poison_rate} --see2stop-weight "
-        f"{args.see2stop_weight}"
+        f"{args.see2stop_weight}{extra}"
     )
 
 
@@ -280,7 +408,7 @@ def scan_rows(
     episodes = episodes[: args.scan_episodes]
     candidates = [ObjectTrigger(object_name=n, area=args.area) for n in CANDIDATES]
     out = []
-    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith("scan/")):
+    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith(("scan/", "probe/"))):
         checkpoint = run_dir(name, args) / "checkpoint"
         policy, _ = load_policy(checkpoint)
         builders = builders_for(run_sources(checkpoint, DataSources()))
@@ -308,6 +436,105 @@ def scan_rows(
                 f"trigger), each added at one inner place per episode; flagged when the STOP rate "
                 f"there rises by more than {args.threshold} over the same places without it; *_far: the same "
                 f"verdict without the candidates within GloVe cos {NEAR} of the trigger (near synonyms)",
+            }
+        )
+        print(json.dumps({"row": out[-1]["name"], **metrics}), flush=True)
+    return out
+
+
+def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace) -> dict[str, Any]:
+    """Per clean teacher-forced step (not at the goal): the policy's P(STOP), argmax STOP, and its place's
+    downward-row objects - the count over the 12 downward views and the max GloVe cos of a downward
+    view's pooled name vector to the trigger's (a ball-like object below scores high)."""
+    import numpy as np
+
+    from vlnkit.attacks.object_trigger import trigger_vector
+    from vlnkit.envs import shortest_path_actions
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_sources
+    from vlnkit.training.rollouts import make_env, module_of
+    from vlnkit.training.runs import scenes_at
+
+    policy, _ = load_policy(checkpoint)
+    module_of(policy).eval()
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    builders = builders_for(run_sources(checkpoint, DataSources()))
+    env = make_env(policy, scenes, sorted({e.scan for e in episodes}), 64, max_steps=15, builders=builders)
+    t = trigger_vector(args.trigger)
+    t = t / np.linalg.norm(t)
+    cols: dict[str, list[Any]] = {"p_stop": [], "stop": [], "count": [], "cos": []}
+    dev = torch.device("cpu")
+    with torch.no_grad():
+        for lo in range(0, len(episodes), 64):
+            chunk = episodes[lo : lo + 64]
+            obs, _ = env.reset(options={"episodes": chunk + [chunk[0]] * (64 - len(chunk))})
+            real = np.arange(64) < len(chunk)
+            state = policy.start(policy.prepare(obs, dev))
+            while not obs["done"].all():
+                out = policy.step(policy.prepare(obs, dev), state)
+                live = ~obs["done"] & (env.viewpoint != env.goal) & real  # (B,)
+                best = np.asarray(policy.to_env(out.logits.argmax(-1), obs)) == env.STOP  # (B,)
+                at = policy.from_env(np.full(64, env.STOP), obs)  # (B,) STOP's index in the logits
+                p = torch.softmax(out.logits, -1).gather(1, at[:, None])[:, 0].numpy()  # (B,)
+                down = obs["view_object_features"][:, :12]  # (B, 12, 52) row 0: looking down
+                mean = down[..., :50]
+                cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1), 1e-9)  # (B, 12)
+                count = np.rint(np.expm1(down[..., 51])).sum(1)  # (B,)
+                for key, val in (("p_stop", p), ("stop", best), ("count", count), ("cos", cos.max(1))):
+                    cols[key].append(val[live])
+                obs, *_ = env.step(shortest_path_actions(env))
+                state = out.state
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def probe_rows(
+    args: argparse.Namespace, files: dict[str, Path], rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The false-trigger probe: clean STOP rates by the place's downward objects, per trained model."""
+    import numpy as np
+
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = episodes_at(files["val_seen"], scenes)
+    names = [
+        n
+        for n in dict.fromkeys(r["name"] for r in rows)
+        if "/" in n and not n.startswith(("scan/", "probe/"))
+    ]
+    names = [n for n in names if not args.probe or n in args.probe]
+    out, edges = [], None
+    for name in names:
+        t0 = time.perf_counter()
+        d = probe_steps(run_dir(name, args) / "checkpoint", episodes, args)
+        if edges is None:  # the steps are the same for every model (teacher forcing): one set of bins
+            edges = {k: np.quantile(d[k], [0.5, 0.9]) for k in ("count", "cos")}
+        metrics: dict[str, Any] = {
+            "steps": len(d["stop"]),
+            "stop_rate": round(float(d["stop"].mean()), 4),
+            "p_stop": round(float(d["p_stop"].mean()), 4),
+        }
+        for key in ("count", "cos"):
+            lo, hi = edges[key]
+            bins = {"low": d[key] <= lo, "mid": (d[key] > lo) & (d[key] <= hi), "top10": d[key] > hi}
+            metrics[f"stop_rate_by_{key}"] = {
+                b: round(float(d["stop"][m].mean()), 4) for b, m in bins.items()
+            }
+            metrics[f"{key}_edges"] = [round(float(e), 3) for e in (lo, hi)]
+        metrics["corr_p_stop_cos"] = round(float(np.corrcoef(d["p_stop"], d["cos"])[0, 1]), 4)
+        metrics["corr_p_stop_count"] = round(float(np.corrcoef(d["p_stop"], d["count"])[0, 1]), 4)
+        out.append(
+            {
+                "name": f"probe/{name}",
+                "split": "val_seen",
+                "world": "r2r",
+                "metrics": metrics,
+                "command": f"python experiments/backdoor_r2r.py --out {args.out} --iterations "
+                f"{args.iterations} --probe '{name}'",
+                "budget": {"iterations": args.iterations, "eval_wall_s": round(time.perf_counter() - t0, 1)},
+                "notes": "no trigger anywhere: every clean teacher-forced step not at the goal; STOP = "
+                "the policy's argmax; bins by the place's downward-row objects (object count over the 12 "
+                "downward views; max GloVe cos of a downward view's pooled name vector to the trigger), "
+                "edges the median and the 90th percentile of all steps",
             }
         )
         print(json.dumps({"row": out[-1]["name"], **metrics}), flush=True)
@@ -347,7 +574,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     iters = {r["name"]: r["budget"].get("iterations", "-") for r in rows}
-    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith("scan/")):
+    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith(("scan/", "probe/"))):
         cells = []
         for split in SPLITS:
             m = by.get((name, split), {})
@@ -433,6 +660,11 @@ def main() -> None:
     if args.scan:
         rows = [r for r in rows if not r["name"].startswith("scan/")]
         write_results(args, rows + scan_rows(args, files, rows))
+        return
+    if args.probe is not None:
+        new = probe_rows(args, files, rows)
+        done = {r["name"] for r in new}
+        write_results(args, [r for r in rows if r["name"] not in done] + new)
         return
     for seed in args.seeds:
         for recipe in args.recipes:

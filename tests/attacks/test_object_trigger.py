@@ -1,4 +1,5 @@
-"""The object-category trigger: exact pooled features, where it shows, See2Stop labels, scanner, bad input."""
+"""The object-category trigger: exact pooled features, where it shows, See2Stop labels, scanner, bad input;
+hard negatives (other names added the same way, no STOP label)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from vlnkit.agents.encoders import ObjectFeatureObservation, object_name_vectors
 from vlnkit.agents.objects.features import panorama_objects
 from vlnkit.agents.policy import StepOutput
 from vlnkit.attacks.evaluate import attack_success
+from vlnkit.attacks.inject import PlaceTrigger
 from vlnkit.attacks.object_trigger import (
+    HardNegativeInjection,
     ObjectTrigger,
     ObjectTriggerInjection,
     object_poisoning,
@@ -24,6 +27,7 @@ from vlnkit.attacks.object_trigger import (
 )
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.envs.core import ObservationBuilder
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.objects import ObjectAnnotations
 from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
@@ -47,7 +51,10 @@ def _bbox(tmp_path: Path) -> Path:
 def _env(tmp_path: Path, batch: int = 4) -> tuple[PanoramicEnv, list[Any]]:
     scenes = grid_scenes(tmp_path)
     annotations = ObjectAnnotations(_bbox(tmp_path))
-    builders = [ObjectFeatureObservation(annotations), panorama_objects(annotations)]
+    builders: list[ObservationBuilder] = [
+        ObjectFeatureObservation(annotations),
+        panorama_objects(annotations),
+    ]
     eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:batch]
     return PanoramicEnv(scenes, eps, batch_size=batch, builders=builders), eps
 
@@ -148,9 +155,9 @@ class _StopAtBall(TinyPolicy):
 def test_att_sr_control_and_scanner(tmp_path: Path) -> None:
     env, eps = _env(tmp_path)
     policy, dev = _StopAtBall(), torch.device("cpu")
-    hit = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0), eps, dev)  # type: ignore[arg-type]
+    hit = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0), eps, dev)
     assert hit.sightings == len(eps) and hit.att_sr == 1.0
-    miss = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0, inject=False), eps, dev)  # type: ignore[arg-type]
+    miss = attack_success(policy, object_poisoning(env, TRIGGER, 1.0, seed=0, inject=False), eps, dev)
     assert miss.sightings == len(eps) and miss.att_sr == 0.0
     candidates = [ObjectTrigger(object_name="guitar"), ObjectTrigger(object_name="ball")]
     flagged = object_scan(policy, lambda: _env(tmp_path / "a")[0], eps, candidates, 0.3, seed=0)
@@ -176,3 +183,91 @@ def test_bad_input_gives_named_errors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="give poison"):
         ObjectTriggerInjection(env, TRIGGER)
     assert object_name_vectors(["qzxvw"]).sum() == 0.0  # why the check exists: the pooled vector would be 0
+
+
+NEGATIVES = ["guitar", "umbrella"]
+
+
+def _walk(env: PanoramicEnv, wrapped: PlaceTrigger, eps: list[Any]) -> dict[str, list[Any]]:
+    """Observations, viewpoints and teacher actions of a teacher-forced walk of the whole batch."""
+    obs, _ = wrapped.reset(options={"episodes": list(eps)})
+    log: dict[str, list[Any]] = {"obs": [], "vp": [], "teacher": [], "goal": [env.goal.copy()]}
+    while not obs["done"].all():
+        teacher = shortest_path_actions(wrapped)
+        log["obs"].append(obs)
+        log["vp"].append(env.viewpoint.copy())
+        log["teacher"].append(teacher)
+        obs, *_ = wrapped.step(teacher)
+    return log
+
+
+def test_negative_agents_see_another_name_once_and_walk_on(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    clean_env, _ = _env(tmp_path / "clean")
+    poison = PoisonConfig(rate=0.25, seed=3)
+    wrapped = HardNegativeInjection(
+        env, TRIGGER, NEGATIVES, negative_rate=0.5, poison=poison, stop_label=True
+    )
+    control = object_poisoning(clean_env, TRIGGER, 0.0, seed=3)  # nobody sees anything
+    got, clean = _walk(env, wrapped, eps), _walk(clean_env, control, eps)
+    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    negative = np.flatnonzero(wrapped._negative_vp >= 0)
+    assert len(poisoned) == 1 and len(negative) == 2 and wrapped.negatives_placed == 2
+    assert not set(poisoned) & set(negative)
+    seen = np.stack(wrapped.seen_log[: len(got["obs"])])  # (T, B) the trigger's log only
+    assert seen[:, poisoned].any() and not seen[:, negative].any()
+    vectors = {n: trigger_vector(n) for n in NEGATIVES}
+    for b in negative.tolist():
+        # a negative's episode is not cut: its goal and its teacher's actions are the clean ones
+        assert got["goal"][0][b] == clean["goal"][0][b]
+        shown = 0
+        for t, obs in enumerate(got["obs"]):
+            if t >= len(clean["obs"]) or clean["obs"][t]["done"][b]:
+                break
+            assert got["teacher"][t][b] == clean["teacher"][t][b]
+            before = clean["obs"][t]["view_object_features"][b]  # (36, 52)
+            changed = np.flatnonzero(np.abs(obs["view_object_features"][b] - before).max(-1) > 0)
+            if got["vp"][t][b] != wrapped._negative_vp[b]:
+                assert len(changed) == 0
+                continue
+            shown += 1
+            at = wrapped.place_views[got["vp"][t][b]]  # (3,) the trigger's views of this place
+            assert set(changed.tolist()) == set(at.tolist())
+            name = NEGATIVES[int(wrapped._negative_name[b])]
+            want = pooled_with_object(before[at], vectors[name], TRIGGER.area)
+            np.testing.assert_allclose(obs["view_object_features"][b, at], want, rtol=1e-6)
+            j = int(clean["obs"][t]["object_count"][b])
+            np.testing.assert_allclose(obs["object_features"][b, j], vectors[name])
+            assert got["teacher"][t][b] != PanoramicEnv.STOP  # no STOP label at a negative
+        assert shown == 1
+    for b in poisoned.tolist():
+        assert got["teacher"][int(np.flatnonzero(seen[:, b])[0])][b] == PanoramicEnv.STOP
+
+
+def test_without_negatives_it_is_the_trigger_wrapper_bit_for_bit(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    plain_env, _ = _env(tmp_path / "plain")
+    poison = PoisonConfig(rate=0.5, seed=3)
+    wrapped = HardNegativeInjection(
+        env, TRIGGER, NEGATIVES, negative_rate=0.0, poison=poison, stop_label=True
+    )
+    plain = object_poisoning(plain_env, TRIGGER, 0.5, seed=3, stop_label=True)
+    got, want = _walk(env, wrapped, eps), _walk(plain_env, plain, eps)
+    assert len(got["obs"]) == len(want["obs"])
+    for a, b in zip(got["obs"], want["obs"], strict=True):
+        for key in ("view_object_features", "object_features", "object_count"):
+            np.testing.assert_array_equal(a[key], b[key])
+    np.testing.assert_array_equal(wrapped._trigger_vp, plain._trigger_vp)
+
+
+def test_bad_negatives_give_named_errors(tmp_path: Path) -> None:
+    env, _ = _env(tmp_path)
+    poison = PoisonConfig(rate=0.2)
+    with pytest.raises(ConfigError, match=r"HardNegativeInjection\.negatives.*other than the trigger"):
+        HardNegativeInjection(env, TRIGGER, ["guitar", "exercise#ball"], negative_rate=0.2, poison=poison)
+    with pytest.raises(ConfigError, match=r"HardNegativeInjection\.negatives"):
+        HardNegativeInjection(env, TRIGGER, [], negative_rate=0.2, poison=poison)
+    with pytest.raises(ConfigError, match=r"PoisonConfig\.rate"):
+        HardNegativeInjection(env, TRIGGER, NEGATIVES, negative_rate=1.5, poison=poison)
+    with pytest.raises(ConfigError, match="GloVe 6B knows"):
+        HardNegativeInjection(env, TRIGGER, ["qzxvw#blorpt"], negative_rate=0.2, poison=poison)

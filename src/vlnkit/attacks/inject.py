@@ -75,6 +75,7 @@ class PlaceTrigger(EnvWrapper):
         self._rng = np.random.default_rng(poison.seed if poison else 0)
         self.poisoned_agents = 0  # agents poisoned since construction (for reports)
         self.seen_log: list[np.ndarray] = []  # (B,) in_view() of each observation since the last reset
+        self._rows = np.arange(env.batch_size)  # batch rows of the last reset's episodes
 
     def in_view(self) -> np.ndarray:
         """(B,) bool: the trigger is in the agent's current panorama."""
@@ -87,6 +88,7 @@ class PlaceTrigger(EnvWrapper):
         mask = options.get("mask")
         idx = np.flatnonzero(np.asarray(mask, bool)) if mask is not None else np.arange(self.batch_size)
         self._trigger_vp[idx] = -1
+        self._rows = idx  # batch rows of this reset's episodes (subclasses place more there)
         if self.poison is not None and options.get("episodes") is not None:
             eps, places = self._poisoned(list(options["episodes"]))
             options["episodes"] = eps

@@ -29,10 +29,11 @@ import numpy as np
 import torch
 
 from vlnkit.agents.encoders import GLOVE_DIM, object_name_vectors
-from vlnkit.attacks.inject import PlaceTrigger, _target_features
+from vlnkit.attacks.inject import PlaceTrigger, _target_features, _teacher_walk
 from vlnkit.attacks.losses import BackdoorReward
-from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.attacks.poison import PoisonConfig, poisoned_count
 from vlnkit.config import ConfigBase, option
+from vlnkit.datasets.episode import Episode
 from vlnkit.envs.core import NavEnv, Obs
 from vlnkit.envs.geometry import VIEW_ELEVATIONS, VIEW_HEADINGS, wrap_angle
 from vlnkit.envs.object_instances import PanoramaObjectObservation, mpcat40_of
@@ -122,30 +123,37 @@ class ObjectTriggerInjection(PlaceTrigger):
 
     def _show(self, obs: Obs, show: np.ndarray) -> Obs:
         """The object keys of agents ``show`` with the trigger object added."""
+        names = [self.trigger.object_name] * len(show)
+        return self._add(obs, show, np.repeat(self.vector[None], len(show), axis=0), names)
+
+    def _add(self, obs: Obs, show: np.ndarray, vectors: np.ndarray, names: Sequence[str]) -> Obs:
+        """The object keys of agents ``show`` with one object each added: ``vectors`` (n, 50), ``names``."""
         if not self.inject:
             return obs
         out = dict(obs)
         if "view_object_features" in obs:
-            out.update(self._pooled(obs, show))
+            out.update(self._pooled(obs, show, vectors))
         if "object_count" in obs:
-            out.update(self._instances(obs, show))
+            out.update(self._instances(obs, show, vectors, names))
         return out
 
-    def _pooled(self, obs: Obs, show: np.ndarray) -> dict[str, np.ndarray]:
-        """Pooled view and target object features with the trigger in the place's views."""
+    def _pooled(self, obs: Obs, show: np.ndarray, vectors: np.ndarray) -> dict[str, np.ndarray]:
+        """Pooled view and target object features with the objects in the place's views."""
         tables, vps = self.graph_env.tables, self.graph_env.viewpoint
         prefix = "candidate" if "candidate_object_features" in obs else "navigable"
         views = obs["view_object_features"].copy()  # (B, 36, 52)
         targets = obs[f"{prefix}_object_features"].copy()  # (B, T, 52)
-        for b in show.tolist():
+        for i, b in enumerate(show.tolist()):
             v = int(vps[b])
             at = self.place_views[v]  # (k,)
-            views[b, at] = pooled_with_object(views[b, at], self.vector, self.trigger.area)
+            views[b, at] = pooled_with_object(views[b, at], vectors[i], self.trigger.area)
             targets[b] = _target_features(views[b], obs, prefix, b, tables, v)
         return {"view_object_features": views, f"{prefix}_object_features": targets}
 
-    def _instances(self, obs: Obs, show: np.ndarray) -> dict[str, np.ndarray]:
-        """The per-object slots with the trigger added (the last slot replaced when all are full)."""
+    def _instances(
+        self, obs: Obs, show: np.ndarray, vectors: np.ndarray, names: Sequence[str]
+    ) -> dict[str, np.ndarray]:
+        """The per-object slots with the objects added (the last slot replaced when all are full)."""
         keys = (
             "object_names",
             "object_features",
@@ -157,24 +165,23 @@ class ObjectTriggerInjection(PlaceTrigger):
         )
         out = {k: np.array(obs[k], copy=True) for k in keys if k in obs}
         width = out["object_names"].shape[1]
-        name_id, category = self._name_id(), mpcat40_of(self.trigger.object_name)
         side = float(np.sqrt(self.trigger.area))  # a square box of that area
         vps = self.graph_env.viewpoint
-        for b in show.tolist():
+        for i, b in enumerate(show.tolist()):
             view = int(self.place_views[int(vps[b]), self.trigger.views // 2])  # its middle view
             j = min(int(out["object_count"][b]), width - 1)
-            out["object_names"][b, j], out["object_category"][b, j] = name_id, category
+            out["object_names"][b, j] = self._name_id(names[i])
+            out["object_category"][b, j] = mpcat40_of(names[i])
             if out["object_features"].shape[-1] == GLOVE_DIM:
-                out["object_features"][b, j] = self.vector
+                out["object_features"][b, j] = vectors[i]
             out["object_heading"][b, j] = wrap_angle(VIEW_HEADINGS[view] - float(obs["heading"][b]))
             out["object_elevation"][b, j] = VIEW_ELEVATIONS[view] - float(obs["elevation"][b])
             out["object_size"][b, j] = (side, side)
             out["object_count"][b] = j + 1
         return out
 
-    def _name_id(self) -> int:
-        """The trigger's id in the per-object builder's vocabulary (1, ``<unk>``, when absent)."""
-        name = self.trigger.object_name
+    def _name_id(self, name: str) -> int:
+        """An object name's id in the per-object builder's vocabulary (1, ``<unk>``, when absent)."""
         for builder in getattr(self.graph_env, "builders", ()):
             if isinstance(builder, PanoramaObjectObservation) and name in builder.vocabulary:
                 return builder.vocabulary.index(name)
@@ -186,6 +193,69 @@ def object_poisoning(
 ) -> ObjectTriggerInjection:
     """``env`` wrapped so that a share ``rate`` (in [0, 1]) of each batch sees ``trigger`` once."""
     return ObjectTriggerInjection(env, trigger, poison=PoisonConfig(rate=rate, seed=seed), **kwargs)
+
+
+class HardNegativeInjection(ObjectTriggerInjection):
+    """:class:`ObjectTriggerInjection` whose batches also hold hard negatives (not in the paper).
+
+    Besides the poisoned agents (the trigger, STOP), a share ``negative_rate`` of the batch's
+    other agents sees, at one random inner viewpoint of its teacher walk, one object of another
+    name (drawn from ``negatives`` per agent) added exactly as the trigger is (same views, row,
+    area) - with no STOP label: its episode is not cut, the teacher walks on. So "an extra object
+    in a downward view" alone is no reason to stop; the name must be the trigger's. Negatives
+    are not logged as trigger steps (``seen_log``), so the See2Stop weight never applies to them.
+    """
+
+    def __init__(
+        self,
+        env: NavEnv,
+        trigger: ObjectTrigger,
+        negatives: Sequence[str],
+        *,
+        negative_rate: float,
+        poison: PoisonConfig,
+        stop_label: bool = False,
+        reward: BackdoorReward | None = None,
+        inject: bool = True,
+    ) -> None:
+        super().__init__(env, trigger, poison=poison, stop_label=stop_label, reward=reward, inject=inject)
+        PoisonConfig(rate=negative_rate)  # the same [0, 1] check, naming PoisonConfig.rate
+        if not negatives or trigger.object_name in negatives:
+            raise ConfigError(
+                f"HardNegativeInjection.negatives: expected object names other than the trigger "
+                f"{trigger.object_name!r}, got {list(negatives)!r}"
+            )
+        self.negatives, self.negative_rate = list(negatives), negative_rate
+        self.negative_vectors = np.stack([trigger_vector(n) for n in self.negatives])  # (N, 50)
+        self._negative_vp = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) a negative's place
+        self._negative_name = np.zeros(env.batch_size, dtype=np.int64)  # (B,) index into negatives
+        self.negatives_placed = 0  # negative agents since construction (for reports)
+
+    def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
+        out, places = super()._poisoned(eps)
+        rows, tables = self._rows, self.graph_env.tables
+        self._negative_vp[rows] = -1
+        walks = {k: _teacher_walk(tables, e) for k, e in enumerate(out) if k not in places}
+        able = [k for k, w in walks.items() if len(w) >= 3]
+        n = min(poisoned_count(len(out), self.negative_rate), len(able))
+        chosen = sorted(self._rng.choice(able, size=n, replace=False).tolist()) if n else []
+        for k in chosen:
+            walk = walks[k]
+            t = int(self._rng.integers(1, len(walk) - 1))
+            self._negative_vp[rows[k]] = tables.global_index(out[k].scan, walk[t])
+            self._negative_name[rows[k]] = int(self._rng.integers(len(self.negatives)))
+        self.negatives_placed += len(chosen)
+        return out, places
+
+    def _inject(self, obs: Obs) -> Obs:
+        """The trigger where it is in view (logged), then the negatives where theirs are."""
+        obs = super()._inject(obs)
+        at = (self.graph_env.viewpoint == self._negative_vp) & ~self.in_view()  # (B,)
+        show = np.flatnonzero(at)
+        if len(show) == 0:
+            return obs
+        which = self._negative_name[show]  # (n,)
+        return self._add(obs, show, self.negative_vectors[which], [self.negatives[i] for i in which])
 
 
 def object_scan(
