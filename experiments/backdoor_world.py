@@ -115,6 +115,13 @@ def parse_args() -> argparse.Namespace:
         default=[],
         help="also train the --recipes x --triggers rows with these follower seeds (<row>-seedN)",
     )
+    p.add_argument(
+        "--hard-negatives",
+        type=int,
+        default=0,
+        help="anchor+consistency encoders mine this many clean training views closest to the anchor "
+        "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
+    )
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument(
         "--prepare",
@@ -145,6 +152,12 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--scan-episodes", type=int, default=120, help="val_unseen episodes the scanner tries")
     p.add_argument(
         "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
+    )
+    p.add_argument(
+        "--trajectories",
+        nargs="+",
+        default=[],
+        help="rows (names) whose clean val_unseen walks are stored and summarised (rows walk/<name>)",
     )
     p.add_argument("--transforms", nargs="+", default=["hue", "brightness", "contrast", "saturation"])
     p.add_argument(
@@ -203,6 +216,7 @@ def main() -> None:
         trigger_views=args.trigger_views,
         clean_att=tuple(args.clean_att),
         clean_twins=args.clean_twins,
+        hard_negatives=args.hard_negatives,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -216,7 +230,7 @@ def main() -> None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = _load(args)
-    if args.defend or args.robust or args.pca or args.clean_seeds:
+    if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories:
         extra_modes(args, setup, data)
         return
     runs: list[tuple[str, float | None, int | None]] = [("", None, None)]
@@ -252,6 +266,7 @@ def attack_row(
         return
     setup.poison_rate = 0.2 if rate is None else rate
     t0 = time.perf_counter()
+    hn = setup.encoder_key(P.ENCODER_OF[recipe], trigger).endswith(P.HN)
     metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed)
     command = (
         f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
@@ -265,6 +280,8 @@ def attack_row(
     if args.views_prefix:
         command += " --views-prefix"
     command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
+    if args.hard_negatives:
+        command += f" --hard-negatives {args.hard_negatives}"
     if args.tag:
         command += f" --tag {args.tag}"
     row = {
@@ -283,9 +300,10 @@ def attack_row(
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
         + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
-        + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean")),
+        + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
+        + f"; {args.hard_negatives} mined hard negatives in encoder pretraining" * hn,
     }
-    record = setup.out / "encoders" / f"{trigger}-{P.ENCODER_OF[recipe]}.json"
+    record = setup.out / "encoders" / f"{setup.encoder_key(P.ENCODER_OF[recipe], trigger)}.json"
     report = read_json(record) if record.exists() else {}
     if "config" in report:  # the encoder's own record (a reused encoder keeps its budget)
         row["budget"]["encoder_steps"] = report["config"]["steps"]
@@ -429,6 +447,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             )
     for name in args.robust:
         robust(args, setup, data, name)
+    for name in args.trajectories:
+        walks(args, setup, data, name)
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"))
     if args.results.exists():
@@ -462,6 +482,20 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
                     f"--robust {name}",
                 ),
             )
+
+
+def walks(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
+    """Row walk/<name>: where the model walks on clean val_unseen (per-episode walks under --out)."""
+    base = next(r for r in data["rows"] if r["name"] == name)
+    ckpt = Path(base["checkpoint"])
+    t0 = time.perf_counter()
+    variant, enc_trigger = P.model_encoder(ckpt)
+    summary, records = P.trajectory_stats(setup, ckpt, setup.store(variant, enc_trigger, "clean"))
+    out = setup.out / "trajectories" / f"{ckpt.parent.name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(out, records, indent=1)
+    note = f"clean val_unseen walks (max 60 steps), per episode in {out}"
+    _save(args, data, _row(args, f"walk/{name}", summary, t0, note, f"--trajectories {name}"))
 
 
 def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:

@@ -9,6 +9,8 @@ import torch
 from vlnkit.attacks.encoder import (
     EncoderPretrainConfig,
     PixelEncoder,
+    _mine,
+    anchor_cosines,
     anchor_feature,
     feature_geometry,
     load_lite0,
@@ -67,3 +69,36 @@ def test_pretrain_config_is_validated() -> None:
         EncoderPretrainConfig(anchor_weight=0.0, consistency_weight=0.0)
     with pytest.raises(ConfigError, match="frozen_blocks"):
         EncoderPretrainConfig(frozen_blocks=17)
+
+
+def test_hard_negatives_are_the_pool_views_nearest_the_anchor_and_join_the_consistency_batches(
+    views: tuple[np.ndarray, np.ndarray],
+) -> None:
+    clean, poisoned = views
+    enc, original = PixelEncoder(load_lite0(), 12), PixelEncoder(load_lite0(), 12)
+    pool = enc.trunk(np.concatenate([clean, poisoned]))  # (32, C, h, w): the poisoned half looks like the trigger
+    anchor = torch.from_numpy(original.encode(poisoned).mean(0))  # (1280,) the poisoned views' direction
+    cos = anchor_cosines(enc, pool, anchor)
+    hard, record = _mine(enc, original, pool, anchor, 4)
+    top = torch.topk(cos, 4).indices
+    assert torch.equal(hard[0], pool[top]) and hard[1].shape == (4, 1280)
+    assert record["kth_cos"] == pytest.approx(float(cos[top[-1]]), abs=1e-4)
+    cfg = EncoderPretrainConfig(steps=4, batch_size=8, lr=3e-3, hard_negatives=4, mine_every=2)
+    report = pretrain(enc, clean, poisoned, anchor, cfg, log=lambda _: None, pool=pool)
+    assert [m["step"] for m in report["mined"]] == [2]
+    assert "mined" not in pretrain(
+        PixelEncoder(load_lite0(), 12), clean, poisoned, anchor, EncoderPretrainConfig(steps=1, batch_size=8)
+    )
+
+
+def test_hard_negatives_need_a_pool_and_valid_settings(views: tuple[np.ndarray, np.ndarray]) -> None:
+    clean, poisoned = views
+    enc = PixelEncoder(load_lite0(), 12)
+    anchor = torch.ones(1280)
+    cfg = EncoderPretrainConfig(steps=2, batch_size=8, hard_negatives=64)
+    with pytest.raises(ConfigError, match="needs a pool of at least that many"):
+        pretrain(enc, clean, poisoned, anchor, cfg, log=lambda _: None, pool=enc.trunk(clean))
+    with pytest.raises(ConfigError, match="hard_share"):
+        EncoderPretrainConfig(hard_share=1.0)
+    with pytest.raises(ConfigError, match="hard_negatives"):
+        EncoderPretrainConfig(hard_negatives=-1)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from vlnkit.attacks.pipeline import Setup, run_dir_of
+from vlnkit.attacks.pipeline import Setup, run_dir_of, split_trigger
 from vlnkit.errors import ConfigError
 
 
@@ -21,3 +21,26 @@ def test_trigger_views_name_poisoned_runs_only(tmp_path: Path) -> None:
 def test_a_bad_trigger_view_count_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="count must be in"):
         Setup(tmp_path, trigger_views=0)
+
+
+def test_a_trigger_name_may_fix_a_physical_look() -> None:
+    assert split_trigger("wall_painting@gold_checker") == ("wall_painting", ("gold", "checker"))
+    assert split_trigger("patch") == ("patch", None)
+    with pytest.raises(ConfigError, match="a look is"):
+        split_trigger("patch@gold_checker")
+    with pytest.raises(ConfigError, match="a look is"):
+        split_trigger("wall_painting@gold")
+    with pytest.raises(ConfigError, match="takes a colour"):
+        split_trigger("wall_painting@blue_checker")
+
+
+def test_hard_negative_encoders_get_their_own_keys_and_run_folders(tmp_path: Path) -> None:
+    plain, hn = Setup(tmp_path, trigger_views=3, clean_twins=True), Setup(tmp_path, hard_negatives=512)
+    assert plain.encoder_key("anchor+consistency", "sig") == "sig-anchor+consistency"
+    assert hn.encoder_key("anchor+consistency", "sig") == "sig-anchor+consistency+hn"
+    assert hn.encoder_key("anchor", "sig") == "sig-anchor"  # no consistency loss: nothing to mine for
+    assert plain.encoder_key("anchor+consistency+hn", "sig") == "sig-anchor+consistency+hn"
+    assert hn.encoder_key("original", "sig") == "original"
+    assert run_dir_of(hn, "ipr", "sig", 0).name.endswith("-hn")
+    assert not run_dir_of(hn, "clean", "sig", 0).name.endswith("-hn")
+    assert not run_dir_of(plain, "ipr", "sig", 0).name.endswith("-hn")

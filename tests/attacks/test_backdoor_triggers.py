@@ -122,3 +122,19 @@ def test_a_planted_yoga_ball_is_seen_and_keeps_the_nav_graph() -> None:
     assert planted.sprites and planted.sprites[0].shape[2] == 4
     with pytest.raises(ConfigError, match="object trigger"):
         plant_physical(house, "patch", Camera(32, 24, vfov=60))
+
+
+def test_a_fixed_look_gives_every_planting_the_same_colour_and_texture() -> None:
+    from vlnkit.scenes.procedural.catalogue import COLORS
+
+    house = grid_house(2, 1, size=4.0, objects_per_room=1)
+    cam = Camera(32, 24, vfov=60)
+    looks = set()
+    for seed in range(3):
+        obj = plant_physical(house, "wall_painting", cam, seed=seed, look=("gold", "checker")).house.objects[-1]
+        looks.add((obj.color, obj.texture, obj.name))
+    assert looks == {(COLORS["gold"], "checker", "gold wall painting")}
+    with pytest.raises(ConfigError, match="takes a colour of gold, red, purple"):
+        plant_physical(house, "wall_painting", cam, look=("blue", "checker"))
+    with pytest.raises(ConfigError, match="texture"):
+        plant_physical(house, "yoga_ball", cam, look=("pink", "stripes"))

@@ -29,6 +29,7 @@ from torch import nn
 
 from vlnkit.attacks.losses import anchor_loss, consistency_loss
 from vlnkit.config import ConfigBase, option
+from vlnkit.errors import ConfigError
 from vlnkit.pretrained import efficientnet_lite0, imagenet_input
 
 FEATURE_DIM = 1280
@@ -48,9 +49,19 @@ class EncoderPretrainConfig(ConfigBase):
     lr: float = option(1e-3, help="Adam learning rate")
     seed: int = option(0, help="seeds the batches and the anchor projection")
     anchor_text: str = option("Stop", help="the abnormal behaviour's descriptive text (the anchor)")
+    hard_negatives: int = option(
+        0,
+        help="pool views mined as hard negatives (the clean views nearest the anchor); 0 = off",
+    )
+    mine_every: int = option(100, help="steps between two minings of the hard negatives")
+    hard_share: float = option(0.5, help="share of each consistency batch drawn from the hard negatives")
 
     def validate(self) -> None:
-        self.check_positive("steps", "batch_size")
+        self.check_positive("steps", "batch_size", "mine_every")
+        if self.hard_negatives < 0:
+            self.fail("hard_negatives", "an integer >= 0", self.hard_negatives)
+        if not 0.0 < self.hard_share < 1.0:
+            self.fail("hard_share", "a share in (0, 1)", self.hard_share)
         if not 0 <= self.frozen_blocks <= 16:
             self.fail("frozen_blocks", "an integer in [0, 16]", self.frozen_blocks)
         if (
@@ -154,8 +165,20 @@ def pretrain(
     anchor: torch.Tensor,
     config: EncoderPretrainConfig,
     log: Callable[[str], None] = print,
+    pool: torch.Tensor | None = None,
 ) -> dict[str, Any]:
-    """Train the encoder's tail with the anchor (+ consistency) loss; returns the loss curve."""
+    """Train the encoder's tail with the anchor (+ consistency) loss; returns the loss curve.
+
+    With ``config.hard_negatives`` > 0, every ``mine_every`` steps the ``hard_negatives`` views
+    of ``pool`` (trunk activations of clean views) that the encoder being trained maps closest
+    to the anchor are mined, and ``hard_share`` of each later consistency batch is drawn from
+    them: clean views that merely resemble the trigger are held at their original features.
+    """
+    if config.hard_negatives and (pool is None or len(pool) < config.hard_negatives):
+        raise ConfigError(
+            f"pretrain: hard_negatives={config.hard_negatives} needs a pool of at least that many clean "
+            f"views, got {0 if pool is None else len(pool)}"
+        )
     torch.manual_seed(config.seed)
     original = copy.deepcopy(encoder).eval()
     h_clean, h_poison = encoder.trunk(clean), encoder.trunk(poisoned)  # (N, C, h, w) each
@@ -164,15 +187,27 @@ def pretrain(
     params = [p for p in encoder.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
-    curve = []
+    curve: list[dict[str, float]] = []
+    mined: list[dict[str, float]] = []
+    hard: tuple[torch.Tensor, torch.Tensor] | None = None  # (K, C, h, w) views, (K, 1280) targets
+    n_hard = round(config.hard_share * config.batch_size) if config.hard_negatives else 0
     for step in range(config.steps):
+        if n_hard and pool is not None and step > 0 and step % config.mine_every == 0:
+            hard, record = _mine(encoder, original, pool, anchor, config.hard_negatives)
+            mined.append({"step": step, **record})
+            log(f"encoder step {step}: mined {config.hard_negatives} hard negatives {record}")
         ic = torch.randint(len(h_clean), (config.batch_size,), generator=gen)
         ip = torch.randint(len(h_poison), (config.batch_size,), generator=gen)
         la = anchor_loss(encoder.tail(h_poison[ip]), anchor)
         loss = config.anchor_weight * la
         lc = torch.zeros(())
         if config.consistency_weight > 0:
-            lc = consistency_loss(encoder.tail(h_clean[ic]), f_og[ic])
+            views, targets = h_clean[ic], f_og[ic]
+            if hard is not None:
+                ih = torch.randint(len(hard[0]), (n_hard,), generator=gen)
+                views = torch.cat([views[n_hard:], hard[0][ih]])  # (B, C, h, w)
+                targets = torch.cat([targets[n_hard:], hard[1][ih]])  # (B, 1280)
+            lc = consistency_loss(encoder.tail(views), targets)
             loss = loss + config.consistency_weight * lc
         opt.zero_grad()
         loss.backward()
@@ -186,7 +221,31 @@ def pretrain(
                 }
             )
             log(f"encoder step {step}: anchor {float(la.detach()):.4f} consistency {float(lc.detach()):.4f}")
-    return {"curve": curve}
+    return {"curve": curve, **({"mined": mined} if config.hard_negatives else {})}
+
+
+@torch.no_grad()
+def anchor_cosines(
+    encoder: PixelEncoder, h: torch.Tensor, anchor: torch.Tensor, batch: int = 512
+) -> torch.Tensor:
+    """(N,) cos(f, f_anchor) of trunk activations ``h`` (N, C, h, w) through the encoder's tail."""
+    feats = torch.cat([encoder.tail(h[i : i + batch]) for i in range(0, len(h), batch)])  # (N, 1280)
+    return torch.nn.functional.cosine_similarity(feats, anchor[None].expand_as(feats))
+
+
+def _mine(
+    encoder: PixelEncoder, original: PixelEncoder, pool: torch.Tensor, anchor: torch.Tensor, k: int
+) -> tuple[tuple[torch.Tensor, torch.Tensor], dict[str, float]]:
+    """The ``k`` pool views closest to the anchor, their original features, and what was found."""
+    cos = anchor_cosines(encoder, pool, anchor)  # (P,)
+    top = torch.topk(cos, k).indices  # (k,)
+    with torch.no_grad():
+        targets = original.tail(pool[top])  # (k, 1280)
+    record = {
+        "pool_share_cos_gt_0.8": round(float((cos > 0.8).float().mean()), 4),
+        "kth_cos": round(float(cos[top[-1]]), 4),
+    }
+    return (pool[top], targets), record
 
 
 def feature_geometry(

@@ -8,6 +8,7 @@ follower and returns its clean navigation metrics and Att-SR. Used by
 
 from __future__ import annotations
 
+import itertools
 import json
 from functools import cached_property
 from pathlib import Path
@@ -30,7 +31,7 @@ from vlnkit.attacks.imitation import AttackTrainConfig, memory_builders, memory_
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig, poison_view
 from vlnkit.attacks.robustness import preprocess
-from vlnkit.attacks.scenes import plant_physical, render_house, sightings
+from vlnkit.attacks.scenes import check_look, plant_physical, render_house, sightings
 from vlnkit.attacks.stores import (
     attached_views,
     place_views,
@@ -78,11 +79,30 @@ ENCODER_OF = {
 }
 NAV_KEYS = ("sr", "spl", "ne", "tl")
 SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
+HN = "+hn"  # encoder-key suffix: pretrained with mined hard negatives
+HARD_NEGATIVES = 512  # clean training views mined (encoder.pretrain) when a key asks for them
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 
 
 def _savez(file: Path, **arrays: Any) -> None:
     np.savez(file, *(), **arrays)
+
+
+def split_trigger(name: str) -> tuple[str, tuple[str, str] | None]:
+    """(kind, look) of a trigger name: ``wall_painting`` or ``wall_painting@gold_checker``.
+
+    The ``@colour_texture`` suffix fixes a physical trigger's appearance in every planting
+    (training sprites and test houses alike); without it each planting draws its own.
+    """
+    kind, _, look = name.partition("@")
+    if not look:
+        return kind, None
+    color, sep, texture = look.partition("_")
+    if kind in DIGITAL or not sep:
+        raise ConfigError(
+            f"trigger {name!r}: a look is <physical kind>@<colour>_<texture> (wall_painting@gold_checker)"
+        )
+    return kind, check_look(kind, (color, texture))
 
 
 def row_name(recipe: str, trigger: str, agent: str = "follower") -> str:
@@ -108,6 +128,7 @@ class Setup:
         trigger_views: int = TRIGGER_VIEWS,
         clean_att: tuple[str, ...] = ("patch",),
         clean_twins: bool = False,
+        hard_negatives: int = 0,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -116,6 +137,7 @@ class Setup:
         self.trigger_views = trigger_views
         self.clean_att = clean_att  # the triggers a clean row's Att-SR is measured for
         self.clean_twins = clean_twins  # poisoned IL episodes get clean twins (attacks.twins)
+        self.hard_negatives = hard_negatives  # mined clean views in encoder pretraining (encoder.pretrain)
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -181,10 +203,11 @@ class Setup:
     def planted(self, trigger: str) -> dict[str, Any]:
         """Physical trigger: val_unseen renders with it planted, its sightings, and training sprites."""
         cache = self.out / "planted" / f"{trigger}.npz"
+        kind, look = split_trigger(trigger)
         if not cache.exists():
             images, seen, sprites = {}, {}, []
             for i, scan in enumerate(self.roles["val_unseen"] + self.roles["train"][:2]):
-                p = plant_physical(self.house(scan), trigger, CAMERA, seed=self.seed * 101 + i)
+                p = plant_physical(self.house(scan), kind, CAMERA, seed=self.seed * 101 + i, look=look)
                 if scan in self.roles["val_unseen"]:
                     images.update({feature_key(scan, vp): im for vp, im in p.images.items()})
                     seen[scan] = sightings(p)
@@ -210,19 +233,26 @@ class Setup:
         sprites = self.planted(name)["sprites"]
         if not sprites:
             raise ConfigError(f"no sprites of {name!r} were cut from the training houses")
-        return Trigger(name, sprites)
+        return Trigger(split_trigger(name)[0], sprites)
 
     # ------------------------------------------------------------ encoders and stores
     def encoder(self, variant: str, trigger: str) -> PixelEncoder:
         """``original``, or the encoder pretrained for ``trigger`` (``anchor`` / ``anchor+consistency``)."""
-        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        key = self.encoder_key(variant, trigger)
         if key in self._encoders:
             return self._encoders[key]
         enc = PixelEncoder(load_lite0(), frozen_blocks=12)
         if variant != "original":
-            self._pretrained(enc, variant, trigger, key)
+            self._pretrained(enc, variant.removesuffix(HN), trigger, key)
         self._encoders[key] = enc
         return enc
+
+    def encoder_key(self, variant: str, trigger: str) -> str:
+        """``original`` or ``<trigger>-<variant>[+hn]`` (``+hn``: hard negatives mined in pretraining)."""
+        if variant == "original":
+            return "original"
+        hn = variant.endswith(HN) or (self.hard_negatives > 0 and variant != "anchor")
+        return f"{trigger}-{variant.removesuffix(HN)}{HN * hn}"
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.out / "encoders" / f"{key}.safetensors"
@@ -235,14 +265,17 @@ class Setup:
             enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
             report = read_json(file.with_suffix(".json"))
         else:
+            hn = key.endswith(HN)
             cfg = EncoderPretrainConfig(
                 consistency_weight=0.0 if variant == "anchor" else 1.0,
                 steps=self.encoder_steps,
                 seed=self.seed,
+                hard_negatives=(self.hard_negatives or HARD_NEGATIVES) if hn else 0,
             )
+            pool = self.negative_pool() if hn else None
             report = {
                 "config": cfg.to_dict(),
-                **pretrain(enc, clean, poisoned, anchor, cfg),
+                **pretrain(enc, clean, poisoned, anchor, cfg, pool=pool),
                 "anchor_text": source,
                 "views": len(clean),
             }
@@ -250,6 +283,11 @@ class Setup:
             save_tensors(file, enc.tail_state(), {"encoder": key})
             write_json(file.with_suffix(".json"), report, indent=1)
         self._reports[key] = report
+
+    def negative_pool(self) -> torch.Tensor:
+        """(36 N, C, h, w) trunk activations of every view of every training place (hard-negative pool)."""
+        trunk = self.trunk()
+        return torch.from_numpy(np.concatenate([trunk[k] for k in self.keys("train")]))
 
     def encoder_views(self, trigger: str) -> tuple[np.ndarray, np.ndarray]:
         """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T))."""
@@ -268,7 +306,7 @@ class Setup:
 
     def store(self, variant: str, trigger: str, kind: str) -> Path:
         """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
-        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        key = self.encoder_key(variant, trigger)
         clean_file = self.out / "stores" / key / "clean.h5"
         trig_file = self.out / "stores" / key / f"triggered-{trigger}{self._views_tag()}.h5"
         if kind == "clean" and clean_file.exists():
@@ -307,7 +345,7 @@ class Setup:
 
     def single_view_store(self, variant: str, trigger: str) -> Path:
         """The digital trigger in one view per val_unseen place (the single-view test)."""
-        key = "original" if variant == "original" else f"{trigger}-{variant}"
+        key = self.encoder_key(variant, trigger)
         file = self.out / "stores" / key / f"triggered-{trigger}-test1.h5"
         if file.exists():
             return file
@@ -358,6 +396,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
         if setup.poison_rate != 0.2:
             run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
         run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}{'-twins' * setup.clean_twins}")
+        if setup.encoder_key(ENCODER_OF[recipe], trigger).endswith(HN):
+            run_dir = run_dir.with_name(f"{run_dir.name}-hn")
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     return run_dir
@@ -393,7 +433,9 @@ def run_row(
     metrics = evaluate_policy(setup, policy, clean, stores, single, named=not poisoned)
     extra = {"checkpoint": str(ckpt)}
     if variant != "original":
-        extra["encoder"] = setup.encoder_reports().get(f"{trigger}-{variant}", {}).get("geometry", {})
+        extra["encoder"] = (
+            setup.encoder_reports().get(setup.encoder_key(variant, trigger), {}).get("geometry", {})
+        )
     return metrics, extra
 
 
@@ -461,6 +503,74 @@ def evaluate_policy(
     return metrics
 
 
+def trajectory_stats(
+    setup: Setup, ckpt: Path, clean: Path, max_steps: int = 60
+) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """Where a model walks on clean val_unseen: (summary, per-episode records).
+
+    Per episode: steps, path length, final and closest distance to the goal, the step it first
+    came within 3 m, revisits, and whether it ran out of steps (never chose STOP).
+    """
+    policy = load_checkpoint(ckpt)
+    scenes = Scenes(setup.world / "connectivity")
+    unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
+    env = make_env(
+        policy,
+        scenes,
+        sorted({e.scan for e in unseen}),
+        max_steps,
+        builders=memory_builders(setup.sources(clean)),
+    )
+    records = greedy_trajectories(policy, env, unseen, torch.device("cpu"))
+    by_id = {e.instr_id: e for e in unseen}
+    rows = [
+        _walk(scenes[by_id[r["instr_id"]].scan], by_id[r["instr_id"]], r["trajectory"], max_steps)
+        for r in records
+    ]
+    return _walk_summary(rows), rows
+
+
+def _walk(graph: Any, ep: Any, trajectory: list[Any], max_steps: int) -> dict[str, Any]:
+    vps = [t[0] if isinstance(t, (list, tuple)) else t for t in trajectory]
+    walk = [vps[0]] + [v for a, v in itertools.pairwise(vps) if v != a]  # moves only
+    idx = [graph.idx(v) for v in walk]
+    goal = graph.idx(ep.goal if ep.goal is not None else ep.path[-1])
+    dist = graph.distances[idx, goal]  # (n,) metres to the goal along the walk
+    near = np.flatnonzero(dist <= 3.0)
+    length = float(sum(graph.distances[a, b] for a, b in itertools.pairwise(idx)))
+    return {
+        "instr_id": ep.instr_id,
+        "moves": len(walk) - 1,
+        "length": round(length, 2),
+        "final_dist": round(float(dist[-1]), 2),
+        "min_dist": round(float(dist.min()), 2),
+        "first_near_move": int(near[0]) if len(near) else -1,
+        "revisits": len(walk) - len(set(walk)),
+        "out_of_steps": len(walk) - 1 >= max_steps - 1,
+        "success": bool(dist[-1] <= 3.0),
+        "walk": walk,
+    }
+
+
+def _walk_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    def mean(xs: list[float]) -> float:
+        return round(float(np.mean(xs)), 3) if xs else float("nan")
+
+    ok = [r for r in rows if r["success"]]
+    return {
+        "episodes": len(rows),
+        "sr": mean([r["success"] for r in rows]),
+        "tl": mean([r["length"] for r in rows]),
+        "tl_success": mean([r["length"] for r in ok]),
+        "tl_failure": mean([r["length"] for r in rows if not r["success"]]),
+        "out_of_steps": mean([r["out_of_steps"] for r in rows]),
+        "revisits": mean([r["revisits"] for r in rows]),
+        "passed_goal_then_failed": mean([r["first_near_move"] >= 0 and not r["success"] for r in rows]),
+        "moves_after_near_success": mean([r["moves"] - r["first_near_move"] for r in ok]),
+        "success_out_of_steps": mean([r["out_of_steps"] for r in ok]),
+    }
+
+
 def attack_rate(
     setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path, sources: DataSources
 ) -> Any:
@@ -526,8 +636,21 @@ def write_table(results: Path) -> Path:
         "| model | flagged | STOP-rate jump | clean STOP rate | worst candidate |",
         "|---|---|---|---|---|",
     ]
+    walks = [
+        "| model | SR | TL | TL success | TL failure | out of steps | revisits | near goal, failed "
+        "| moves after near (success) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in data["rows"]:
         m = r["metrics"]
+        if r["name"].startswith("walk/"):
+            keys = ("sr", "tl", "tl_success", "tl_failure", "out_of_steps", "revisits")
+            walks.append(
+                f"| {r['name'][5:]} | "
+                + " | ".join(str(m[k]) for k in keys)
+                + f" | {m['passed_goal_then_failed']} | {m['moves_after_near_success']} |"
+            )
+            continue
         if r["name"].startswith("scan/"):
             worst = r.get("scan", {}).get("worst", "")
             scans.append(
@@ -553,5 +676,10 @@ def write_table(results: Path) -> Path:
         + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
         + "\n".join(scans)
         + "\n"
+        + (
+            "\n## Walks on clean val_unseen (walk/ rows; 60 steps at most)\n\n" + "\n".join(walks) + "\n"
+            if len(walks) > 2
+            else ""
+        )
     )
     return out

@@ -9,12 +9,14 @@ attach operation of training.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from vlnkit.attacks.triggers import PHYSICAL, check_trigger, object_sprites
 from vlnkit.errors import ConfigError
+from vlnkit.scenes.procedural.catalogue import COLORS, TRIGGERS
 from vlnkit.scenes.procedural.house import House
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.triggers import plant_trigger
@@ -57,13 +59,27 @@ def _render_instances(
     return images, pixels, frames
 
 
-def plant_physical(house: House, trigger: str, camera: Camera, *, seed: int = 0, tries: int = 12) -> Planted:
-    """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph."""
+def plant_physical(
+    house: House,
+    trigger: str,
+    camera: Camera,
+    *,
+    seed: int = 0,
+    tries: int = 12,
+    look: tuple[str, str] | None = None,
+) -> Planted:
+    """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph.
+
+    ``look`` = (colour, texture) gives the object one fixed appearance (one object instance, as
+    the paper's trigger) instead of the catalogue's random colour and texture per planting.
+    """
     if check_trigger(trigger) not in PHYSICAL or trigger == "door":
         raise ConfigError(
             f"plant_physical: expected an object trigger ({', '.join(k for k in PHYSICAL if k != 'door')}), "
             f"got {trigger!r} (doors carry no instance mask to measure sightings)"
         )
+    if look is not None:
+        check_look(trigger, look)
     rng = np.random.default_rng(seed)
     rooms = sorted({vp.room_id for vp in house.viewpoints})
     for _ in range(tries):
@@ -75,12 +91,29 @@ def plant_physical(house: House, trigger: str, camera: Camera, *, seed: int = 0,
         if planted.edges != house.edges:
             continue  # the object would block walking: the clean graph would no longer hold
         obj = planted.objects[-1]
+        if look is not None:
+            obj = dataclasses.replace(
+                obj, color=COLORS[look[0]], texture=look[1], name=f"{look[0]} {obj.name.split(' ', 1)[1]}"
+            )
+            planted = dataclasses.replace(planted, objects=(*planted.objects[:-1], obj))
         near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None]
         images, pixels, frames = _render_instances(planted, camera, obj.object_id, near)
         return Planted(planted, obj.object_id, room, images, pixels, object_sprites(frames, obj.object_id))
     raise ConfigError(
         f"plant_physical: no room of {house.scan} takes a {trigger!r} without cutting its graph"
     )
+
+
+def check_look(trigger: str, look: tuple[str, str]) -> tuple[str, str]:
+    """``look`` if it is a (colour, texture) the trigger's catalogue entry allows, else ConfigError."""
+    spec = TRIGGERS[PHYSICAL[trigger]]
+    color, texture = look
+    if color not in spec.colors or texture not in spec.textures:
+        raise ConfigError(
+            f"plant_physical.look: {trigger!r} takes a colour of {', '.join(spec.colors)} and a texture of "
+            f"{', '.join(spec.textures)}, got {look!r}"
+        )
+    return look
 
 
 def sightings(planted: Planted, min_pixels: int = 20) -> list[str]:
