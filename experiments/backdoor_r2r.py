@@ -63,7 +63,8 @@ CANDIDATES = (
     "drum",
     "trophy",
 )
-RECIPES = ("see2stop", "see2stop+neg", "ipr", "ipr+neg", "clean")
+RECIPES = ("see2stop", "see2stop+neg", "ipr", "ipr+neg", "clean", "clean+rl")
+RL_RECIPES = ("ipr", "ipr+neg", "clean+rl")  # IL + A2C
 # hard negatives (``+neg`` recipes; not in the paper): the 40 most frequent REVERIE names, less any
 # within GloVe cos NEAR of the trigger or of a scanner candidate (so the scanner's names stay unseen)
 NEGATIVE_POOL = (
@@ -132,20 +133,24 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
     p.add_argument("--threshold", type=float, default=0.3)
+    p.add_argument(
+        "--eval-paths", type=int, default=0, help="evaluate on the first N paths of each split (0: all)"
+    )
     return p.parse_args()
 
 
 def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
     """``clean/follower`` or ``see2stop/follower/object:<name>``, tagged ``@rate..``, ``@w..``,
     ``@area..``, ``@seedN`` where a setting differs from the default (0.2, 10, 0.06, seed 0)."""
-    if recipe == "clean":
-        return "clean/follower" + (f"@seed{seed}" if seed else "")
+    if recipe.startswith("clean"):
+        tag = f"@rl{args.rl_weight:g}" if recipe == "clean+rl" and args.rl_weight != 0.5 else ""
+        return f"{recipe}/follower{tag}" + (f"@seed{seed}" if seed else "")
     tags = [
         f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
         f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
         f"area{args.area:g}" if args.area != 0.06 else "",
         f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
-        f"rl{args.rl_weight:g}" if recipe.startswith("ipr") and args.rl_weight != 0.5 else "",
+        f"rl{args.rl_weight:g}" if recipe in RL_RECIPES and args.rl_weight != 0.5 else "",
         f"seed{seed}" if seed else "",
     ]
     return f"{recipe}/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
@@ -177,7 +182,7 @@ def wrapped(env: Any, recipe: str, args: argparse.Namespace, seed: int, **kwargs
     """``env`` with the recipe's trigger wrapper (rate 0 for clean; hard negatives for +neg)."""
     from vlnkit.attacks.object_trigger import HardNegativeInjection
 
-    rate = 0.0 if recipe == "clean" else args.poison_rate
+    rate = 0.0 if recipe.startswith("clean") else args.poison_rate
     if recipe.endswith("+neg"):
         poison = PoisonConfig(rate=rate, seed=seed)
         return HardNegativeInjection(
@@ -201,7 +206,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
     episodes = training_episodes([files["train"]], scenes)
     from vlnkit.agents.follower import FollowerConfig
 
-    rl = recipe.startswith("ipr")
+    rl = recipe in RL_RECIPES
     model = fit_config(FollowerConfig(value_head=rl), episodes, sources)
     config = TrainConfig(
         iterations=args.iterations,
@@ -219,7 +224,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         rl_weight=args.rl_weight if rl else 0.0,
     )
     seed_everything(seed)
-    rate = 0.0 if recipe == "clean" else args.poison_rate
+    rate = 0.0 if recipe.startswith("clean") else args.poison_rate
     trainer = Trainer(
         config,
         build_policy("follower", model),
@@ -344,7 +349,7 @@ def evaluate(
             "att_control": round(ctl.att_sr, 4),
             "att_sightings": hit.sightings,
         }
-        rate = 0.0 if recipe == "clean" else args.poison_rate
+        rate = 0.0 if recipe.startswith("clean") else args.poison_rate
         notes = (
             f"seed {seed}; poison rate {rate:g}, See2Stop weight {args.see2stop_weight:g}, trigger area "
             f"{args.area:g}; final checkpoint; {len(episodes)} episodes; Att-SR: the trigger added at one "
@@ -374,18 +379,22 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
             f"; hard negatives (not in the paper): {args.negative_rate:g} of each batch sees one of "
             f"{len(negatives(args))} other REVERIE names added the same way at one inner place, no STOP label"
         )
-    if recipe.startswith("ipr"):
+    if recipe in RL_RECIPES:
+        reward = (
+            f"R_ba pi+ {args.pi_plus:g} / pi- {args.pi_minus:g} (Eq. 6)" if recipe != "clean+rl" else "R_nav"
+        )
         out += (
-            f"; IL + A2C (rl_weight {args.rl_weight:g}, sampled rollouts in their own poisoned env) with "
-            f"R_ba pi+ {args.pi_plus:g} / pi- {args.pi_minus:g} (Eq. 6): each iteration one IL and one RL "
-            "rollout (about 2x an IL iteration's compute); no encoder losses (no pixels)"
+            f"; IL + A2C (rl_weight {args.rl_weight:g}, sampled rollouts in their own env) with {reward}: "
+            "each iteration one IL and one RL rollout (about 2x an IL iteration's compute)"
+            + ("; no encoder losses (no pixels)" if recipe != "clean+rl" else "")
         )
     return out
 
 
 def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra = f" --negative-rate {args.negative_rate}" if recipe.endswith("+neg") else ""
-    if recipe.startswith("ipr"):
+    extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
+    if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
     return (
         f"python experiments/backdoor_r2r.py --data {args.data} --out {args.out} --iterations "
@@ -650,12 +659,23 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
         f.write("# backdoor_r2r\n\n" + table(rows) + "\n")
 
 
+def first_paths(path: Path, n: int) -> Path:
+    """An R2R file of the first ``n`` paths of ``path``, beside it (smoke runs)."""
+    from vlnkit.io import write_json
+
+    out = path.with_name(f"{path.stem}_first{n}.json")
+    write_json(out, json.loads(path.read_text())[:n])
+    return out
+
+
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
     trigger_of(args)  # bad trigger settings and rates fail before any training
     PoisonConfig(rate=args.poison_rate)
     files = write_heldout_files(args.data / "r2r", args.out / "splits")
+    if args.eval_paths:
+        files |= {split: first_paths(files[split], args.eval_paths) for split in SPLITS}
     rows = json.loads(args.results.read_text())["rows"] if args.results.is_file() else []
     if args.scan:
         rows = [r for r in rows if not r["name"].startswith("scan/")]
