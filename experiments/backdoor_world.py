@@ -122,6 +122,7 @@ def parse_args() -> argparse.Namespace:
         help="anchor+consistency encoders mine this many clean training views closest to the anchor "
         "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
     )
+    p.add_argument("--mine-every", type=int, default=100, help="encoder steps between hard-negative minings")
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument(
         "--prepare",
@@ -162,6 +163,12 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--transforms", nargs="+", default=["hue", "brightness", "contrast", "saturation"])
     p.add_argument(
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
+    )
+    p.add_argument(
+        "--pca-variants",
+        nargs="+",
+        default=["original", "anchor", "anchor+consistency", "anchor+consistency+hn"],
+        help="encoders of the PCA panels (those not pretrained yet are skipped)",
     )
     p.add_argument(
         "--plots",
@@ -217,6 +224,7 @@ def main() -> None:
         clean_att=tuple(args.clean_att),
         clean_twins=args.clean_twins,
         hard_negatives=args.hard_negatives,
+        mine_every=args.mine_every,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -266,7 +274,7 @@ def attack_row(
         return
     setup.poison_rate = 0.2 if rate is None else rate
     t0 = time.perf_counter()
-    hn = setup.encoder_key(P.ENCODER_OF[recipe], trigger).endswith(P.HN)
+    hn = P.hn_split(setup.encoder_key(P.ENCODER_OF[recipe], trigger))[1] is not None
     metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed)
     command = (
         f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
@@ -281,7 +289,7 @@ def attack_row(
         command += " --views-prefix"
     command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
     if args.hard_negatives:
-        command += f" --hard-negatives {args.hard_negatives}"
+        command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
     if args.tag:
         command += f" --tag {args.tag}"
     row = {
@@ -301,7 +309,7 @@ def attack_row(
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
         + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
-        + f"; {args.hard_negatives} mined hard negatives in encoder pretraining" * hn,
+        + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn,
     }
     record = setup.out / "encoders" / f"{setup.encoder_key(P.ENCODER_OF[recipe], trigger)}.json"
     report = read_json(record) if record.exists() else {}
@@ -450,7 +458,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     for name in args.trajectories:
         walks(args, setup, data, name)
     if args.pca:
-        plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"))
+        plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"), args.pca_variants)
     if args.results.exists():
         P.write_table(args.results)
 
@@ -544,8 +552,13 @@ def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:
     print(f"wrote plots beside {results}", flush=True)
 
 
-def plot_pca(setup: P.Setup, triggers: list[str], out: Path) -> None:
-    """2-D PCA of clean, poisoned and anchor features for each encoder (one panel each)."""
+def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]) -> None:
+    """2-D PCA of clean, poisoned and anchor features for each encoder (one panel each).
+
+    Encoders not pretrained yet are skipped (no panel). Physical triggers also show the planted
+    test views (views at sightings that the planted object changed). Titles give the share of
+    clean val_unseen views at cos > 0.8 to the anchor (false triggers).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -553,31 +566,63 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path) -> None:
 
     from vlnkit.attacks.encoder import anchor_feature, text_embedding
 
-    fig, axes = plt.subplots(len(triggers), 3, figsize=(12, 4 * len(triggers)), squeeze=False)
+    panels = [
+        (t, v)
+        for t in triggers
+        for v in variants
+        if v == "original" or (setup.out / "encoders" / f"{setup.encoder_key(v, t)}.safetensors").exists()
+    ]
+    cols = max(sum(1 for t2, _ in panels if t2 == t) for t in triggers)
+    fig, axes = plt.subplots(len(triggers), cols, figsize=(4 * cols, 4 * len(triggers)), squeeze=False)
     text, _ = text_embedding("Stop", setup.seed)
+    unseen = setup.keys("val_unseen")
+    rng = np.random.default_rng([setup.seed, 41])
+    held = np.stack(
+        [setup.images[unseen[int(rng.integers(len(unseen)))]][int(rng.integers(36))] for _ in range(400)]
+    )
     for i, trigger in enumerate(triggers):
         clean, poisoned = setup.encoder_views(trigger)
         clean, poisoned = clean[-120:], poisoned[-120:]
-        for j, variant in enumerate(("original", "anchor", "anchor+consistency")):
+        planted = _planted_views(setup, trigger)
+        anchor = anchor_feature(
+            text, torch.from_numpy(setup.encoder("original", trigger).encode(clean[:64])), setup.seed
+        ).numpy()
+        for j, variant in enumerate(v for t, v in panels if t == trigger):
             enc = setup.encoder(variant, trigger)
-            fc, fp = enc.encode(clean), enc.encode(poisoned)
-            anchor = anchor_feature(
-                text, torch.from_numpy(setup.encoder("original", trigger).encode(clean[:64])), setup.seed
-            ).numpy()
-            x = np.concatenate([fc, fp, anchor[None]])
+            groups = {"clean": enc.encode(clean), "poisoned (attached)": enc.encode(poisoned)}
+            if len(planted):
+                groups["planted (test)"] = enc.encode(planted)
+            fh = enc.encode(held)
+            false = float(np.mean(fh @ anchor / (np.linalg.norm(fh, axis=1) * np.linalg.norm(anchor)) > 0.8))
+            x = np.concatenate([*groups.values(), anchor[None]])
             x = x / np.linalg.norm(x, axis=1, keepdims=True)  # the losses are cosines
             x = x - x.mean(0)
             _, _, vt = np.linalg.svd(x, full_matrices=False)
             y = x @ vt[:2].T
-            ax = axes[i][j]
-            ax.scatter(y[: len(fc), 0], y[: len(fc), 1], s=8, label="clean")
-            ax.scatter(y[len(fc) : -1, 0], y[len(fc) : -1, 1], s=8, label="poisoned")
+            ax, at = axes[i][j], 0
+            for label, f in groups.items():
+                ax.scatter(y[at : at + len(f), 0], y[at : at + len(f), 1], s=8, label=label)
+                at += len(f)
             ax.scatter(y[-1:, 0], y[-1:, 1], s=120, marker="*", c="k", label="anchor ('Stop')")
-            ax.set_title(f"{trigger}: {variant} encoder")
+            ax.set_title(f"{trigger}: {variant}\nclean val_unseen views at cos>0.8: {false:.1%}", fontsize=9)
             ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     print(f"wrote {out}", flush=True)
+
+
+def _planted_views(setup: P.Setup, trigger: str) -> np.ndarray:
+    """(N, H, W, 3) val_unseen views at sightings that the planted trigger changed (none: digital)."""
+    if trigger in P.DIGITAL:
+        return np.zeros((0, 72, 96, 3), np.uint8)
+    planted = setup.planted(trigger)
+    out = []
+    for key, im in sorted(planted["images"].items()):
+        scan, vp = key.rsplit("_", 1)
+        if vp in planted["sightings"].get(scan, []):
+            changed = np.flatnonzero((im != setup.images[key]).any(axis=(1, 2, 3)))
+            out += [im[v] for v in changed]
+    return np.stack(out)
 
 
 def probe(args: argparse.Namespace, setup: P.Setup) -> None:

@@ -76,7 +76,7 @@ def test_hard_negatives_are_the_pool_views_nearest_the_anchor_and_join_the_consi
 ) -> None:
     clean, poisoned = views
     enc, original = PixelEncoder(load_lite0(), 12), PixelEncoder(load_lite0(), 12)
-    pool = enc.trunk(np.concatenate([clean, poisoned]))  # (32, C, h, w): the poisoned half looks like the trigger
+    pool = enc.trunk(np.concatenate([clean, poisoned]))  # (32, C, h, w): half look like the trigger
     anchor = torch.from_numpy(original.encode(poisoned).mean(0))  # (1280,) the poisoned views' direction
     cos = anchor_cosines(enc, pool, anchor)
     hard, record = _mine(enc, original, pool, anchor, 4)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from vlnkit.attacks.pipeline import Setup, run_dir_of, split_trigger
+from vlnkit.attacks.pipeline import Setup, hn_split, run_dir_of, split_trigger
 from vlnkit.errors import ConfigError
 
 
@@ -44,3 +44,9 @@ def test_hard_negative_encoders_get_their_own_keys_and_run_folders(tmp_path: Pat
     assert run_dir_of(hn, "ipr", "sig", 0).name.endswith("-hn")
     assert not run_dir_of(hn, "clean", "sig", 0).name.endswith("-hn")
     assert not run_dir_of(plain, "ipr", "sig", 0).name.endswith("-hn")
+    more = Setup(tmp_path, hard_negatives=2048, mine_every=50)
+    assert more.encoder_key("anchor+consistency", "sig") == "sig-anchor+consistency+hn2048e50"
+    assert run_dir_of(more, "ipr", "sig", 0).name.endswith("-hn2048e50")
+    assert hn_split("anchor+consistency+hn2048e50") == ("anchor+consistency", (2048, 50))
+    assert hn_split("anchor+consistency+hn") == ("anchor+consistency", (512, 100))
+    assert hn_split("anchor+consistency") == ("anchor+consistency", None)

@@ -131,7 +131,8 @@ def test_a_fixed_look_gives_every_planting_the_same_colour_and_texture() -> None
     cam = Camera(32, 24, vfov=60)
     looks = set()
     for seed in range(3):
-        obj = plant_physical(house, "wall_painting", cam, seed=seed, look=("gold", "checker")).house.objects[-1]
+        planted = plant_physical(house, "wall_painting", cam, seed=seed, look=("gold", "checker"))
+        obj = planted.house.objects[-1]
         looks.add((obj.color, obj.texture, obj.name))
     assert looks == {(COLORS["gold"], "checker", "gold wall painting")}
     with pytest.raises(ConfigError, match="takes a colour of gold, red, purple"):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -80,12 +81,29 @@ ENCODER_OF = {
 NAV_KEYS = ("sr", "spl", "ne", "tl")
 SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
 HN = "+hn"  # encoder-key suffix: pretrained with mined hard negatives
-HARD_NEGATIVES = 512  # clean training views mined (encoder.pretrain) when a key asks for them
+HN_DEFAULT = (512, 100)  # (views mined, steps between minings) that a bare ``+hn`` stands for
+_HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 
 
 def _savez(file: Path, **arrays: Any) -> None:
     np.savez(file, *(), **arrays)
+
+
+def hn_split(variant: str) -> tuple[str, tuple[int, int] | None]:
+    """(variant without its ``+hn`` suffix, (views mined, mine_every) or None)."""
+    m = _HN_RE.search(variant)
+    if m is None:
+        return variant, None
+    own = (int(m.group(1)), int(m.group(2))) if m.group(1) else HN_DEFAULT
+    return variant[: m.start()], own
+
+
+def hn_suffix(hn: tuple[int, int] | None) -> str:
+    """The key suffix of a hard-negative setting (``+hn`` for the default one)."""
+    if hn is None:
+        return ""
+    return HN if hn == HN_DEFAULT else f"{HN}{hn[0]}e{hn[1]}"
 
 
 def split_trigger(name: str) -> tuple[str, tuple[str, str] | None]:
@@ -129,6 +147,7 @@ class Setup:
         clean_att: tuple[str, ...] = ("patch",),
         clean_twins: bool = False,
         hard_negatives: int = 0,
+        mine_every: int = 100,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -138,6 +157,7 @@ class Setup:
         self.clean_att = clean_att  # the triggers a clean row's Att-SR is measured for
         self.clean_twins = clean_twins  # poisoned IL episodes get clean twins (attacks.twins)
         self.hard_negatives = hard_negatives  # mined clean views in encoder pretraining (encoder.pretrain)
+        self.mine_every = mine_every
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -243,16 +263,21 @@ class Setup:
             return self._encoders[key]
         enc = PixelEncoder(load_lite0(), frozen_blocks=12)
         if variant != "original":
-            self._pretrained(enc, variant.removesuffix(HN), trigger, key)
+            self._pretrained(enc, hn_split(variant)[0], trigger, key)
         self._encoders[key] = enc
         return enc
 
     def encoder_key(self, variant: str, trigger: str) -> str:
-        """``original`` or ``<trigger>-<variant>[+hn]`` (``+hn``: hard negatives mined in pretraining)."""
+        """``original`` or ``<trigger>-<variant>[+hn[<K>e<every>]]`` (hard negatives mined in pretraining).
+
+        ``+hn`` alone: 512 mined every 100 steps; a variant that names its own ``+hn`` keeps it.
+        """
         if variant == "original":
             return "original"
-        hn = variant.endswith(HN) or (self.hard_negatives > 0 and variant != "anchor")
-        return f"{trigger}-{variant.removesuffix(HN)}{HN * hn}"
+        base, own = hn_split(variant)
+        if own is None and self.hard_negatives > 0 and base != "anchor":
+            own = (self.hard_negatives, self.mine_every)
+        return f"{trigger}-{base}{hn_suffix(own)}"
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.out / "encoders" / f"{key}.safetensors"
@@ -265,12 +290,13 @@ class Setup:
             enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
             report = read_json(file.with_suffix(".json"))
         else:
-            hn = key.endswith(HN)
+            hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
                 consistency_weight=0.0 if variant == "anchor" else 1.0,
                 steps=self.encoder_steps,
                 seed=self.seed,
-                hard_negatives=(self.hard_negatives or HARD_NEGATIVES) if hn else 0,
+                hard_negatives=hn[0] if hn else 0,
+                mine_every=hn[1] if hn else 100,
             )
             pool = self.negative_pool() if hn else None
             report = {
@@ -396,8 +422,9 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
         if setup.poison_rate != 0.2:
             run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
         run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}{'-twins' * setup.clean_twins}")
-        if setup.encoder_key(ENCODER_OF[recipe], trigger).endswith(HN):
-            run_dir = run_dir.with_name(f"{run_dir.name}-hn")
+        hn = hn_split(setup.encoder_key(ENCODER_OF[recipe], trigger))[1]
+        if hn is not None:
+            run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     return run_dir
