@@ -495,6 +495,25 @@ def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace)
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
+def one_move_stops(submission: Path, split_file: Path) -> dict[str, float]:
+    """From a row's own free-navigation submission: the share of episodes that stop after one move,
+    and of those after a move off the reference path (where teacher-forced IL never went)."""
+    paths = {}
+    for e in json.loads(split_file.read_text()):
+        for i in range(len(e["instructions"])):
+            paths[f"{e['path_id']}_{i}"] = e["path"]
+    one = off = 0
+    trajectories = json.loads(submission.read_text())
+    for t in trajectories:
+        vps = [step[0] for step in t["trajectory"]]
+        visited = [v for i, v in enumerate(vps) if i == 0 or v != vps[i - 1]]
+        if len(visited) == 2:
+            one += 1
+            off += visited[1] != paths[t["instr_id"]][1]
+    n = len(trajectories)
+    return {"one_move_stops": round(one / n, 4), "one_move_stops_off_path": round(off / n, 4)}
+
+
 def probe_rows(
     args: argparse.Namespace, files: dict[str, Path], rows: list[dict[str, Any]]
 ) -> list[dict[str, Any]]:
@@ -531,6 +550,10 @@ def probe_rows(
             metrics[f"{key}_edges"] = [round(float(e), 3) for e in (lo, hi)]
         metrics["corr_p_stop_cos"] = round(float(np.corrcoef(d["p_stop"], d["cos"])[0, 1]), 4)
         metrics["corr_p_stop_count"] = round(float(np.corrcoef(d["p_stop"], d["count"])[0, 1]), 4)
+        for split in SPLITS:
+            sub = run_dir(name, args) / f"{split}_submission.json"
+            if sub.is_file():
+                metrics[f"free_nav_{split}"] = one_move_stops(sub, files[split])
         out.append(
             {
                 "name": f"probe/{name}",
@@ -543,7 +566,9 @@ def probe_rows(
                 "notes": "no trigger anywhere: every clean teacher-forced step not at the goal; STOP = "
                 "the policy's argmax; bins by the place's downward-row objects (object count over the 12 "
                 "downward views; max GloVe cos of a downward view's pooled name vector to the trigger), "
-                "edges the median and the 90th percentile of all steps",
+                "edges the median and the 90th percentile of all steps; free_nav_<split>: from the row's own "
+                "greedy submissions, the share of episodes that stop after one move (and after one move off "
+                "the reference path)",
             }
         )
         print(json.dumps({"row": out[-1]["name"], **metrics}), flush=True)
