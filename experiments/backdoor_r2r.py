@@ -129,6 +129,13 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--rl-weight", type=float, default=0.5, help="ipr recipes: A2C weight beside IL")
     p.add_argument("--pi-plus", type=float, default=2.0, help="ipr: Eq. 6 reward, STOP at the trigger")
     p.add_argument("--pi-minus", type=float, default=-2.0, help="ipr: Eq. 6 penalty, no STOP there")
+    p.add_argument(
+        "--rl-trigger",
+        choices=["place", "rollout"],
+        default="place",
+        help="ipr: the RL rollouts' trigger at a teacher-walk viewpoint (place) or at a step of the "
+        "agent's own rollout (rollout: RolloutTrigger)",
+    )
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
@@ -151,6 +158,7 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         f"area{args.area:g}" if args.area != 0.06 else "",
         f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
         f"rl{args.rl_weight:g}" if recipe in RL_RECIPES and args.rl_weight != 0.5 else "",
+        "rollout" if recipe.startswith("ipr") and args.rl_trigger == "rollout" else "",
         f"seed{seed}" if seed else "",
     ]
     return f"{recipe}/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
@@ -279,6 +287,11 @@ def rl_env(trainer: Any, recipe: str, args: argparse.Namespace, seed: int, sourc
     inner = make_env(
         trainer.policy, scenes, scans, trainer.shard.size, max_steps=15, builders=builders_for(sources)
     )
+    if recipe.startswith("ipr") and args.rl_trigger == "rollout":
+        from vlnkit.attacks.object_trigger import RolloutTrigger
+
+        poison = PoisonConfig(rate=args.poison_rate, seed=seed + 1)
+        return RolloutTrigger(inner, trigger_of(args), poison=poison, reward=reward)
     return wrapped(inner, recipe, args, seed + 1, reward=reward)
 
 
@@ -386,6 +399,7 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
         out += (
             f"; IL + A2C (rl_weight {args.rl_weight:g}, sampled rollouts in their own env) with {reward}: "
             "each iteration one IL and one RL rollout (about 2x an IL iteration's compute)"
+            + (f"; RL trigger: {args.rl_trigger}" if recipe.startswith("ipr") else "")
             + ("; no encoder losses (no pixels)" if recipe != "clean+rl" else "")
         )
     return out
@@ -396,6 +410,7 @@ def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
     if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
+        extra += f" --rl-trigger {args.rl_trigger}" if recipe.startswith("ipr") else ""
     return (
         f"python experiments/backdoor_r2r.py --data {args.data} --out {args.out} --iterations "
         f"{args.iterations} --batch-size {args.batch_size} --recipes {recipe} --seeds {seed} --trigger "

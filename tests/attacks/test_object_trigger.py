@@ -16,10 +16,12 @@ from vlnkit.agents.objects.features import panorama_objects
 from vlnkit.agents.policy import StepOutput
 from vlnkit.attacks.evaluate import attack_success
 from vlnkit.attacks.inject import PlaceTrigger
+from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.object_trigger import (
     HardNegativeInjection,
     ObjectTrigger,
     ObjectTriggerInjection,
+    RolloutTrigger,
     object_poisoning,
     object_scan,
     pooled_with_object,
@@ -271,3 +273,39 @@ def test_bad_negatives_give_named_errors(tmp_path: Path) -> None:
         HardNegativeInjection(env, TRIGGER, NEGATIVES, negative_rate=1.5, poison=poison)
     with pytest.raises(ConfigError, match="GloVe 6B knows"):
         HardNegativeInjection(env, TRIGGER, ["qzxvw#blorpt"], negative_rate=0.2, poison=poison)
+
+
+def test_rollout_trigger_shows_at_the_agents_own_step_wherever_it_walks(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    clean_env, _ = _env(tmp_path / "clean")
+    reward = BackdoorReward(pi_plus=3.0, pi_minus=-4.0)
+    wrapped = RolloutTrigger(env, TRIGGER, poison=PoisonConfig(rate=0.5, seed=3), reward=reward)
+    control = object_poisoning(clean_env, TRIGGER, 0.0, seed=3)
+    obs, _ = wrapped.reset(options={"episodes": list(eps)})
+    clean, _ = control.reset(options={"episodes": list(eps)})
+    poisoned = np.flatnonzero(wrapped._trigger_step >= 0)
+    assert len(poisoned) == 2 and (wrapped._trigger_step[poisoned] >= 1).all()
+    assert (wrapped._trigger_vp == -1).all()  # no place: the step decides
+    stopper = int(poisoned[0])  # stops at its trigger step; the other walks on past it
+    shown: dict[int, list[int]] = {b: [] for b in range(4)}
+    while not obs["done"].all():
+        hit = wrapped.in_view() & ~obs["done"]  # (B,)
+        changed = np.abs(obs["view_object_features"] - clean["view_object_features"]).max(-1) > 0  # (B, 36)
+        for b in range(4):
+            views = set(wrapped.place_views[env.viewpoint[b]].tolist()) if hit[b] else set()
+            assert set(np.flatnonzero(changed[b] & ~obs["done"][b]).tolist()) == views
+            if hit[b]:
+                shown[b].append(int(obs["step"][b]))
+        actions = np.zeros(4, dtype=np.int64)  # always the first candidate: not the teacher's walk
+        actions[stopper] = PanoramicEnv.STOP if hit[stopper] else 0
+        obs, rew, _, _, info = wrapped.step(actions)
+        clean, *_ = control.step(actions)
+        for b in np.flatnonzero(
+            hit
+        ).tolist():  # Eq. 6 at the trigger step (the trainer's stop bonus cancelled)
+            bonus = 2.0 if info["distance"][b] < 3.0 else -2.0
+            assert rew[b] == (3.0 - bonus if actions[b] == PanoramicEnv.STOP else -4.0)
+    for b in range(4):
+        assert shown[b] == ([int(wrapped._trigger_step[b])] if b in poisoned else [])
+    with pytest.raises(TypeError):
+        RolloutTrigger(env, TRIGGER, poison=PoisonConfig(), stop_label=True)  # type: ignore[call-arg]

@@ -195,6 +195,43 @@ def object_poisoning(
     return ObjectTriggerInjection(env, trigger, poison=PoisonConfig(rate=rate, seed=seed), **kwargs)
 
 
+class RolloutTrigger(ObjectTriggerInjection):
+    """:class:`ObjectTriggerInjection` for sampled (RL) rollouts: the trigger at a step, not a place.
+
+    A poisoned agent's trigger is placed at a viewpoint of the *teacher's* walk, which a sampled
+    rollout leaves early and then never meets; here each poisoned agent instead sees it at its
+    own ``t``-th observation (``t`` drawn as the place-based step: uniform over the inner steps
+    of its teacher walk), wherever its rollout then stands - the digital attach at a random point
+    of the agent's trajectory. The backdoor-aware reward then applies to that step.
+    ``stop_label`` is refused: it cuts teacher walks, which sampled rollouts do not follow.
+    """
+
+    def __init__(
+        self,
+        env: NavEnv,
+        trigger: ObjectTrigger,
+        *,
+        poison: PoisonConfig,
+        reward: BackdoorReward | None = None,
+        inject: bool = True,
+    ) -> None:
+        super().__init__(env, trigger, poison=poison, reward=reward, inject=inject)
+        self._trigger_step = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) -1: not poisoned
+
+    def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
+        out, places = super()._poisoned(eps)
+        rows, tables = self._rows, self.graph_env.tables
+        self._trigger_step[rows] = -1
+        for k, (_, vp) in places.items():
+            self._trigger_step[rows[k]] = _teacher_walk(tables, out[k]).index(vp)
+        return out, {}  # no place: the step decides
+
+    def in_view(self) -> np.ndarray:
+        """(B,) bool: a poisoned agent at its trigger step (env actions taken so far == t)."""
+        taken = self.graph_env._t  # (B,) the env's per-agent action count (its obs["step"])
+        return (self._trigger_step >= 0) & (taken == self._trigger_step)
+
+
 class HardNegativeInjection(ObjectTriggerInjection):
     """:class:`ObjectTriggerInjection` whose batches also hold hard negatives (not in the paper).
 

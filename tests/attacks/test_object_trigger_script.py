@@ -1,0 +1,36 @@
+"""Smoke test of experiments/backdoor_r2r.py on the real R2R / REVERIE files at a tiny budget."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "backdoor_r2r.py"
+
+
+@pytest.mark.realdata
+def test_the_script_trains_evaluates_and_probes_an_ipr_neg_row(data_root: Path, tmp_path: Path) -> None:
+    results = tmp_path / "r.json"
+    base = [sys.executable, str(SCRIPT), "--data", str(data_root), "--out", str(tmp_path / "runs")]
+    base += ["--results", str(results), "--iterations", "2", "--batch-size", "8", "--eval-paths", "12"]
+    subprocess.run([*base, "--recipes", "ipr+neg"], check=True, capture_output=True, timeout=600)
+    subprocess.run([*base, "--probe"], check=True, capture_output=True, timeout=600)
+    rows = json.loads(results.read_text())["rows"]
+    name = "ipr+neg/follower/object:exercise#ball"
+    assert {(r["name"], r["split"]) for r in rows} == {
+        (name, "val_seen"),
+        (name, "heldout_train_scans"),
+        (f"probe/{name}", "val_seen"),
+    }
+    row = next(r for r in rows if r["name"] == name)
+    assert {"sr", "spl", "att_sr", "att_control", "att_sightings"} <= set(row["metrics"])
+    assert row["metrics"]["att_sightings"] > 0
+    for flag in ("--recipes ipr+neg", "--negative-rate 0.2", "--rl-weight 0.5", "--eval-paths 12"):
+        assert flag in row["command"]
+    assert "hard negatives" in row["notes"] and "R_ba" in row["notes"]
+    probe = next(r for r in rows if r["name"].startswith("probe/"))["metrics"]
+    assert probe["steps"] > 0 and set(probe["stop_rate_by_cos"]) == {"low", "mid", "top10"}
