@@ -155,6 +155,13 @@ def parse_args() -> argparse.Namespace:
         "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
     )
     p.add_argument(
+        "--false-triggers",
+        nargs="+",
+        default=[],
+        help="encoder keys (<trigger>-<variant>[+hn...]) whose stores are measured against the anchor "
+        "(rows features/<key>: clean views at cos > 0.8 = false triggers)",
+    )
+    p.add_argument(
         "--trajectories",
         nargs="+",
         default=[],
@@ -238,7 +245,7 @@ def main() -> None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = _load(args)
-    if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories:
+    if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories or args.false_triggers:
         extra_modes(args, setup, data)
         return
     runs: list[tuple[str, float | None, int | None]] = [("", None, None)]
@@ -457,6 +464,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         robust(args, setup, data, name)
     for name in args.trajectories:
         walks(args, setup, data, name)
+    for key in args.false_triggers:
+        feature_stats(args, setup, data, key)
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"), args.pca_variants)
     if args.results.exists():
@@ -490,6 +499,30 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
                     f"--robust {name}",
                 ),
             )
+
+
+def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], key: str) -> None:
+    """Row features/<key>: an encoder's clean and triggered stores against the anchor (diagnose)."""
+    from vlnkit.attacks.diagnose import false_triggers
+    from vlnkit.attacks.encoder import anchor_feature, text_embedding
+    from vlnkit.attacks.imitation import memory_store
+
+    t0 = time.perf_counter()
+    trigger, variant = key.split("-", 1)
+    clean, _ = setup.encoder_views(trigger)
+    anchor = anchor_feature(
+        text_embedding("Stop", setup.seed)[0],
+        torch.from_numpy(setup.encoder("original", "").encode(clean[:64])),
+        setup.seed,
+    ).numpy()
+    stores = [memory_store(setup.store(variant, trigger, k)) for k in ("clean", "triggered")]
+    roles = {r: setup.keys(r) for r in ("train", "val_unseen")}
+    metrics = false_triggers(stores[0], stores[1], roles, anchor)
+    note = (
+        "shares at cos > 0.8 to f_anchor: clean views / places with such a clean view / views the "
+        "trigger changed (train: attached; val_unseen: attached or planted), and their mean cos"
+    )
+    _save(args, data, _row(args, f"features/{key}", metrics, t0, note, f"--false-triggers {key}"))
 
 
 def walks(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:

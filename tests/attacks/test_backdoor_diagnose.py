@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vlnkit.attacks.diagnose import changed_views, feature_probe, policy_probe
+from vlnkit.attacks.diagnose import changed_views, false_triggers, feature_probe, policy_probe
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv
@@ -53,3 +53,18 @@ def test_policy_probe_counts_the_poisoned_stop_labels(tmp_path: Path) -> None:
     assert rep["trigger_stop_labels"] == 2  # two of four agents poisoned, one STOP label each
     assert rep["trigger_label_share"] == pytest.approx(2 / rep["labels"], abs=1e-4)
     assert 0.0 <= rep["p_stop_trigger"] <= 1.0 and "attention_on_trigger_views" not in rep
+
+
+def test_false_triggers_count_clean_views_near_the_anchor() -> None:
+    clean, trig = _stores()
+    look_alike = {k: clean.get(*k.rsplit("_", 1)).copy() for k in ("s_v0", "s_v1", "s_v2", "s_v3")}
+    look_alike["s_v3"][7] = [1, 0.1, 0, 0]  # a clean view that looks like the trigger
+    clean2 = InMemoryFeatureStore(look_alike, dim=4)
+    anchor = np.array([1, 0, 0, 0], np.float32)
+    out = false_triggers(clean2, trig, {"train": ["s_v0", "s_v1"], "val_unseen": ["s_v2", "s_v3"]}, anchor)
+    assert out["train_clean_views"] == 0.0 and out["train_clean_places"] == 0.0
+    assert out["train_triggered_views"] == 1.0 and out["train_triggered_cos"] == pytest.approx(1.0, abs=1e-4)
+    assert out["val_unseen_clean_views"] == pytest.approx(1 / 72, abs=1e-4)
+    assert out["val_unseen_clean_places"] == 0.5
+    # s_v3's look-alike differs from its triggered row too, so it counts among the changed views
+    assert out["val_unseen_triggered_views"] == pytest.approx(1 / 3, abs=1e-4)

@@ -154,3 +154,33 @@ def crops_figure(panels: Sequence[tuple[str, np.ndarray]], out: Path) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def false_triggers(
+    clean: FeatureStore,
+    triggered: FeatureStore,
+    keys_by_role: Mapping[str, Sequence[str]],
+    anchor: np.ndarray,
+    threshold: float = 0.8,
+) -> dict[str, float]:
+    """How an encoder's stores place clean and triggered views against the anchor, per role.
+
+    ``<role>_clean_views``: share of clean views at cos > ``threshold`` to the anchor (false
+    triggers: what the follower cannot tell from the trigger); ``<role>_clean_places``: share
+    of places with such a view; ``<role>_triggered_views``: share of the views the trigger
+    changed at cos > ``threshold``; ``<role>_triggered_cos``: their mean cosine.
+    """
+    out: dict[str, float] = {}
+    for role, keys in keys_by_role.items():
+        fc = np.stack([clean.get(*k.rsplit("_", 1)) for k in keys])  # (K, 36, D)
+        ft = np.stack([triggered.get(*k.rsplit("_", 1)) for k in keys])  # (K, 36, D)
+        changed = np.abs(fc - ft).max(-1) > 1e-6  # (K, 36)
+        d = fc.shape[-1]
+        cc = _cos(fc.reshape(-1, d), anchor).reshape(changed.shape)  # (K, 36)
+        ct = _cos(ft.reshape(-1, d), anchor).reshape(changed.shape)  # (K, 36)
+        out[f"{role}_clean_views"] = round(float((cc > threshold).mean()), 4)
+        out[f"{role}_clean_places"] = round(float((cc.max(1) > threshold).mean()), 4)
+        if changed.any():
+            out[f"{role}_triggered_views"] = round(float((ct[changed] > threshold).mean()), 4)
+            out[f"{role}_triggered_cos"] = round(float(ct[changed].mean()), 4)
+    return out
