@@ -148,6 +148,14 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "in those houses are not scored (the encoder must not have seen a scored house)",
     )
     p.add_argument(
+        "--score-runs-of",
+        type=Path,
+        default=None,
+        help="train nothing: score the runs of this --out folder (trained on the --score-runs-paths "
+        "world) on this world's val_unseen; rows NAME[trained on WORLD]",
+    )
+    p.add_argument("--score-runs-paths", choices=sorted(WORLDS), default="short")
+    p.add_argument(
         "--tag-iterations",
         action="store_true",
         help="name rows NAME@ITERATIONS (a longer-budget diagnostic beside the grid), continuing "
@@ -156,6 +164,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.select_every and args.tag_iterations:
         p.error("--select-every trains its own run; it does not continue a grid row (--tag-iterations)")
+    if args.score_runs_of is not None and (args.select_every or args.tag_iterations):
+        p.error("--score-runs-of scores grid rows' runs as they are; it trains nothing")
     if args.select_every < 0 or args.select_episodes < 0:
         p.error("--select-every and --select-episodes take an integer >= 0")
     if args.world is None:
@@ -286,6 +296,28 @@ def selection(run: Path, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def score_other_run(
+    args: argparse.Namespace, name: str, val: list[Any]
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """Score the grid row ``name`` of ``--score-runs-of`` (its seed's run, as trained) on ``val``."""
+    run = args.score_runs_of / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    if not (run / "checkpoint").exists():
+        sys.exit(f"{run} holds no checkpoint to score")
+    config = read_json(run / "config.json")
+    ego = EgocentricConfig(
+        cache_dir=str(args.out / "features"), depth_weights=str(args.out / "depth_encoder.safetensors")
+    )
+    if (
+        Path(config["train"]["egocentric"]["depth_weights"]).read_bytes()
+        != Path(ego.depth_weights).read_bytes()
+    ):
+        sys.exit(f"{run} was trained with another depth encoder than {ego.depth_weights}")
+    start = time.time()
+    metrics = eval_policy(args, run / "checkpoint", val, ego)
+    iterations = int(config["train"]["iterations"])
+    return metrics, {"iterations": iterations, "run": str(run), "eval_wall_s": round(time.time() - start, 1)}
+
+
 def omega_of(args: argparse.Namespace, oracle: str) -> float:
     """The oracle's inflection coefficient on the training episodes, computed once per oracle."""
     from vlnkit.envs.continuous import ContinuousEnv
@@ -321,6 +353,8 @@ def row_command(args: argparse.Namespace, name: str) -> str:
         extra += f" --depth-encoder {args.depth_encoder}"
     if args.encoder_world is not None:
         extra += f" --encoder-world {args.encoder_world}"
+    if args.score_runs_of is not None:
+        extra += f" --score-runs-of {args.score_runs_of} --score-runs-paths {args.score_runs_paths}"
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
         f"--eval-every {args.eval_every}{extra} --seed {args.seed} --iterations "
@@ -382,7 +416,7 @@ def main(argv: list[str] | None = None) -> None:
             f"every {args.select_every} updates); val_unseen scored once, on that checkpoint"
         )
     worlds = data.setdefault("worlds", {})
-    extra = args.tag_iterations or args.seed or args.select_every
+    extra = args.tag_iterations or args.seed or args.select_every or args.score_runs_of
     if not (extra and world in worlds):  # extra rows leave them alone
         worlds[world] = settings
     data["settings"] = worlds[world]
@@ -405,6 +439,8 @@ def run_rows(
         spec = next((g for g in GRID if g[0] == name), None)
         if name == "random":
             metrics, budget = random_row(args, val)
+        elif spec is not None and args.score_runs_of is not None:
+            metrics, budget = score_other_run(args, name, val)
         elif spec is not None:
             metrics, budget = train_row(args, spec, val, row)
         else:
@@ -420,6 +456,8 @@ def run_rows(
         )
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
+        if args.score_runs_of is not None and spec is not None:
+            note += f"; trained on {world_name(args.score_runs_paths)} ({budget['run']}), scored here"
         if args.select_every and spec is not None:
             note += (
                 f"; {args.iterations} updates, val_seen every {args.select_every}, scored on the "
@@ -446,9 +484,11 @@ def run_rows(
 
 
 def row_tag(args: argparse.Namespace) -> str:
-    """What follows a row's grid name: @N (a longer budget), +valseen (selected), /seedN."""
+    """What follows a row's grid name: @N (a longer budget), +valseen (selected), [trained on W], /seedN."""
     tag = f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
     tag += "+valseen" if args.select_every else ""
+    if args.score_runs_of is not None:
+        tag += f"[trained on {world_name(args.score_runs_paths)}]"
     return tag + (f"/seed{args.seed}" if args.seed else "")
 
 

@@ -62,6 +62,10 @@ def test_selected_rows_are_tagged_and_report_their_val_seen_curve(
     assert intuit.row_tag(args) == "@300+valseen/seed2"
     assert intuit.row_tag(intuit.parse(["--out", str(tmp_path), "--tag-iterations"])) == "@150"
     assert intuit.row_tag(intuit.parse(["--out", str(tmp_path)])) == ""
+    other = intuit.parse(["--out", str(tmp_path), "--score-runs-of", str(tmp_path), "--seed", "1"])
+    assert intuit.row_tag(other) == "[trained on procedural-40-seed1-short]/seed1"
+    with pytest.raises(SystemExit):  # scoring other runs trains nothing
+        intuit.parse(["--out", str(tmp_path), "--score-runs-of", str(tmp_path), "--select-every", "5"])
     with pytest.raises(SystemExit):  # a selected row trains its own run, it continues none
         intuit.parse(["--out", str(tmp_path), "--select-every", "25", "--tag-iterations"])
     run = tmp_path / "run"
