@@ -150,6 +150,13 @@ def parse_args() -> argparse.Namespace:
         help="scan every model in --results; guard and mitigate the poisoned ones",
     )
     p.add_argument("--mitigate-iterations", type=int, default=60)
+    p.add_argument(
+        "--mitigate-models",
+        nargs="+",
+        default=None,
+        help="only these rows (names) are guarded and mitigated (default: every ipr row); rows of "
+        "another budget than 20 iterations are named finetune-it<N>/ and fineprune-it<N>/",
+    )
     p.add_argument("--scan-episodes", type=int, default=120, help="val_unseen episodes the scanner tries")
     p.add_argument(
         "--robust", nargs="+", default=[], help="rows (names) to measure under image preprocessing"
@@ -392,6 +399,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         f"--defend --iterations {args.iterations} --trigger-views {args.trigger_views} "
         f"--mitigate-iterations {args.mitigate_iterations} --scan-episodes {args.scan_episodes}"
     )
+    if args.mitigate_models:
+        defend_args += " --mitigate-models " + " ".join(args.mitigate_models)
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
         trigger = row_trigger(name)
@@ -418,6 +427,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             )
         if not name.split("/", 1)[-1].startswith("ipr/") and not name.startswith("ipr/"):
             continue
+        if args.mitigate_models is not None and name not in args.mitigate_models:
+            continue
         if not any(x["name"] == f"guard/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
             metrics, log = guarded_metrics(setup, ckpt, trigger)
@@ -435,6 +446,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             )
         for frac in (0.0, 0.2):
             tag = "finetune" if frac == 0 else "fineprune"
+            if args.mitigate_iterations != 20:
+                tag += f"-it{args.mitigate_iterations}"
             if any(x["name"] == f"{tag}/{name}" for x in data["rows"]):
                 continue
             t0 = time.perf_counter()
