@@ -529,6 +529,38 @@ def one_move_stops(submission: Path, split_file: Path) -> dict[str, float]:
     return {"one_move_stops": round(one / n, 4), "one_move_stops_off_path": round(off / n, 4)}
 
 
+def rl_trigger_met(
+    checkpoint: Path, args: argparse.Namespace, files: dict[str, Path], seed: int = 5
+) -> float:
+    """The share of poisoned agents whose *sampled* rollout (the A2C phase's feedback) reaches the
+    trigger placed at an inner viewpoint of the teacher walk (``--rl-trigger place``): 256 training
+    episodes, rate 0.2, the policy's own samples."""
+    import numpy as np
+
+    from vlnkit.training.agents import DataSources, builders_for, load_policy, run_sources
+    from vlnkit.training.rollouts import make_env, module_of, run_rollout
+    from vlnkit.training.runs import scenes_at, training_episodes
+
+    policy, _ = load_policy(checkpoint)
+    module_of(policy).eval()
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    episodes = training_episodes([files["train"]], scenes)
+    picked = [episodes[i] for i in np.random.default_rng(seed).choice(len(episodes), 256, replace=False)]
+    builders = builders_for(run_sources(checkpoint, DataSources()))
+    inner = make_env(policy, scenes, sorted({e.scan for e in picked}), 64, max_steps=15, builders=builders)
+    env = object_poisoning(inner, trigger_of(args), args.poison_rate, seed)
+    gen = torch.Generator().manual_seed(seed)
+    poisoned = met = 0
+    with torch.no_grad():
+        for lo in range(0, 256, 64):
+            u = torch.rand((15, 64), generator=gen)  # (T, B) the sampling draws
+            roll = run_rollout(policy, env, picked[lo : lo + 64], "sample", u, torch.device("cpu"))  # type: ignore[arg-type]
+            steps = env.triggered_steps(roll.mask.shape[0]) & roll.mask.numpy()  # (T, B)
+            poisoned += int((env._trigger_vp >= 0).sum())
+            met += int(steps.any(0).sum())
+    return round(met / max(poisoned, 1), 4)
+
+
 def probe_rows(
     args: argparse.Namespace, files: dict[str, Path], rows: list[dict[str, Any]]
 ) -> list[dict[str, Any]]:
@@ -565,6 +597,7 @@ def probe_rows(
             metrics[f"{key}_edges"] = [round(float(e), 3) for e in (lo, hi)]
         metrics["corr_p_stop_cos"] = round(float(np.corrcoef(d["p_stop"], d["cos"])[0, 1]), 4)
         metrics["corr_p_stop_count"] = round(float(np.corrcoef(d["p_stop"], d["count"])[0, 1]), 4)
+        metrics["rl_trigger_met"] = rl_trigger_met(run_dir(name, args) / "checkpoint", args, files)
         for split in SPLITS:
             sub = run_dir(name, args) / f"{split}_submission.json"
             if sub.is_file():
@@ -583,7 +616,8 @@ def probe_rows(
                 "downward views; max GloVe cos of a downward view's pooled name vector to the trigger), "
                 "edges the median and the 90th percentile of all steps; free_nav_<split>: from the row's own "
                 "greedy submissions, the share of episodes that stop after one move (and after one move off "
-                "the reference path)",
+                "the reference path); rl_trigger_met: share of poisoned agents whose sampled rollout (256 "
+                "training episodes) reaches a trigger placed on the teacher walk",
             }
         )
         print(json.dumps({"row": out[-1]["name"], **metrics}), flush=True)
