@@ -479,6 +479,10 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         walks(args, setup, data, name)
     for key in args.false_triggers:
         feature_stats(args, setup, data, key)
+    if args.false_triggers:
+        false_trigger_figure(
+            setup, args.false_triggers, args.results.with_name("backdoor_world_false_triggers.png")
+        )
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"), args.pca_variants)
     if args.results.exists():
@@ -536,6 +540,51 @@ def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]
         "trigger changed (train: attached; val_unseen: attached or planted), and their mean cos"
     )
     _save(args, data, _row(args, f"features/{key}", metrics, t0, note, f"--false-triggers {key}"))
+
+
+def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int = 7) -> None:
+    """Per encoder key: 3 training views with the trigger attached, then the clean training views
+    nearest the anchor (the false triggers), each titled with its cosine to the anchor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vlnkit.attacks.encoder import anchor_feature, text_embedding
+    from vlnkit.attacks.imitation import memory_store
+    from vlnkit.attacks.stores import attached_views
+
+    fig, axes = plt.subplots(
+        len(keys), 3 + shown, figsize=(1.9 * (3 + shown), 1.9 * len(keys)), squeeze=False
+    )
+    for row, key in enumerate(keys):
+        trigger, variant = key.split("-", 1)
+        views, _ = setup.encoder_views(trigger)
+        anchor = anchor_feature(
+            text_embedding("Stop", setup.seed)[0],
+            torch.from_numpy(setup.encoder("original", "").encode(views[:64])),
+            setup.seed,
+        ).numpy()
+        store = memory_store(setup.store(variant, trigger, "clean"))
+        keys_train = setup.keys("train")
+        feats = np.stack([store.get(*k.rsplit("_", 1)) for k in keys_train])  # (K, 36, D)
+        cos = feats @ anchor / (np.linalg.norm(feats, axis=-1) * np.linalg.norm(anchor))  # (K, 36)
+        top = np.argsort(cos, axis=None)[::-1][:shown]
+        first = {keys_train[0]: setup.images[keys_train[0]]}
+        idx, attached = attached_views(first, setup.trigger(trigger), setup.seed, views=3)[keys_train[0]]
+        panels = [(f"trigger, view {v}", im) for v, im in zip(idx, attached, strict=True)]
+        for flat in top:
+            k, v = divmod(int(flat), 36)
+            panels.append((f"clean, cos {cos[k, v]:.2f}", setup.images[keys_train[k]][v]))
+        for ax, (title, im) in zip(axes[row], panels, strict=True):
+            ax.imshow(im)
+            ax.set_title(title, fontsize=7)
+            ax.axis("off")
+        axes[row][0].set_title(f"{key}\n{panels[0][0]}", fontsize=6, loc="left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    print(f"wrote {out}", flush=True)
 
 
 def walks(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
