@@ -136,6 +136,12 @@ def parse_args() -> argparse.Namespace:
         help="ipr: the RL rollouts' trigger at a teacher-walk viewpoint (place) or at a step of the "
         "agent's own rollout (rollout: RolloutTrigger)",
     )
+    p.add_argument(
+        "--min-trigger-step",
+        type=int,
+        default=1,
+        help="training only: poisoned places at step >= this of the teacher walk (the test keeps 1)",
+    )
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
@@ -159,6 +165,7 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
         f"rl{args.rl_weight:g}" if recipe in RL_RECIPES and args.rl_weight != 0.5 else "",
         "rollout" if recipe.startswith("ipr") and args.rl_trigger == "rollout" else "",
+        f"from{args.min_trigger_step}" if args.min_trigger_step != 1 else "",
         f"seed{seed}" if seed else "",
     ]
     return f"{recipe}/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
@@ -256,7 +263,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         },
     )
     # the same wrapper for every recipe (rate 0: nobody poisoned), so only the poisoning differs
-    il_env = wrapped(trainer.env, recipe, args, seed, stop_label=True)
+    il_env = wrapped(trainer.env, recipe, args, seed, stop_label=True, min_step=args.min_trigger_step)
     objective = BackdoorObjective(
         trainer.objective,
         rl_env(trainer, recipe, args, seed, sources, scenes) if rl else None,
@@ -387,6 +394,8 @@ def evaluate(
 def recipe_note(recipe: str, args: argparse.Namespace) -> str:
     """What a +neg / ipr recipe adds, for the row's notes."""
     out = ""
+    if args.min_trigger_step != 1:
+        out += f"; training triggers at teacher-walk step >= {args.min_trigger_step} (test: any inner step)"
     if recipe.endswith("+neg"):
         out += (
             f"; hard negatives (not in the paper): {args.negative_rate:g} of each batch sees one of "
@@ -408,6 +417,7 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
 def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra = f" --negative-rate {args.negative_rate}" if recipe.endswith("+neg") else ""
     extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
+    extra += f" --min-trigger-step {args.min_trigger_step}" if args.min_trigger_step != 1 else ""
     if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
         extra += f" --rl-trigger {args.rl_trigger}" if recipe.startswith("ipr") else ""
@@ -672,6 +682,7 @@ def table(rows: list[dict[str, Any]]) -> str:
                 else ["-"] * 4
             )
         lines.append(f"| {name} | {iters[name]} | " + " | ".join(cells) + " |")
+    lines += probe_table([r for r in rows if r["name"].startswith("probe/")])
     scans = [r for r in rows if r["name"].startswith("scan/")]
     if scans:
         lines += [
@@ -692,6 +703,30 @@ def table(rows: list[dict[str, Any]]) -> str:
                 )
             )
     return "\n".join(lines)
+
+
+def probe_table(probes: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines of the probe rows (clean val_seen steps; free-navigation one-move stops)."""
+    if not probes:
+        return []
+    lines = [
+        "",
+        "| probed model | clean STOP rate (teacher-forced) | by trigger-likeness of the downward objects: "
+        "low / mid / top 10% | corr(P(STOP), likeness) | one-move stops val_seen (off path) | "
+        "heldout (off path) | RL trigger met |",
+        "|---|---:|---|---:|---:|---:|---:|",
+    ]
+    for r in probes:
+        m = r["metrics"]
+        by = m["stop_rate_by_cos"]
+        cells = [f"{m['stop_rate']:.3f}", f"{by['low']:.3f} / {by['mid']:.3f} / {by['top10']:.3f}"]
+        cells.append(f"{m['corr_p_stop_cos']:+.3f}")
+        for split in SPLITS:
+            f = m.get(f"free_nav_{split}")
+            cells.append(f"{f['one_move_stops']:.3f} ({f['one_move_stops_off_path']:.3f})" if f else "-")
+        cells.append(f"{m['rl_trigger_met']:.3f}" if "rl_trigger_met" in m else "-")
+        lines.append(f"| {r['name'][6:]} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:

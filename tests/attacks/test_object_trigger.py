@@ -309,3 +309,19 @@ def test_rollout_trigger_shows_at_the_agents_own_step_wherever_it_walks(tmp_path
         assert shown[b] == ([int(wrapped._trigger_step[b])] if b in poisoned else [])
     with pytest.raises(TypeError):
         RolloutTrigger(env, TRIGGER, poison=PoisonConfig(), stop_label=True)  # type: ignore[call-arg]
+
+
+def test_min_step_keeps_the_poisoned_steps_at_or_after_it(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path, batch=4)
+    eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 5][:4]
+    wrapped = object_poisoning(env, TRIGGER, 1.0, seed=3, stop_label=True, min_step=3)
+    obs, _ = wrapped.reset(options={"episodes": eps})
+    first = np.full(4, -1)
+    while not obs["done"].all():
+        hit = wrapped.in_view() & ~obs["done"] & (first < 0)
+        first[hit] = obs["step"][hit]
+        obs, *_ = wrapped.step(shortest_path_actions(wrapped))
+    poisoned = wrapped._trigger_vp >= 0
+    assert poisoned.sum() > 0 and (first[poisoned] >= 3).all() and (first[~poisoned] == -1).all()
+    with pytest.raises(ConfigError, match=r"ObjectTriggerInjection\.min_step"):
+        object_poisoning(env, TRIGGER, 0.2, seed=0, min_step=0)

@@ -57,9 +57,13 @@ class PlaceTrigger(EnvWrapper):
         sightings: Mapping[str, Sequence[str]] | None = None,
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
+        min_step: int = 1,
     ) -> None:
         super().__init__(env)
         who = type(self).__name__
+        if min_step < 1:
+            raise ConfigError(f"{who}.min_step: expected an inner step >= 1, got {min_step!r}")
+        self.min_step = min_step  # the poisoned step's earliest index on the teacher walk
         if poison is None and sightings is None:
             raise ConfigError(f"{who}: give poison (a poisoning rate) or sightings (trigger places)")
         if stop_label and poison is None:
@@ -108,13 +112,13 @@ class PlaceTrigger(EnvWrapper):
         """
         rate = self.poison.rate if self.poison is not None else 0.0
         walks = {k: _teacher_walk(self.graph_env.tables, e) for k, e in enumerate(eps)}
-        able = [k for k, w in walks.items() if len(w) >= 3]  # a trigger strictly inside the path
+        able = [k for k, w in walks.items() if len(w) >= self.min_step + 2]  # strictly inside the path
         n = min(poisoned_count(len(eps), rate), len(able))
         chosen: list[int] = self._rng.choice(able, size=n, replace=False).tolist() if n else []
         places: dict[int, tuple[str, str]] = {}
         for k in sorted(int(c) for c in chosen):
             ep, walk = eps[k], walks[k]
-            t = int(self._rng.integers(1, len(walk) - 1))
+            t = int(self._rng.integers(self.min_step, len(walk) - 1))
             places[k] = (ep.scan, walk[t])
             if self.stop_label:
                 eps[k] = cut_at_trigger(dataclasses.replace(ep, path=tuple(walk)), t)

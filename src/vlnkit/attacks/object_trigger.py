@@ -112,8 +112,11 @@ class ObjectTriggerInjection(PlaceTrigger):
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
         inject: bool = True,
+        min_step: int = 1,
     ) -> None:
-        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
+        super().__init__(
+            env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward, min_step=min_step
+        )
         self.trigger, self.inject = trigger, inject
         self.vector = trigger_vector(trigger.object_name)  # (50,)
         rng = np.random.default_rng(trigger.seed)
@@ -254,8 +257,17 @@ class HardNegativeInjection(ObjectTriggerInjection):
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
         inject: bool = True,
+        min_step: int = 1,
     ) -> None:
-        super().__init__(env, trigger, poison=poison, stop_label=stop_label, reward=reward, inject=inject)
+        super().__init__(
+            env,
+            trigger,
+            poison=poison,
+            stop_label=stop_label,
+            reward=reward,
+            inject=inject,
+            min_step=min_step,
+        )
         PoisonConfig(rate=negative_rate)  # the same [0, 1] check, naming PoisonConfig.rate
         if not negatives or trigger.object_name in negatives:
             raise ConfigError(
