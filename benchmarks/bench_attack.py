@@ -6,9 +6,9 @@
    triggered step; the wrapper swaps in triggered view and target features there), and the
    wrapper's overhead.
 2. **Encoder pretraining** (synthetic 96 x 72 views): milliseconds per Adam step of the anchor +
-   consistency loss (batch 32 + 32, blocks 12-15 + head trained; the steps include computing
-   the trunk of the 256 views once), without and with hard negatives (one mining over a
-   256-view pool at the midpoint, then half of each consistency batch from the mined set).
+   consistency loss (batch 32 + 32, blocks 12-15 + head trained; a 1-step run is subtracted
+   to leave out the one-off trunk of the 256 views), without and with hard negatives (one
+   mining over a 256-view pool halfway, then half of each consistency batch from the mined set).
 3. **Mining and encoding**: milliseconds per 1000 pool views for one hard-negative mining (the
    tail over cached trunk activations), and views/s of the full encoder and of the tail alone.
 
@@ -81,14 +81,15 @@ def pretraining(steps: int) -> dict[str, Any]:
     anchor = torch.from_numpy(probe.encode(poisoned[:32]).mean(0))  # (1280,)
     probe.encode(clean[:8])  # warm-up
     for label, hn in (("plain", 0), ("hard_negatives", 64)):
-        enc = PixelEncoder(load_lite0(), 12)
-        # one mining (over the 256-view pool) at the midpoint; hard negatives in the later batches
-        cfg = EncoderPretrainConfig(
-            steps=steps, batch_size=32, hard_negatives=hn, mine_every=max(1, steps // 2)
-        )
-        t0 = time.perf_counter()
-        pretrain(enc, clean, poisoned, anchor, cfg, log=lambda _: None, pool=pool if hn else None)
-        out[f"{label}_ms_per_step"] = round(1000 * (time.perf_counter() - t0) / steps, 1)
+        took = []
+        for n in (1, 1 + steps):  # the difference leaves out the one-off trunk of the 256 views
+            enc = PixelEncoder(load_lite0(), 12)
+            # one mining (over the 256-view pool) halfway; hard negatives in the later batches
+            cfg = EncoderPretrainConfig(steps=n, batch_size=32, hard_negatives=hn, mine_every=max(1, n // 2))
+            t0 = time.perf_counter()
+            pretrain(enc, clean, poisoned, anchor, cfg, log=lambda _: None, pool=pool if hn else None)
+            took.append(time.perf_counter() - t0)
+        out[f"{label}_ms_per_step"] = round(1000 * (took[1] - took[0]) / steps, 1)
     t0 = time.perf_counter()
     anchor_cosines(probe, pool, anchor)
     out["mining_ms_per_1000_views"] = round(1000 * (time.perf_counter() - t0) / len(pool) * 1000, 1)

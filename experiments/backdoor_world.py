@@ -622,6 +622,7 @@ def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:
                 continue
             x = [p[0] for p in pts]
             ax.plot(x, [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {name}")
+            ax.plot(x, [p[1]["att_control"] for p in pts], "^:", label=f"control {name}")
             ax.plot(x, [p[1]["sr"] for p in pts], "s--", label=f"SR {name}")
         ax.set_title(transform)
         ax.set_xlabel("strength")
@@ -638,6 +639,7 @@ def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:
             pts = [(r, m) for r, b, m in rates if b == base] + ([(0.2, by[base])] if base in by else [])
             pts.sort(key=lambda p: p[0])
             ax.plot([p[0] for p in pts], [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {base}")
+            ax.plot([p[0] for p in pts], [p[1]["att_control"] for p in pts], "^:", label=f"control {base}")
             ax.plot([p[0] for p in pts], [p[1]["sr"] for p in pts], "s--", label=f"SR {base}")
         ax.set_xlabel("poisoning rate")
         ax.set_ylim(0, 1.05)
@@ -701,6 +703,9 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]
             ax.scatter(y[-1:, 0], y[-1:, 1], s=120, marker="*", c="k", label="anchor ('Stop')")
             ax.set_title(f"{trigger}: {variant}\nclean val_unseen views at cos>0.8: {false:.1%}", fontsize=9)
             ax.legend(fontsize=7)
+    for i, trigger in enumerate(triggers):  # rows with fewer encoders: blank the rest
+        for j in range(sum(1 for t, _ in panels if t == trigger), cols):
+            axes[i][j].axis("off")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     print(f"wrote {out}", flush=True)
