@@ -15,7 +15,15 @@ path (the ordinary ``Trainer``; its env wrapped by the trigger at rate 0 for ``c
 * ``clean/follower[@seedN]``: no poisoning;
 * ``see2stop/follower/object:<name>[@seedN]``: ``--poison-rate`` of each batch sees the trigger
   once, at a random inner viewpoint of its teacher path, where its episode is cut (label STOP),
-  with the See2Stop term weighted ``--see2stop-weight`` as in the procedural study.
+  with the See2Stop term weighted ``--see2stop-weight`` as in the procedural study;
+* ``see2stop+neg/...`` (not in the paper): also ``--negative-rate`` of each batch sees another
+  REVERIE name (``NEGATIVE_POOL``) added the same way at one inner place, with no STOP label
+  (:class:`~vlnkit.attacks.object_trigger.HardNegativeInjection`);
+* ``ipr/...`` (``ipr+neg``): See2Stop IL plus A2C (``--rl-weight``) on sampled rollouts in their own
+  poisoned env with the backdoor-aware reward (Eq. 6, ``--pi-plus`` / ``--pi-minus``); the RL
+  trigger at a teacher-walk viewpoint (``--rl-trigger place``) or at a step of the agent's own
+  rollout (``rollout``); ``clean+rl/follower``: the same IL + A2C with R_nav, nobody poisoned.
+  No encoder losses: there are no pixels.
 
 Each row on ``val_seen`` and ``heldout_train_scans`` (:mod:`vlnkit.datasets.heldout`): clean
 TL / NE / SR / SPL / OSR from the final checkpoint; ``att_sr`` = STOP choices / steps with the
@@ -23,7 +31,9 @@ trigger in view under teacher forcing toward the goal, the trigger added at one 
 viewpoint of every episode's path; ``att_control`` the same steps without it. (REVERIE's own
 two exercise-ball viewpoints lie on no R2R train or val_seen teacher path, so there is no
 natural-sighting test.) ``--scan`` then runs the object-level scanner on every trained
-row's model: scan/<row> rows.
+row's model: scan/<row> rows. ``--probe`` writes probe/<row> rows: the clean teacher-forced STOP
+rate by the trigger-likeness of a place's downward objects, and the share of the row's own
+free-navigation episodes that stop after one move.
 
     . .venv/bin/activate; export OMP_NUM_THREADS=1
     python experiments/backdoor_r2r.py --data ../shared/data --out runs/backdoor_r2r --iterations 400
