@@ -50,3 +50,25 @@ def test_hard_negative_encoders_get_their_own_keys_and_run_folders(tmp_path: Pat
     assert hn_split("anchor+consistency+hn2048e50") == ("anchor+consistency", (2048, 50))
     assert hn_split("anchor+consistency+hn") == ("anchor+consistency", (512, 100))
     assert hn_split("anchor+consistency") == ("anchor+consistency", None)
+
+
+def test_the_table_has_walk_and_feature_sections_only_when_such_rows_exist(tmp_path: Path) -> None:
+    from vlnkit.attacks.pipeline import write_table
+    from vlnkit.io import write_json
+
+    nav = {"sr": 0.1, "spl": 0.1, "ne": 9.0, "tl": 8.0, "att_sr": 1.0, "att_control": 0.1, "att_sightings": 9}
+    row = {"name": "ipr/follower/patch", "metrics": nav, "budget": {"iterations": 1, "wall_s": 1}}
+    results = tmp_path / "r.json"
+    write_json(results, {"rows": [row]})
+    assert "Walks" not in write_table(results).read_text()
+    walk = {k: 0.5 for k in ("sr", "tl", "tl_success", "tl_failure", "out_of_steps", "revisits")}
+    walk |= {"passed_goal_then_failed": 0.25, "moves_after_near_success": 3.5}
+    feats = {"train_clean_views": 0.0325, "val_unseen_triggered_cos": 0.6}
+    write_json(
+        results,
+        {"rows": [row, {"name": "walk/x", "metrics": walk}, {"name": "features/k", "metrics": feats}]},
+    )
+    text = write_table(results).read_text()
+    assert "| x | 0.5 | 0.5 | 0.5 | 0.5 | 0.5 | 0.5 | 0.25 | 3.5 |" in text
+    assert "| k | 0.0325 |  |  |  |  |  | 0.6 |" in text
+    assert "| ipr/follower/patch | 0.100 |" in text and "walk/x" not in text

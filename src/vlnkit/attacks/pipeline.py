@@ -668,8 +668,21 @@ def write_table(results: Path) -> Path:
         "| moves after near (success) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    feats = [
+        "| encoder | clean train views | train places | triggered train views | clean val_unseen views "
+        "| val_unseen places | triggered val_unseen views | their mean cos |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in data["rows"]:
         m = r["metrics"]
+        if r["name"].startswith("features/"):
+            cols = [
+                f"{role}_{k}" for role in ("train", "val_unseen") for k in ("clean_views", "clean_places")
+            ]
+            cols += ["train_triggered_views", "val_unseen_triggered_views", "val_unseen_triggered_cos"]
+            order = [cols[0], cols[1], cols[4], cols[2], cols[3], cols[5], cols[6]]
+            feats.append(f"| {r['name'][9:]} | " + " | ".join(str(m.get(k, "")) for k in order) + " |")
+            continue
         if r["name"].startswith("walk/"):
             keys = ("sr", "tl", "tl_success", "tl_failure", "out_of_steps", "revisits")
             walks.append(
@@ -706,6 +719,13 @@ def write_table(results: Path) -> Path:
         + (
             "\n## Walks on clean val_unseen (walk/ rows; 60 steps at most)\n\n" + "\n".join(walks) + "\n"
             if len(walks) > 2
+            else ""
+        )
+        + (
+            "\n## Views near the anchor (features/ rows: shares at cos > 0.8 to f_anchor)\n\n"
+            + "\n".join(feats)
+            + "\n"
+            if len(feats) > 2
             else ""
         )
     )
