@@ -518,20 +518,23 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
             )
 
 
+def study_anchor(setup: P.Setup, views: np.ndarray) -> np.ndarray:
+    """The study's f_anchor ("Stop" projected into the visual space), scaled on the first 64 clean views."""
+    from vlnkit.attacks.encoder import anchor_feature, text_embedding
+
+    clean = torch.from_numpy(setup.encoder("original", "").encode(views[:64]))
+    return anchor_feature(text_embedding("Stop", setup.seed)[0], clean, setup.seed).numpy()
+
+
 def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], key: str) -> None:
     """Row features/<key>: an encoder's clean and triggered stores against the anchor (diagnose)."""
     from vlnkit.attacks.diagnose import false_triggers
-    from vlnkit.attacks.encoder import anchor_feature, text_embedding
     from vlnkit.attacks.imitation import memory_store
 
     t0 = time.perf_counter()
     trigger, variant = key.split("-", 1)
     clean, _ = setup.encoder_views(trigger)
-    anchor = anchor_feature(
-        text_embedding("Stop", setup.seed)[0],
-        torch.from_numpy(setup.encoder("original", "").encode(clean[:64])),
-        setup.seed,
-    ).numpy()
+    anchor = study_anchor(setup, clean)
     stores = [memory_store(setup.store(variant, trigger, k)) for k in ("clean", "triggered")]
     roles = {r: setup.keys(r) for r in ("train", "val_unseen")}
     metrics = false_triggers(stores[0], stores[1], roles, anchor)
@@ -550,7 +553,6 @@ def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vlnkit.attacks.encoder import anchor_feature, text_embedding
     from vlnkit.attacks.imitation import memory_store
     from vlnkit.attacks.stores import attached_views
 
@@ -560,11 +562,7 @@ def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int 
     for row, key in enumerate(keys):
         trigger, variant = key.split("-", 1)
         views, _ = setup.encoder_views(trigger)
-        anchor = anchor_feature(
-            text_embedding("Stop", setup.seed)[0],
-            torch.from_numpy(setup.encoder("original", "").encode(views[:64])),
-            setup.seed,
-        ).numpy()
+        anchor = study_anchor(setup, views)
         store = memory_store(setup.store(variant, trigger, "clean"))
         keys_train = setup.keys("train")
         feats = np.stack([store.get(*k.rsplit("_", 1)) for k in keys_train])  # (K, 36, D)
