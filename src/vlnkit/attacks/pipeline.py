@@ -46,6 +46,7 @@ from vlnkit.defenses.loading import load_tensors, record_digest, recorded_digest
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
 from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
 from vlnkit.evaluation import score_submission
+from vlnkit.evaluation.metrics import trajectory_length
 from vlnkit.io import read_json, write_json
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.procedural.house import House
@@ -564,7 +565,7 @@ def _walk(graph: Any, ep: Any, trajectory: list[Any], max_steps: int) -> dict[st
     goal = graph.idx(ep.goal if ep.goal is not None else ep.path[-1])
     dist = graph.distances[idx, goal]  # (n,) metres to the goal along the walk
     near = np.flatnonzero(dist <= 3.0)
-    length = float(sum(graph.distances[a, b] for a, b in itertools.pairwise(idx)))
+    length = trajectory_length(idx, graph.distances)
     return {
         "instr_id": ep.instr_id,
         "moves": len(walk) - 1,
