@@ -7,7 +7,10 @@ resumable: a row already in the results file is skipped, a run folder is resumed
 - ``cma/{oracle}/{tf|dagger}/i{I}[/{uniform|decay}]``: CMA + PM (alpha 1) + IW (omega from the
   oracle on the data), trained by teacher forcing or DAgger (P = 0.5, the updates split over the
   rounds) with the shortest-path or LAW oracle, and I intuition steps weighted uniformly (the
-  thesis) or by geometric decay (its proposed fix; ratio ``--decay``).
+  thesis) or by geometric decay (its proposed fix; ratio ``--decay``);
+- ``seq2seq/dagger``: the seq2seq row trained by DAgger with the CMA DAgger rows' settings.
+  DAgger rows collect ``--dagger-rounds`` x ``--dagger-episodes`` episodes (default 3 x 15, the
+  40-house rows; 3 x 250 = 750 matches the episodes a 150-update teacher-forced row rolls out).
 
 Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
 episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
@@ -78,6 +81,7 @@ WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
 WORLDS["short80"] = {**WORLDS["short"], "houses": 80}  # twice the houses: 56 train, 16 val_unseen
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
 CHECKPOINT_EVERY = 25
+DAGGER_ROUNDS, DAGGER_EPISODES = 3, 15  # the defaults the 40-house DAgger rows ran with
 RESULTS = Path(__file__).resolve().parent / "results" / "intuit_world.json"
 METRICS = ("sr", "spl", "ndtw", "wa", "ne", "osr", "tl", "steps", "collisions", "sr_stop", "stopped")
 # (name, agent, oracle, mode, I, weighting), in the order they run (most informative first)
@@ -90,6 +94,7 @@ GRID = [
     ("cma/law/dagger/i15/uniform", "cma", "law", "dagger", 15, "uniform"),
     ("cma/law/dagger/i15/decay", "cma", "law", "dagger", 15, "decay"),
     ("cma/law/dagger/i1", "cma", "law", "dagger", 1, "uniform"),
+    ("seq2seq/dagger", "seq2seq_ce", "shortest", "dagger", 1, "uniform"),
     ("cma/law/tf/i5/uniform", "cma", "law", "teacher", 5, "uniform"),
     ("cma/law/tf/i5/decay", "cma", "law", "teacher", 5, "decay"),
     ("cma/shortest/dagger/i1", "cma", "shortest", "dagger", 1, "uniform"),
@@ -120,6 +125,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
+    p.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS, help="DAgger rows: rounds")
+    p.add_argument(
+        "--dagger-episodes",
+        type=int,
+        default=DAGGER_EPISODES,
+        help="DAgger rows: episodes collected per round (rounds x episodes = the aggregate's size)",
+    )
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
@@ -168,6 +180,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--score-runs-of scores grid rows' runs as they are; it trains nothing")
     if args.select_every < 0 or args.select_episodes < 0:
         p.error("--select-every and --select-episodes take an integer >= 0")
+    if args.dagger_rounds < 1 or args.dagger_episodes < 1:
+        p.error("--dagger-rounds and --dagger-episodes take an integer >= 1")
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
     if args.seeds is None:
@@ -243,8 +257,8 @@ def train_row(
         eval_every=args.select_every,
         eval_episodes=args.select_episodes,
         checkpoint_every=CHECKPOINT_EVERY,  # fixed, so a longer row resumes the same config
-        dagger_rounds=3,
-        dagger_episodes=15,
+        dagger_rounds=args.dagger_rounds,
+        dagger_episodes=args.dagger_episodes,
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
@@ -270,6 +284,12 @@ def train_row(
         "wall_s": round(wall, 1),
         "eval_wall_s": round(time.time() - start - wall, 1),
     }
+    if mode == "dagger":
+        budget.update(
+            dagger_rounds=args.dagger_rounds,
+            dagger_episodes_per_round=args.dagger_episodes,
+            dagger_betas=read_json(run / "config.json").get("dagger_betas"),
+        )
     if args.select_every:
         budget.update(selection(run, args))
     return metrics, budget
@@ -355,6 +375,10 @@ def row_command(args: argparse.Namespace, name: str) -> str:
         extra += f" --encoder-world {args.encoder_world}"
     if args.score_runs_of is not None:
         extra += f" --score-runs-of {args.score_runs_of} --score-runs-paths {args.score_runs_paths}"
+    spec = next((g for g in GRID if g[0] == name), None)
+    aggregate = (args.dagger_rounds, args.dagger_episodes)
+    if spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES):
+        extra += f" --dagger-rounds {args.dagger_rounds} --dagger-episodes {args.dagger_episodes}"
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
         f"--eval-every {args.eval_every}{extra} --seed {args.seed} --iterations "
@@ -454,6 +478,11 @@ def run_rows(
                 f"{OMEGAS.get(spec[2])} (oracle on the first 60 training episodes)"
             )
         )
+        if spec is not None and spec[3] == "dagger":
+            note += (
+                f"; DAgger P 0.5, {args.dagger_rounds} rounds x {args.dagger_episodes} collected "
+                "episodes (round 0: the oracle only), the updates split evenly over the rounds"
+            )
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
         if args.score_runs_of is not None and spec is not None:

@@ -79,3 +79,17 @@ def test_selected_rows_are_tagged_and_report_their_val_seen_curve(
     out = intuit.selection(run, args)
     assert out["selected_iteration"] == 50 and out["val_seen_episodes"] == 1
     assert out["val_seen_curve"] == [[25, 0.1, 0.09], [50, 0.2, 0.18]]
+
+
+def test_dagger_rows_carry_their_aggregate_size_in_command_and_notes(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    spec = next(g for g in intuit.GRID if g[0] == "seq2seq/dagger")
+    assert spec[1:4] == ("seq2seq_ce", "shortest", "dagger")  # the seq2seq row's agent and oracle
+    args = intuit.parse(["--out", str(tmp_path), "--dagger-episodes", "250", "--seed", "1"])
+    assert "--dagger-rounds 3 --dagger-episodes 250" in intuit.row_command(args, "seq2seq/dagger")
+    assert "--dagger-episodes" not in intuit.row_command(args, "seq2seq")  # a TF row: not its setting
+    default = intuit.parse(["--out", str(tmp_path)])
+    assert "--dagger" not in intuit.row_command(default, "cma/law/dagger/i1")  # old rows' commands kept
+    with pytest.raises(SystemExit):
+        intuit.parse(["--out", str(tmp_path), "--dagger-episodes", "0"])
