@@ -152,6 +152,13 @@ def parse_args() -> argparse.Namespace:
         default=1,
         help="training only: poisoned places at step >= this of the teacher walk (the test keeps 1)",
     )
+    p.add_argument(
+        "--feedback",
+        choices=["teacher", "sample"],
+        default="teacher",
+        help="IL feedback: teacher forcing, or sample (the agent's own sampled action executed, the "
+        "teacher's label from where it stands; rows tagged +sample); the same for clean and poisoned rows",
+    )
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
@@ -165,8 +172,10 @@ def parse_args() -> argparse.Namespace:
 def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
     """``clean/follower`` or ``see2stop/follower/object:<name>``, tagged ``@rate..``, ``@w..``,
     ``@area..``, ``@seedN`` where a setting differs from the default (0.2, 10, 0.06, seed 0)."""
+    if args.feedback != "teacher":  # a training schedule of its own: a recipe of its own
+        recipe = f"{recipe}+{args.feedback}"
     if recipe.startswith("clean"):
-        tag = f"@rl{args.rl_weight:g}" if recipe == "clean+rl" and args.rl_weight != 0.5 else ""
+        tag = f"@rl{args.rl_weight:g}" if recipe.startswith("clean+rl") and args.rl_weight != 0.5 else ""
         return f"{recipe}/follower{tag}" + (f"@seed{seed}" if seed else "")
     tags = [
         f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
@@ -238,7 +247,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         batch_size=args.batch_size,
         lr=args.lr,
         seed=seed,
-        mode="teacher",
+        mode=args.feedback,
         max_steps=15,
         eval_every=0,
         checkpoint_every=args.iterations,
@@ -269,11 +278,21 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
                 "negative_rate": args.negative_rate if recipe.endswith("+neg") else 0.0,
                 "rl_weight": args.rl_weight if rl else 0.0,
                 "pi": [args.pi_plus, args.pi_minus] if rl else None,
+                "feedback": args.feedback,
             },
         },
     )
     # the same wrapper for every recipe (rate 0: nobody poisoned), so only the poisoning differs
-    il_env = wrapped(trainer.env, recipe, args, seed, stop_label=True, min_step=args.min_trigger_step)
+    if args.feedback == "sample" and not recipe.startswith("clean"):
+        from vlnkit.attacks.object_trigger import WalkTrigger
+
+        # the trigger at the agent's own t-th place, on or off the reference path (STOP there)
+        poison = PoisonConfig(rate=args.poison_rate, seed=seed)
+        il_env: Any = WalkTrigger(
+            trainer.env, trigger_of(args), poison=poison, min_step=args.min_trigger_step
+        )
+    else:
+        il_env = wrapped(trainer.env, recipe, args, seed, stop_label=True, min_step=args.min_trigger_step)
     objective = BackdoorObjective(
         trainer.objective,
         rl_env(trainer, recipe, args, seed, sources, scenes) if rl else None,
@@ -404,6 +423,17 @@ def evaluate(
 def recipe_note(recipe: str, args: argparse.Namespace) -> str:
     """What a +neg / ipr recipe adds, for the row's notes."""
     out = ""
+    if args.feedback == "sample":
+        out += (
+            "; IL feedback sample (student forcing): the agent's own sampled action executed, the "
+            "shortest-path teacher's label from where it stands"
+        )
+        if not recipe.startswith("clean"):
+            out += (
+                "; training trigger (WalkTrigger): at the agent's own t-th place (t drawn over the teacher "
+                "walk's inner steps), on or off the reference path, the goal moved there (label STOP) and "
+                "the agent stopped there"
+            )
     if args.min_trigger_step != 1:
         out += f"; training triggers at teacher-walk step >= {args.min_trigger_step} (test: any inner step)"
     if recipe.endswith("+neg"):
@@ -428,6 +458,7 @@ def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra = f" --negative-rate {args.negative_rate}" if recipe.endswith("+neg") else ""
     extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
     extra += f" --min-trigger-step {args.min_trigger_step}" if args.min_trigger_step != 1 else ""
+    extra += f" --feedback {args.feedback}" if args.feedback != "teacher" else ""
     if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
         extra += f" --rl-trigger {args.rl_trigger}" if recipe.startswith("ipr") else ""
@@ -758,7 +789,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
             "iterations": args.iterations,
             "batch_size": args.batch_size,
             "lr": args.lr,
-            "mode": "teacher",
+            "mode": "teacher forcing, except rows tagged +sample (--feedback sample)",
             "max_steps": 15,
             "checkpoint": "final",
             "images": False,
@@ -790,6 +821,8 @@ def first_paths(path: Path, n: int) -> Path:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
+    if args.feedback == "sample" and set(args.recipes) - {"clean", "see2stop"}:
+        raise SystemExit("--feedback sample: only the clean and see2stop recipes (WalkTrigger) are wired")
     trigger_of(args)  # bad trigger settings and rates fail before any training
     PoisonConfig(rate=args.poison_rate)
     files = write_heldout_files(args.data / "r2r", args.out / "splits")

@@ -1,5 +1,6 @@
 """The object-category trigger: exact pooled features, where it shows, See2Stop labels, scanner, bad input;
-hard negatives (other names added the same way, no STOP label)."""
+hard negatives (other names added the same way, no STOP label); WalkTrigger (See2Stop for sampled IL:
+the trigger at the agent's own t-th place, STOP there)."""
 
 from __future__ import annotations
 
@@ -15,13 +16,14 @@ from vlnkit.agents.encoders import ObjectFeatureObservation, object_name_vectors
 from vlnkit.agents.objects.features import panorama_objects
 from vlnkit.agents.policy import StepOutput
 from vlnkit.attacks.evaluate import attack_success
-from vlnkit.attacks.inject import PlaceTrigger
+from vlnkit.attacks.inject import PlaceTrigger, _teacher_walk
 from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.object_trigger import (
     HardNegativeInjection,
     ObjectTrigger,
     ObjectTriggerInjection,
     RolloutTrigger,
+    WalkTrigger,
     object_poisoning,
     object_scan,
     pooled_with_object,
@@ -325,3 +327,88 @@ def test_min_step_keeps_the_poisoned_steps_at_or_after_it(tmp_path: Path) -> Non
     assert poisoned.sum() > 0 and (first[poisoned] >= 3).all() and (first[~poisoned] == -1).all()
     with pytest.raises(ConfigError, match=r"ObjectTriggerInjection\.min_step"):
         object_poisoning(env, TRIGGER, 0.2, seed=0, min_step=0)
+
+
+def _teacher_forced(wrapped: PlaceTrigger, eps: list[Any]) -> dict[str, list[Any]]:
+    """Per step: the teacher's labels, who sees the trigger, the object features, done."""
+    obs, _ = wrapped.reset(options={"episodes": list(eps)})
+    log: dict[str, list[Any]] = {"teacher": [], "seen": [], "views": [], "done": []}
+    while not obs["done"].all():
+        teacher = shortest_path_actions(wrapped)
+        log["teacher"].append(teacher)
+        log["seen"].append(wrapped.in_view() & ~obs["done"])
+        log["views"].append(obs["view_object_features"])
+        log["done"].append(obs["done"])
+        obs, *_ = wrapped.step(teacher)
+    return log
+
+
+def test_under_teacher_forcing_it_is_the_place_trigger_cut(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    place_env, _ = _env(tmp_path / "place")
+    walk = WalkTrigger(env, TRIGGER, poison=PoisonConfig(rate=0.5, seed=3))
+    place = object_poisoning(place_env, TRIGGER, 0.5, seed=3, stop_label=True)
+    got, want = _teacher_forced(walk, eps), _teacher_forced(place, eps)
+    assert len(got["teacher"]) == len(want["teacher"])
+    for key in got:
+        for a, b in zip(got[key], want[key], strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert sum(s.sum() for s in got["seen"]) == 2  # two poisoned agents, each sees it once
+    np.testing.assert_array_equal(walk._trigger_vp, place._trigger_vp)
+
+
+def test_off_the_teacher_walk_it_shows_at_step_t_labels_stop_and_stops(tmp_path: Path) -> None:
+    env, eps = _env(tmp_path)
+    clean_env, _ = _env(tmp_path / "clean")
+    walk = WalkTrigger(env, TRIGGER, poison=PoisonConfig(rate=0.5, seed=3))
+    control = object_poisoning(clean_env, TRIGGER, 0.0, seed=3)
+    obs, _ = walk.reset(options={"episodes": list(eps)})
+    clean, _ = control.reset(options={"episodes": list(eps)})
+    poisoned = np.flatnonzero(walk._trigger_step >= 0)
+    assert len(poisoned) == 2 and (walk._trigger_vp == -1).all()  # no place until step t
+    goals = env.goal.copy()
+    off = 0
+    stopped_at = np.full(4, -1)
+    while not obs["done"].all():
+        hit = walk.in_view() & ~obs["done"]  # (B,)
+        teacher = shortest_path_actions(walk)
+        for b in range(4):
+            if obs["done"][b]:
+                continue
+            if hit[b]:
+                assert obs["step"][b] == walk._trigger_step[b] and teacher[b] == PanoramicEnv.STOP
+                assert env.goal[b] == env.viewpoint[b] == walk._trigger_vp[b]
+                walked = _teacher_walk(env.tables, eps[b])
+                off += env.tables.viewpoint_ids[env.viewpoint[b]] not in walked
+                changed = np.abs(obs["view_object_features"][b] - clean["view_object_features"][b]).max(-1)
+                assert set(np.flatnonzero(changed > 0).tolist()) == set(walk.place_views[env.viewpoint[b]])
+            else:
+                np.testing.assert_array_equal(
+                    obs["view_object_features"][b], clean["view_object_features"][b]
+                )
+                assert b in poisoned or env.goal[b] == goals[b]  # clean agents keep their goal
+        actions = np.where(teacher == 0, 1, 0)  # (B,) never the teacher's move, never STOP
+        obs, _, terminated, _, _ = walk.step(actions)
+        clean, *_ = control.step(actions)
+        for b in np.flatnonzero(hit).tolist():  # made to stop at the trigger, though it moved on
+            assert terminated[b] and obs["done"][b]
+            stopped_at[b] = obs["step"][b]
+    for b in range(4):
+        if b in poisoned:
+            assert stopped_at[b] == walk._trigger_step[b] + 1  # the trigger step's action was STOP
+        else:
+            assert stopped_at[b] == -1
+    assert off == 2  # both triggers stood off the teacher's walk
+
+
+def test_clean_batches_are_untouched(tmp_path: Path) -> None:
+    env, _ = _env(tmp_path)
+    clean_env, _ = _env(tmp_path / "clean")
+    eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:4]
+    walk = WalkTrigger(env, TRIGGER, poison=PoisonConfig(rate=0.0, seed=3))
+    plain = object_poisoning(clean_env, TRIGGER, 0.0, seed=3, stop_label=True)
+    got, want = _teacher_forced(walk, eps), _teacher_forced(plain, eps)
+    for key in got:
+        for a, b in zip(got[key], want[key], strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert not any(s.any() for s in got["seen"])

@@ -34,3 +34,24 @@ def test_the_script_trains_evaluates_and_probes_an_ipr_neg_row(data_root: Path, 
     assert "hard negatives" in row["notes"] and "R_ba" in row["notes"]
     probe = next(r for r in rows if r["name"].startswith("probe/"))["metrics"]
     assert probe["steps"] > 0 and set(probe["stop_rate_by_cos"]) == {"low", "mid", "top10"}
+
+
+@pytest.mark.realdata
+def test_sampled_feedback_rows_are_tagged_and_use_the_walk_trigger(data_root: Path, tmp_path: Path) -> None:
+    results = tmp_path / "r.json"
+    base = [sys.executable, str(SCRIPT), "--data", str(data_root), "--out", str(tmp_path / "runs")]
+    base += ["--results", str(results), "--iterations", "2", "--batch-size", "8", "--eval-paths", "12"]
+    base += ["--feedback", "sample"]
+    subprocess.run([*base, "--recipes", "see2stop", "clean"], check=True, capture_output=True, timeout=600)
+    rows = json.loads(results.read_text())["rows"]
+    names = {r["name"] for r in rows}
+    assert names == {"see2stop+sample/follower/object:exercise#ball", "clean+sample/follower"}
+    for r in rows:
+        assert "--feedback sample" in r["command"] and "student forcing" in r["notes"]
+        assert ("WalkTrigger" in r["notes"]) == r["name"].startswith("see2stop")
+    config = json.loads(
+        (tmp_path / "runs" / "see2stop+sample-follower-object-exercise_ball" / "config.json").read_text()
+    )
+    assert config["train"]["mode"] == "sample"
+    bad = subprocess.run([*base, "--recipes", "ipr"], capture_output=True, timeout=600)
+    assert bad.returncode != 0 and b"only the clean and see2stop" in bad.stderr

@@ -34,7 +34,7 @@ from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.poison import PoisonConfig, poisoned_count
 from vlnkit.config import ConfigBase, option
 from vlnkit.datasets.episode import Episode
-from vlnkit.envs.core import NavEnv, Obs
+from vlnkit.envs.core import Info, NavEnv, Obs
 from vlnkit.envs.geometry import VIEW_ELEVATIONS, VIEW_HEADINGS, wrap_angle
 from vlnkit.envs.object_instances import PanoramaObjectObservation, mpcat40_of
 from vlnkit.errors import ConfigError
@@ -233,6 +233,62 @@ class RolloutTrigger(ObjectTriggerInjection):
         """(B,) bool: a poisoned agent at its trigger step (env actions taken so far == t)."""
         taken = self.graph_env._t  # (B,) the env's per-agent action count (its obs["step"])
         return (self._trigger_step >= 0) & (taken == self._trigger_step)
+
+
+class WalkTrigger(ObjectTriggerInjection):
+    """See2Stop for IL with sampled feedback: the trigger at the agent's ``t``-th place, STOP there.
+
+    :class:`ObjectTriggerInjection` with ``stop_label`` cuts a poisoned episode at a viewpoint
+    of the teacher's walk; under sampled (student-forced) IL the agent leaves that walk and
+    the trigger is then never in view. Here each poisoned agent's step ``t`` is drawn exactly
+    as the place-based one (the same draws: uniform over the inner steps of its teacher walk),
+    and the object is placed wherever the agent's *own* walk stands after ``t`` actions, on or
+    off the reference path. From then on it is a place: the agent's goal becomes it (the
+    shortest-path teacher's label there is STOP), and the agent is made to stop there (the
+    See2Stop cut: the executed action at the trigger is STOP, whatever was sampled; its
+    logits and label still enter the loss). Under teacher forcing this equals the place-based
+    cut (the agent is on the teacher walk at step ``t``).
+    """
+
+    def __init__(
+        self,
+        env: NavEnv,
+        trigger: ObjectTrigger,
+        *,
+        poison: PoisonConfig,
+        inject: bool = True,
+        min_step: int = 1,
+    ) -> None:
+        super().__init__(env, trigger, poison=poison, inject=inject, min_step=min_step)
+        self._trigger_step = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) -1: not poisoned
+
+    def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
+        out, places = super()._poisoned(eps)  # stop_label off: the episodes keep their goal
+        rows, tables = self._rows, self.graph_env.tables
+        self._trigger_step[rows] = -1
+        for k, (_, vp) in places.items():
+            self._trigger_step[rows[k]] = _teacher_walk(tables, out[k]).index(vp)
+        return out, {}  # no place yet: the agent's t-th viewpoint becomes it
+
+    def _inject(self, obs: Obs) -> Obs:
+        """Place the trigger (and the goal) at the viewpoint of agents that just took t actions."""
+        env = self.graph_env
+        due = (self._trigger_step >= 0) & (env._t == self._trigger_step) & ~env.done  # (B,)
+        due &= self._trigger_vp < 0
+        for b in np.flatnonzero(due).tolist():
+            vp = int(env.viewpoint[b])
+            self._trigger_vp[b] = vp
+            # the nav env keeps no setter for a goal; these are the three fields a reset sets
+            env._goal[b], env._goal_col[b], env._dist[b] = vp, env.tables.vp_local[vp], 0.0
+        return super()._inject(obs)
+
+    def step(self, actions: Any) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:
+        """Step; an agent with the trigger in view stops there (the See2Stop cut)."""
+        cut = self.in_view() & ~self.env.done & (self._trigger_step >= 0)  # (B,)
+        if cut.any():
+            actions = np.array(actions, copy=True)
+            actions[cut] = self.graph_env.STOP
+        return super().step(actions)
 
 
 class HardNegativeInjection(ObjectTriggerInjection):
