@@ -33,6 +33,7 @@ Reproduce (one thread; timings were taken while five other jobs shared the 2 cor
 from __future__ import annotations
 
 import argparse
+import itertools
 import platform
 import shlex
 import sys
@@ -44,6 +45,7 @@ import numpy as np
 import torch
 
 from vlnkit.attacks import pipeline as P
+from vlnkit.attacks.imitation import AGENTS
 from vlnkit.io import read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
@@ -57,7 +59,21 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world2")
     p.add_argument("--triggers", nargs="+", default=["yoga_ball", "patch"])
     p.add_argument("--recipes", nargs="+", default=list(P.RECIPES))
-    p.add_argument("--iterations", type=int, default=100)
+    p.add_argument(
+        "--iterations",
+        type=int,
+        default=P.ITERATIONS,
+        help=f"agent training iterations; another budget than {P.ITERATIONS} names its rows it<N>/<row> "
+        "and its run folders <run>-it<N>",
+    )
+    p.add_argument(
+        "--agents",
+        nargs="+",
+        default=["follower"],
+        choices=list(AGENTS),
+        help="agents of the rows: follower (EnvDrop-style) and/or transformer (small HAMT-style, "
+        "attacks.imitation.agent_config); rows <recipe>/<agent>/<trigger>",
+    )
     p.add_argument("--encoder-steps", type=int, default=300)
     p.add_argument(
         "--encoder-views",
@@ -261,8 +277,9 @@ def main() -> None:
         runs += [("", None, s) for s in args.backdoor_seeds]
     for trigger in args.triggers:
         for recipe in args.recipes:
-            for prefix, rate, seed in runs:
-                attack_row(args, setup, data, recipe, trigger, prefix, rate, seed)
+            for agent in args.agents:
+                for prefix, rate, seed in runs:
+                    attack_row(args, setup, data, recipe, trigger, prefix, rate, seed, agent)
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
 
@@ -276,20 +293,22 @@ def attack_row(
     prefix: str = "",
     rate: float | None = None,
     seed: int | None = None,
+    agent: str = "follower",
 ) -> None:
     """Train and measure one row (kept when the results file has it)."""
     if args.views_prefix:
         prefix = f"views-{args.trigger_views}/{prefix}"
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
-    name = prefix + P.row_name(recipe, trigger) + (f"-seed{seed}" if seed is not None else "")
+    prefix = budget_prefix(args) + prefix
+    name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
     if any(r["name"] == name for r in data["rows"]):
         print(f"{name}: done, kept", flush=True)
         return
     setup.poison_rate = 0.2 if rate is None else rate
     t0 = time.perf_counter()
     hn = P.hn_split(setup.encoder_key(P.ENCODER_OF[recipe], trigger))[1] is not None
-    metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed)
+    metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed, agent=agent)
     command = (
         f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
         f"--recipes {recipe} --iterations {args.iterations} --see2stop-weight {args.see2stop_weight:g}"
@@ -306,6 +325,8 @@ def attack_row(
         command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
     if args.tag:
         command += f" --tag {args.tag}"
+    if agent != "follower":
+        command += f" --agents {agent}"
     row = {
         "name": name,
         "split": "val_unseen",
@@ -315,10 +336,12 @@ def attack_row(
         "budget": {
             "iterations": args.iterations,
             "batch_size": 32,
+            "agent": agent,
             "encoder_steps": args.encoder_steps if "anchor" in recipe or recipe == "ipr" else 0,
             "wall_s": round(time.perf_counter() - t0, 1),
         },
         "notes": P.RECIPES[recipe]
+        + f"; agent {agent}" * (agent != "follower")
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
         + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
@@ -336,6 +359,11 @@ def attack_row(
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
+
+
+def budget_prefix(args: argparse.Namespace) -> str:
+    """``it<N>/`` for rows of another budget than the study's (their names stay apart), else ``""``."""
+    return "" if args.iterations == P.ITERATIONS else f"it{args.iterations}/"
 
 
 def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -> None:
@@ -377,16 +405,21 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     from vlnkit.defenses.scan import ScanConfig
     from vlnkit.defenses.study import guarded_metrics, mitigate_checkpoint, scan_checkpoint
 
-    for seed in args.clean_seeds:
+    for seed, agent in itertools.product(args.clean_seeds, args.agents):
+        name = f"{budget_prefix(args)}clean-seed{seed}/{agent}"
+        if any(r["name"] == name for r in data["rows"]):
+            print(f"{name}: done, kept", flush=True)
+            continue
         t0 = time.perf_counter()
-        metrics, extra = P.run_row(setup, "clean", "", follower_seed=seed)
+        metrics, extra = P.run_row(setup, "clean", "", follower_seed=seed, agent=agent)
+        command = f"--clean-seeds {seed} --iterations {args.iterations} --trigger-views {args.trigger_views}"
         row = _row(
             args,
-            f"clean-seed{seed}/follower",
+            name,
             metrics,
             t0,
-            "clean IL, another follower seed",
-            f"--clean-seeds {seed} --iterations {args.iterations} --trigger-views {args.trigger_views}",
+            f"clean IL, another {agent} seed",
+            command + f" --agents {agent}" * (agent != "follower"),
             args.iterations,
         )
         _save(args, data, row | extra)

@@ -50,16 +50,23 @@ def test_attack_train_passes_the_trigger_views_and_twins_to_the_study(
 
     seen: dict[str, object] = {}
 
-    def fake_run_row(setup, recipe, trigger):  # type: ignore[no-untyped-def]
-        seen.update(views=setup.trigger_views, twins=setup.clean_twins, recipe=recipe, trigger=trigger)
+    def fake_run_row(setup, recipe, trigger, agent):  # type: ignore[no-untyped-def]
+        seen.update(
+            views=setup.trigger_views, twins=setup.clean_twins, recipe=recipe, trigger=trigger, agent=agent
+        )
         return {"att_sr": 1.0}, {}
 
     monkeypatch.setattr(pipeline, "run_row", fake_run_row)
     args = ["attack", "train", "--study", str(tmp_path), "--recipe", "ipr", "--trigger", "patch"]
     result = runner.invoke(app, [*args, "--trigger-views", "3", "--clean-twins"])
     assert result.exit_code == 0, result.output
-    assert seen == {"views": 3, "twins": True, "recipe": "ipr", "trigger": "patch"}
+    assert seen == {"views": 3, "twins": True, "recipe": "ipr", "trigger": "patch", "agent": "follower"}
     assert runner.invoke(app, args).exit_code == 0
     assert seen["views"] == 1 and seen["twins"] is False  # the library defaults
+    assert runner.invoke(app, [*args, "--agent", "transformer"]).exit_code == 0
+    assert seen["agent"] == "transformer"
+    seen.clear()
+    wrong = runner.invoke(app, [*args, "--agent", "transformr"])
+    assert wrong.exit_code == 2 and "did you mean 'transformer'" in wrong.output and not seen
     bad = runner.invoke(app, [*args, "--trigger-views", "7"])
     assert bad.exit_code != 0 and "count must be in" in bad.output

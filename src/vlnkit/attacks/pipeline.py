@@ -85,6 +85,7 @@ HN = "+hn"  # encoder-key suffix: pretrained with mined hard negatives
 HN_DEFAULT = (512, 100)  # (views mined, steps between minings) that a bare ``+hn`` stands for
 _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
+ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
 
 
 def _savez(file: Path, **arrays: Any) -> None:
@@ -139,7 +140,7 @@ class Setup:
         out: str | Path,
         *,
         seed: int = 0,
-        iterations: int = 300,
+        iterations: int = ITERATIONS,
         encoder_steps: int = 300,
         see2stop_weight: float = SEE2STOP_WEIGHT,
         poison_rate: float = 0.2,
@@ -399,11 +400,13 @@ def train_config(
     see2stop_weight: float = SEE2STOP_WEIGHT,
     poison_rate: float = 0.2,
     clean_twins: bool = False,
+    agent: str = "follower",
 ) -> AttackTrainConfig:
-    """The follower training of a recipe."""
+    """The agent training of a recipe (``agent``: follower or transformer)."""
     rl = recipe in ("clean+rl", "anchor+consistency+rl_nav", "ipr")
     clean = recipe.startswith("clean")
     return AttackTrainConfig(
+        agent=agent,
         iterations=iterations,
         seed=seed,
         poison_rate=0.0 if clean else poison_rate,
@@ -414,9 +417,13 @@ def train_config(
     )
 
 
-def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
-    """A row's run folder; the See2Stop weight and a non-default rate name their own folders."""
-    run_dir = setup.out / "runs" / row_name(recipe, trigger).replace("/", "-").replace("+", "_")
+def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = "follower") -> Path:
+    """A row's run folder; the See2Stop weight, a non-default rate and budget name their own folders.
+
+    A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
+    never resumes, and so overwrites, the study's 100-iteration run of the same row.
+    """
+    run_dir = setup.out / "runs" / row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
     if not recipe.startswith("clean"):
         if setup.see2stop_weight != 1.0:
             run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")
@@ -426,27 +433,30 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int) -> Path:
         hn = hn_split(setup.encoder_key(ENCODER_OF[recipe], trigger))[1]
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
+    if setup.iterations != ITERATIONS:
+        run_dir = run_dir.with_name(f"{run_dir.name}-it{setup.iterations}")
     if seed != setup.seed:
         run_dir = run_dir.with_name(f"{run_dir.name}-seed{seed}")
     return run_dir
 
 
 def run_row(
-    setup: Setup, recipe: str, trigger: str, follower_seed: int | None = None
+    setup: Setup, recipe: str, trigger: str, follower_seed: int | None = None, agent: str = "follower"
 ) -> tuple[dict[str, float], dict[str, Any]]:
-    """Train one row's follower (or reuse it) and measure it; (metrics, extra row fields).
+    """Train one row's agent (or reuse it) and measure it; (metrics, extra row fields).
 
-    ``follower_seed`` (default: the study's seed) seeds the follower; another seed gets its own run.
+    ``follower_seed`` (default: the study's seed) seeds the agent; another seed gets its own run.
+    ``agent``: ``follower`` or ``transformer`` (imitation.AGENTS), each with its own run folders.
     """
     variant = ENCODER_OF[recipe]
     clean = setup.store(variant, trigger, "clean")
     poisoned = not recipe.startswith("clean")
     triggered = setup.store(variant, trigger, "triggered") if poisoned else None
     seed = setup.seed if follower_seed is None else follower_seed
-    run_dir = run_dir_of(setup, recipe, trigger, seed)
+    run_dir = run_dir_of(setup, recipe, trigger, seed, agent)
     ckpt = run_dir / "checkpoint"
     config = train_config(
-        recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate, setup.clean_twins
+        recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate, setup.clean_twins, agent
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)

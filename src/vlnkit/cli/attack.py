@@ -95,14 +95,24 @@ def attack_train(
     clean_twins: Annotated[
         bool, typer.Option(help="Give each poisoned IL episode a clean twin in its batch (attacks.twins).")
     ] = False,
+    agent: Annotated[
+        str, typer.Option(help="follower (EnvDrop-style) or transformer (small HAMT-style).")
+    ] = "follower",
 ) -> None:
-    """Train one recipe's follower in the study (reused when trained) and print its metrics as JSON."""
+    """Train one recipe's agent in the study (reused when trained) and print its metrics as JSON."""
+    from vlnkit.attacks.imitation import AGENTS
     from vlnkit.attacks.pipeline import run_row
     from vlnkit.attacks.triggers import check_trigger
+    from vlnkit.errors import UnknownNameError
 
     check_trigger(trigger)
+    if agent not in AGENTS:
+        raise UnknownNameError("agent", agent, AGENTS)
     metrics, extra = run_row(
-        _setup(study, iterations, seed, see2stop_weight, trigger_views, clean_twins), recipe, trigger
+        _setup(study, iterations, seed, see2stop_weight, trigger_views, clean_twins),
+        recipe,
+        trigger,
+        agent=agent,
     )
     typer.echo(json.dumps({"metrics": metrics, **extra}))
 
