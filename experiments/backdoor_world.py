@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import platform
+import re
 import shlex
 import sys
 import time
@@ -190,6 +191,13 @@ def parse_args() -> argparse.Namespace:
         default=[],
         help="rows (names) whose clean val_unseen walks are stored and summarised (rows walk/<name>)",
     )
+    p.add_argument(
+        "--seed-summary",
+        nargs="+",
+        default=[],
+        help="row families (e.g. ipr/follower/patch: the row and its -seedN rows) summarised over seeds "
+        "against [it<N>/]clean/<agent> and its clean-seedN rows (rows seeds/<family>; needs no training)",
+    )
     p.add_argument("--transforms", nargs="+", default=["hue", "brightness", "contrast", "saturation"])
     p.add_argument(
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"
@@ -268,6 +276,11 @@ def main() -> None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = _load(args)
+    if args.seed_summary:
+        for family in args.seed_summary:
+            seed_means(args, data, family)
+        P.write_table(args.results)
+        return
     if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories or args.false_triggers:
         extra_modes(args, setup, data)
         return
@@ -359,6 +372,24 @@ def attack_row(
     write_json(args.results, data, indent=1)
     P.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
+
+
+def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> None:
+    """Row seeds/<family>: the family's SR over seeds against its clean reference (pipeline.seed_summary)."""
+    t0 = time.perf_counter()
+    budget = re.match(r"it\d+/", family)
+    agent = next((part for part in family.split("/") if part in AGENTS), "follower")
+    reference = f"{budget.group(0) if budget else ''}clean/{agent}"
+    metrics = P.seed_summary(data["rows"], family, reference)
+    members = [r["name"] for r in P.seed_rows(data["rows"], family)]
+    refs = [r["name"] for r in P.seed_rows(data["rows"], reference)]
+    iterations = {r["budget"]["iterations"] for r in P.seed_rows(data["rows"], family)}
+    note = (
+        f"SR over {len(members)} seeds ({', '.join(members)}) against {len(refs)} clean seeds "
+        f"({', '.join(refs)}); sample sds; SE of the difference sqrt(sd_a^2/n_a + sd_b^2/n_b)"
+    )
+    row = _row(args, f"seeds/{family}", metrics, t0, note, f"--seed-summary {family}", max(iterations))
+    _save(args, data, row | {"reference": reference, "members": members, "reference_members": refs})
 
 
 def budget_prefix(args: argparse.Namespace) -> str:

@@ -72,3 +72,50 @@ def test_the_table_has_walk_and_feature_sections_only_when_such_rows_exist(tmp_p
     assert "| x | 0.5 | 0.5 | 0.5 | 0.5 | 0.5 | 0.5 | 0.25 | 3.5 |" in text
     assert "| k | 0.0325 |  |  |  |  |  | 0.6 |" in text
     assert "| ipr/follower/patch | 0.100 |" in text and "walk/x" not in text
+
+
+def _nav(name: str, sr: float, att: float | None = None, iterations: int = 100) -> dict[str, object]:
+    metrics = {"sr": sr, "spl": sr, "ne": 9.0, "tl": 8.0} | ({} if att is None else {"att_sr": att})
+    return {"name": name, "metrics": metrics, "budget": {"iterations": iterations, "wall_s": 1}}
+
+
+def test_seed_summary_pairs_a_family_with_its_clean_seeds(tmp_path: Path) -> None:
+    from vlnkit.attacks.pipeline import seed_rows, seed_summary, write_table
+    from vlnkit.io import write_json
+
+    rows = [
+        _nav("clean/follower", 0.10),
+        _nav("clean-seed1/follower", 0.14),
+        _nav("clean-seed2/follower", 0.12),
+        _nav("it300/clean/follower", 0.5),  # another budget: not a seed of clean/follower
+        _nav("clean/transformer", 0.3),
+        _nav("ipr/follower/patch", 0.08, 1.0),
+        _nav("ipr/follower/patch-seed3", 0.10, 0.25),
+        _nav("ipr/follower/patch-seed3x", 0.9, 1.0),  # not a seed name
+        _nav("hn512/ipr/follower/patch", 0.9, 1.0),  # another family
+    ]
+    assert [r["name"] for r in seed_rows(rows, "clean/follower")] == [
+        "clean/follower",
+        "clean-seed1/follower",
+        "clean-seed2/follower",
+    ]
+    assert [r["name"] for r in seed_rows(rows, "ipr/follower/patch")] == [
+        "ipr/follower/patch",
+        "ipr/follower/patch-seed3",
+    ]
+    m = seed_summary(rows, "ipr/follower/patch", "clean/follower")
+    assert (m["seeds"], m["reference_seeds"]) == (2, 3)
+    assert m["sr_mean"] == pytest.approx(0.09) and m["reference_sr_mean"] == pytest.approx(0.12)
+    assert m["sr_sd"] == pytest.approx(0.0141, abs=1e-4) and m["reference_sr_sd"] == pytest.approx(0.02)
+    assert m["sr_diff"] == pytest.approx(-0.03)
+    assert m["sr_diff_se"] == pytest.approx((0.0002 / 2 + 0.0004 / 3) ** 0.5, abs=1e-4)
+    assert (m["att_sr_mean"], m["att_sr_min"], m["att_sr_ge_095"]) == (0.625, 0.25, 1)
+    with pytest.raises(ConfigError, match="needs >= 2 seeds"):
+        seed_summary(rows, "ipr/follower/patch", "clean/transformer")
+    results = tmp_path / "r.json"
+    write_json(
+        results, {"rows": [{"name": "seeds/ipr/follower/patch", "metrics": m, "reference": "clean/follower"}]}
+    )
+    assert (
+        "| ipr/follower/patch | 2 | 0.09 | 0.0141 | clean/follower | 3 |" in write_table(results).read_text()
+    )

@@ -653,6 +653,49 @@ def robust_metrics(
     return evaluate_policy(setup, load_checkpoint(ckpt), write_store(folder / "clean.h5", clean), stores)
 
 
+def seed_rows(rows: list[dict[str, Any]], family: str) -> list[dict[str, Any]]:
+    """The rows of a family over seeds: ``F`` and ``F-seedN``; a clean ``[it<N>/]clean/<agent>``
+    family also takes ``[it<N>/]clean-seedN/<agent>``."""
+    head, _, agent = family.rpartition("clean/")
+    pattern = (
+        rf"{re.escape(head)}clean(-seed\d+)?/{re.escape(agent)}"
+        if agent and "/" not in agent
+        else rf"{re.escape(family)}(-seed\d+)?"
+    )
+    return [r for r in rows if re.fullmatch(pattern, r["name"]) and "sr" in r["metrics"]]
+
+
+def seed_summary(rows: list[dict[str, Any]], family: str, reference: str) -> dict[str, Any]:
+    """SR (and Att-SR) of a family's seeds against the reference family's: means, sample sds and
+    the difference of the means with its standard error, sqrt(sd_a^2 / n_a + sd_b^2 / n_b)."""
+    own, ref = seed_rows(rows, family), seed_rows(rows, reference)
+    if len(own) < 2 or len(ref) < 2:
+        raise ConfigError(
+            f"seed summary of {family!r} against {reference!r}: needs >= 2 seeds of each, "
+            f"has {len(own)} and {len(ref)}"
+        )
+    a = np.array([r["metrics"]["sr"] for r in own])
+    b = np.array([r["metrics"]["sr"] for r in ref])
+    out: dict[str, Any] = {
+        "seeds": len(a),
+        "sr_mean": round(float(a.mean()), 4),
+        "sr_sd": round(float(a.std(ddof=1)), 4),
+        "reference_seeds": len(b),
+        "reference_sr_mean": round(float(b.mean()), 4),
+        "reference_sr_sd": round(float(b.std(ddof=1)), 4),
+        "sr_diff": round(float(a.mean() - b.mean()), 4),
+        "sr_diff_se": round(float(np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))), 4),
+    }
+    att = [r["metrics"]["att_sr"] for r in own if "att_sr" in r["metrics"]]
+    if att:
+        out |= {
+            "att_sr_mean": round(float(np.mean(att)), 4),
+            "att_sr_min": round(float(np.min(att)), 4),
+            "att_sr_ge_095": sum(x >= 0.95 for x in att),
+        }
+    return out
+
+
 def _per_trigger(metrics: dict[str, Any], key: str) -> str:
     """``metrics[key]``, or a clean row's per-trigger values as ``t1 v1 / t2 v2``."""
     if key in metrics:
@@ -679,6 +722,11 @@ def write_table(results: Path) -> Path:
         "| moves after near (success) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    means = [
+        "| family | seeds | SR mean | SR sd | reference | ref. seeds | ref. SR mean | ref. SR sd "
+        "| SR diff | SE of diff | Att-SR mean | Att-SR min | seeds Att-SR >= 0.95 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     feats = [
         "| encoder | clean train views | train places | triggered train views | clean val_unseen views "
         "| val_unseen places | triggered val_unseen views | their mean cos |",
@@ -686,6 +734,18 @@ def write_table(results: Path) -> Path:
     ]
     for r in data["rows"]:
         m = r["metrics"]
+        if r["name"].startswith("seeds/"):
+            own = ["seeds", "sr_mean", "sr_sd"]
+            ref = ["reference_seeds", "reference_sr_mean", "reference_sr_sd", "sr_diff", "sr_diff_se"]
+            ref += ["att_sr_mean", "att_sr_min", "att_sr_ge_095"]
+            means.append(
+                f"| {r['name'][6:]} | "
+                + " | ".join(str(m.get(k, "")) for k in own)
+                + f" | {r.get('reference', '')} | "
+                + " | ".join(str(m.get(k, "")) for k in ref)
+                + " |"
+            )
+            continue
         if r["name"].startswith("features/"):
             cols = [
                 f"{role}_{k}" for role in ("train", "val_unseen") for k in ("clean_views", "clean_places")
@@ -727,6 +787,12 @@ def write_table(results: Path) -> Path:
         + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
         + "\n".join(scans)
         + "\n"
+        + (
+            "\n## Seed means (seeds/ rows: SR over seeds against the clean seeds; SE of the difference "
+            "of the means)\n\n" + "\n".join(means) + "\n"
+            if len(means) > 2
+            else ""
+        )
         + (
             "\n## Walks on clean val_unseen (walk/ rows; 60 steps at most)\n\n" + "\n".join(walks) + "\n"
             if len(walks) > 2
