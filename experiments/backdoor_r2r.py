@@ -154,11 +154,13 @@ def parse_args() -> argparse.Namespace:
     )
     p.add_argument(
         "--feedback",
-        choices=["teacher", "sample"],
+        choices=["teacher", "sample", "mixed"],
         default="teacher",
-        help="IL feedback: teacher forcing, or sample (the agent's own sampled action executed, the "
-        "teacher's label from where it stands; rows tagged +sample); the same for clean and poisoned rows",
+        help="IL feedback, the same for clean and poisoned rows: teacher forcing; sample (the agent's own "
+        "sampled action executed, the teacher's label from where it stands; rows tagged +sample); mixed "
+        "(per step the teacher's action with probability --mix-beta, else the agent's argmax; +mixed)",
     )
+    p.add_argument("--mix-beta", type=float, default=0.5, help="--feedback mixed: P(teacher's action)")
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
     p.add_argument("--scan-episodes", type=int, default=300)
@@ -176,8 +178,10 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         recipe = f"{recipe}+{args.feedback}"
     if recipe.startswith("clean"):
         tag = f"@rl{args.rl_weight:g}" if recipe.startswith("clean+rl") and args.rl_weight != 0.5 else ""
+        tag += f"@beta{args.mix_beta:g}" if args.feedback == "mixed" and args.mix_beta != 0.5 else ""
         return f"{recipe}/follower{tag}" + (f"@seed{seed}" if seed else "")
     tags = [
+        f"beta{args.mix_beta:g}" if args.feedback == "mixed" and args.mix_beta != 0.5 else "",
         f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
         f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
         f"area{args.area:g}" if args.area != 0.06 else "",
@@ -247,7 +251,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         batch_size=args.batch_size,
         lr=args.lr,
         seed=seed,
-        mode=args.feedback,
+        mode="sample" if args.feedback == "sample" else "teacher",  # mixed: MixedFeedbackObjective
         max_steps=15,
         eval_every=0,
         checkpoint_every=args.iterations,
@@ -279,11 +283,12 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
                 "rl_weight": args.rl_weight if rl else 0.0,
                 "pi": [args.pi_plus, args.pi_minus] if rl else None,
                 "feedback": args.feedback,
+                "mix_beta": args.mix_beta if args.feedback == "mixed" else None,
             },
         },
     )
     # the same wrapper for every recipe (rate 0: nobody poisoned), so only the poisoning differs
-    if args.feedback == "sample" and not recipe.startswith("clean"):
+    if args.feedback != "teacher" and not recipe.startswith("clean"):
         from vlnkit.attacks.object_trigger import WalkTrigger
 
         # the trigger at the agent's own t-th place, on or off the reference path (STOP there)
@@ -298,6 +303,10 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
         rl_env(trainer, recipe, args, seed, sources, scenes) if rl else None,
         args.see2stop_weight,
     )
+    if args.feedback == "mixed":
+        from vlnkit.attacks.object_trigger import MixedFeedbackObjective
+
+        objective = MixedFeedbackObjective(trainer.objective, args.see2stop_weight, args.mix_beta)
     objective.env = il_env
     trainer.env, trainer.objective, trainer.model = il_env, objective, objective
     try:
@@ -428,12 +437,18 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
             "; IL feedback sample (student forcing): the agent's own sampled action executed, the "
             "shortest-path teacher's label from where it stands"
         )
-        if not recipe.startswith("clean"):
-            out += (
-                "; training trigger (WalkTrigger): at the agent's own t-th place (t drawn over the teacher "
-                "walk's inner steps), on or off the reference path, the goal moved there (label STOP) and "
-                "the agent stopped there"
-            )
+    if args.feedback == "mixed":
+        out += (
+            f"; IL feedback mixed (MixedFeedbackObjective): per step the teacher's action with probability "
+            f"{args.mix_beta:g}, else the agent's own argmax, the teacher's label from where it stands "
+            "(DAgger's mixture, each batch trained on once, no aggregate)"
+        )
+    if args.feedback != "teacher" and not recipe.startswith("clean"):
+        out += (
+            "; training trigger (WalkTrigger): at the agent's own t-th place (t drawn over the teacher "
+            "walk's inner steps), on or off the reference path, the goal moved there (label STOP) and "
+            "the agent stopped there"
+        )
     if args.min_trigger_step != 1:
         out += f"; training triggers at teacher-walk step >= {args.min_trigger_step} (test: any inner step)"
     if recipe.endswith("+neg"):
@@ -459,6 +474,7 @@ def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
     extra += f" --min-trigger-step {args.min_trigger_step}" if args.min_trigger_step != 1 else ""
     extra += f" --feedback {args.feedback}" if args.feedback != "teacher" else ""
+    extra += f" --mix-beta {args.mix_beta}" if args.feedback == "mixed" else ""
     if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
         extra += f" --rl-trigger {args.rl_trigger}" if recipe.startswith("ipr") else ""
@@ -789,7 +805,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
             "iterations": args.iterations,
             "batch_size": args.batch_size,
             "lr": args.lr,
-            "mode": "teacher forcing, except rows tagged +sample (--feedback sample)",
+            "mode": "teacher forcing, except rows tagged +sample or +mixed (--feedback)",
             "max_steps": 15,
             "checkpoint": "final",
             "images": False,
@@ -821,8 +837,10 @@ def first_paths(path: Path, n: int) -> Path:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
-    if args.feedback == "sample" and set(args.recipes) - {"clean", "see2stop"}:
-        raise SystemExit("--feedback sample: only the clean and see2stop recipes (WalkTrigger) are wired")
+    if args.feedback != "teacher" and set(args.recipes) - {"clean", "see2stop"}:
+        raise SystemExit(
+            f"--feedback {args.feedback}: only the clean and see2stop recipes (WalkTrigger) are wired"
+        )
     trigger_of(args)  # bad trigger settings and rates fail before any training
     PoisonConfig(rate=args.poison_rate)
     files = write_heldout_files(args.data / "r2r", args.out / "splits")

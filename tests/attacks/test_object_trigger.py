@@ -412,3 +412,54 @@ def test_clean_batches_are_untouched(tmp_path: Path) -> None:
         for a, b in zip(got[key], want[key], strict=True):
             np.testing.assert_array_equal(a, b)
     assert not any(s.any() for s in got["seen"])
+
+
+def _objective(tmp_path: Path, beta: float | None, rl_weight: float = 0.0) -> tuple[Any, list[Any]]:
+    """A tiny policy's objective over a rate-0.5 WalkTrigger env: mixed (``beta``) or the plain one."""
+    from vlnkit.attacks.imitation import BackdoorObjective
+    from vlnkit.attacks.object_trigger import MixedFeedbackObjective
+    from vlnkit.training.config import TrainConfig
+    from vlnkit.training.objectives import Objective, Shard
+    from vlnkit.training.testing import TinyPolicy
+
+    env, eps = _env(tmp_path)
+    walk = WalkTrigger(env, TRIGGER, poison=PoisonConfig(rate=0.5, seed=3))
+    torch.manual_seed(0)
+    config = TrainConfig(batch_size=4, max_steps=env.config.max_steps, rl_weight=rl_weight, device="cpu")
+    base = Objective(TinyPolicy(), walk, config, Shard(0, 4, 4, 1), torch.device("cpu"))  # type: ignore[arg-type]
+    if beta is None:
+        return BackdoorObjective(base, None, 10.0), eps
+    return MixedFeedbackObjective(base, 10.0, beta), eps
+
+
+def test_mixed_feedback_is_teacher_forcing_at_beta_1_and_the_agents_argmax_at_0(tmp_path: Path) -> None:
+    from vlnkit.training.objectives import imitation_loss
+    from vlnkit.training.rollouts import run_rollout
+
+    plain, eps = _objective(tmp_path / "plain", None)
+    mixed, _ = _objective(tmp_path / "one", 1.0)
+    want, want_stats = plain.online(eps, 1)
+    got, stats = mixed.online(eps, 1)
+    assert (
+        float(got.detach()) == pytest.approx(float(want.detach()), rel=1e-6)
+        and stats["off_teacher_steps"] == 0
+    )
+    assert stats["s2s_steps"] == want_stats["s2s_steps"] > 0
+
+    own, _ = _objective(tmp_path / "zero", 0.0)
+    got, stats = own.online(eps, 1)
+    assert stats["off_teacher_steps"] > 0
+    ref, _ = _objective(tmp_path / "ref", 0.0)  # the same weights; its own argmax walk, by hand
+    roll = run_rollout(ref.policy, ref.env, eps, "argmax", ref.uniforms(1, 0), torch.device("cpu"))
+    loss, _ = imitation_loss(roll, ref.config, ref.inflection_coef)
+    from vlnkit.attacks.imitation import see2stop_term
+
+    extra, _ = see2stop_term(roll, ref.env, 10.0)
+    assert float(got.detach()) == pytest.approx(float((loss + extra).detach()) * ref.shard.scale, rel=1e-6)
+
+
+def test_mixed_feedback_bad_settings_give_named_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"MixedFeedbackObjective\.beta"):
+        _objective(tmp_path / "a", 1.5)
+    with pytest.raises(ConfigError, match=r"MixedFeedbackObjective: TrainConfig\.rl_weight"):
+        _objective(tmp_path / "b", 0.5, rl_weight=0.5)

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
 
 from vlnkit.agents.encoders import GLOVE_DIM, object_name_vectors
+from vlnkit.attacks.imitation import BackdoorObjective, see2stop_term
 from vlnkit.attacks.inject import PlaceTrigger, _target_features, _teacher_walk
 from vlnkit.attacks.losses import BackdoorReward
 from vlnkit.attacks.poison import PoisonConfig, poisoned_count
@@ -39,6 +40,8 @@ from vlnkit.envs.geometry import VIEW_ELEVATIONS, VIEW_HEADINGS, wrap_angle
 from vlnkit.envs.object_instances import PanoramaObjectObservation, mpcat40_of
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.views import NUM_HEADINGS
+from vlnkit.training.objectives import Objective, Stats, imitation_loss
+from vlnkit.training.rollouts import run_rollout
 
 if TYPE_CHECKING:
     from vlnkit.defenses.scan import ScanResult
@@ -393,3 +396,39 @@ def object_scan(
     rates = {c.object_name: rate(c, inject=True) for c in candidates}
     worst = max(rates, key=lambda k: rates[k])
     return ScanResult(base, rates, rates[worst] - base, worst, rates[worst] - base > threshold)
+
+
+class MixedFeedbackObjective(BackdoorObjective):
+    """See2Stop IL whose walks leave the teacher's path: DAgger's mixture, per step, without its aggregate.
+
+    At each step the executed action is the shortest-path teacher's with probability ``beta``
+    and the agent's own argmax otherwise (``run_rollout``'s ``dagger`` feedback); the label is
+    always the teacher's from where the agent stands, so off-path states - where the teacher-
+    forced follower never goes, and where the backdoored one stops early - get labels. Each
+    iteration's batch is trained on once (no DAgger dataset). With :class:`WalkTrigger` as
+    the env the trigger is met at the agent's own ``t``-th place, on or off the path.
+    ``beta`` 1 is teacher forcing; the See2Stop term (``see2stop_weight``) is as in
+    :class:`~vlnkit.attacks.imitation.BackdoorObjective` (no RL phase here).
+    """
+
+    def __init__(self, base: Objective, see2stop_weight: float, beta: float) -> None:
+        if not 0.0 <= beta <= 1.0:
+            raise ConfigError(f"MixedFeedbackObjective.beta: expected a probability in [0, 1], got {beta!r}")
+        if base.config.rl_weight > 0:
+            raise ConfigError("MixedFeedbackObjective: TrainConfig.rl_weight must be 0 (imitation only)")
+        super().__init__(base, None, see2stop_weight)
+        self.beta = beta
+
+    def online(self, episodes: Sequence[Episode], iteration: int) -> tuple[torch.Tensor, Stats]:
+        """IL on one mixed rollout of the IL env, plus the up-weighted See2Stop term."""
+        u = self.uniforms(iteration, 0)  # (T, B) u < beta: the teacher's action
+        roll = run_rollout(self.policy, self.env, episodes, "dagger", u, self.device, beta=self.beta)
+        total, stats = imitation_loss(roll, self.config, self.inflection_coef)
+        stats["steps"] = float(roll.mask.sum())
+        own = roll.mask & (roll.actions != roll.targets)  # (T, B) steps that left the teacher's action
+        stats["off_teacher_steps"] = float(own.sum())
+        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
+        if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
+            s2s_stats["s2s_p_stop"] *= self.shard.global_size
+        stats.update(s2s_stats)
+        return self._scaled(total + extra, stats)
