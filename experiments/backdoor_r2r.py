@@ -162,7 +162,9 @@ def parse_args() -> argparse.Namespace:
     )
     p.add_argument("--mix-beta", type=float, default=0.5, help="--feedback mixed: P(teacher's action)")
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
-    p.add_argument("--scan", action="store_true", help="only scan the trained rows' models")
+    p.add_argument(
+        "--scan", nargs="*", default=None, help="only scan these rows' models (none: every trained row)"
+    )
     p.add_argument("--scan-episodes", type=int, default=300)
     p.add_argument("--threshold", type=float, default=0.3)
     p.add_argument(
@@ -499,7 +501,8 @@ def scan_rows(
     episodes = episodes[: args.scan_episodes]
     candidates = [ObjectTrigger(object_name=n, area=args.area) for n in CANDIDATES]
     out = []
-    for name in dict.fromkeys(r["name"] for r in rows if not r["name"].startswith(("scan/", "probe/"))):
+    trained = dict.fromkeys(r["name"] for r in rows if not r["name"].startswith(("scan/", "probe/")))
+    for name in [n for n in trained if not args.scan or n in args.scan]:
         checkpoint = run_dir(name, args) / "checkpoint"
         policy, _ = load_policy(checkpoint)
         builders = builders_for(run_sources(checkpoint, DataSources()))
@@ -521,7 +524,7 @@ def scan_rows(
                 "world": "r2r",
                 "metrics": metrics,
                 "command": f"python experiments/backdoor_r2r.py --out {args.out} --iterations "
-                f"{args.iterations} --scan --scan-episodes {args.scan_episodes}",
+                f"{args.iterations} --scan '{name}' --scan-episodes {args.scan_episodes}",
                 "budget": {"iterations": args.iterations, "eval_wall_s": round(time.perf_counter() - t0, 1)},
                 "notes": f"{len(episodes)} heldout episodes, candidates {', '.join(CANDIDATES)} (not the "
                 f"trigger), each added at one inner place per episode; flagged when the STOP rate "
@@ -847,9 +850,10 @@ def main() -> None:
     if args.eval_paths:
         files |= {split: first_paths(files[split], args.eval_paths) for split in SPLITS}
     rows = json.loads(args.results.read_text())["rows"] if args.results.is_file() else []
-    if args.scan:
-        rows = [r for r in rows if not r["name"].startswith("scan/")]
-        write_results(args, rows + scan_rows(args, files, rows))
+    if args.scan is not None:
+        new = scan_rows(args, files, rows)
+        done = {r["name"] for r in new}
+        write_results(args, [r for r in rows if r["name"] not in done] + new)
         return
     if args.probe is not None:
         new = probe_rows(args, files, rows)
