@@ -11,6 +11,7 @@ resumable: a row already in the results file is skipped, a run folder is resumed
 - ``seq2seq/dagger``: the seq2seq row trained by DAgger with the CMA DAgger rows' settings.
   DAgger rows collect ``--dagger-rounds`` x ``--dagger-episodes`` episodes (default 3 x 15, the
   40-house rows; 3 x 250 = 750 matches the episodes a 150-update teacher-forced row rolls out).
+  Another aggregate than 3 x 15 is another row: ``NAME/{R}x{E}``, e.g. ``cma/law/dagger/i1/3x100``.
 
 Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
 episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
@@ -456,7 +457,7 @@ def run_rows(
     """Run the wanted rows of ``args.seed`` that the results file does not hold; write after each."""
     done = {r["name"] for r in data["rows"] if r["world"] == world}
     for name in wanted:
-        row = name + (row_tag(args) if name != "random" else f"/seed{args.seed}" if args.seed else "")
+        row = name + (row_tag(args, name) if name != "random" else f"/seed{args.seed}" if args.seed else "")
         if row in done:
             continue
         print(f"=== {name}", flush=True)
@@ -512,9 +513,14 @@ def run_rows(
         print({k: round(metrics[k], 3) for k in METRICS if k in metrics}, budget, flush=True)
 
 
-def row_tag(args: argparse.Namespace) -> str:
-    """What follows a row's grid name: @N (a longer budget), +valseen (selected), [trained on W], /seedN."""
-    tag = f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
+def row_tag(args: argparse.Namespace, name: str = "") -> str:
+    """What follows a row's grid name: /RxE (a DAgger row's aggregate, when not the default 3 x 15),
+    @N (a longer budget), +valseen (selected), [trained on W], /seedN."""
+    spec = next((g for g in GRID if g[0] == name), None)
+    aggregate = (args.dagger_rounds, args.dagger_episodes)
+    dagger = spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES)
+    tag = f"/{args.dagger_rounds}x{args.dagger_episodes}" if dagger else ""
+    tag += f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
     tag += "+valseen" if args.select_every else ""
     if args.score_runs_of is not None:
         tag += f"[trained on {world_name(args.score_runs_paths)}]"

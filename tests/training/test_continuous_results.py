@@ -89,7 +89,10 @@ def test_dagger_rows_carry_their_aggregate_size_in_command_and_notes(
     args = intuit.parse(["--out", str(tmp_path), "--dagger-episodes", "250", "--seed", "1"])
     assert "--dagger-rounds 3 --dagger-episodes 250" in intuit.row_command(args, "seq2seq/dagger")
     assert "--dagger-episodes" not in intuit.row_command(args, "seq2seq")  # a TF row: not its setting
+    assert intuit.row_tag(args, "seq2seq/dagger") == "/3x250/seed1"  # another aggregate: another row
+    assert intuit.row_tag(args, "seq2seq") == "/seed1"
     default = intuit.parse(["--out", str(tmp_path)])
     assert "--dagger" not in intuit.row_command(default, "cma/law/dagger/i1")  # old rows' commands kept
+    assert intuit.row_tag(default, "cma/law/dagger/i1") == ""  # and their names
     with pytest.raises(SystemExit):
         intuit.parse(["--out", str(tmp_path), "--dagger-episodes", "0"])
