@@ -126,6 +126,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--decay", type=float, default=0.5, help="m_{i+1} / m_i of the decaying weights")
+    p.add_argument(
+        "--dagger-from-tf",
+        type=int,
+        default=0,
+        help="DAgger rows start from the same seed's teacher-forced row's checkpoint at this many updates "
+        "(INTUIT-VLNCE's fine-tune phase; rows NAME/RxE@tfN+ITERATIONS); 0: from scratch",
+    )
     p.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS, help="DAgger rows: rounds")
     p.add_argument(
         "--dagger-episodes",
@@ -181,8 +188,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--score-runs-of scores grid rows' runs as they are; it trains nothing")
     if args.select_every < 0 or args.select_episodes < 0:
         p.error("--select-every and --select-episodes take an integer >= 0")
-    if args.dagger_rounds < 1 or args.dagger_episodes < 1:
-        p.error("--dagger-rounds and --dagger-episodes take an integer >= 1")
+    if args.dagger_rounds < 1 or args.dagger_episodes < 1 or args.dagger_from_tf < 0:
+        p.error("--dagger-rounds and --dagger-episodes take an integer >= 1, --dagger-from-tf >= 0")
+    if args.dagger_from_tf and (args.tag_iterations or args.select_every or args.score_runs_of):
+        p.error("--dagger-from-tf trains its own run from a teacher-forced checkpoint")
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
     if args.seeds is None:
@@ -262,6 +271,8 @@ def train_row(
         dagger_episodes=args.dagger_episodes,
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
+    if mode == "dagger" and args.dagger_from_tf:
+        config = dataclasses.replace(config, init_from=str(tf_checkpoint(args, spec)))
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = args.out / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
@@ -286,6 +297,12 @@ def train_row(
         "eval_wall_s": round(time.time() - start - wall, 1),
     }
     if mode == "dagger":
+        if args.dagger_from_tf:
+            budget.update(
+                init_from=config.init_from,
+                teacher_forced_updates=args.dagger_from_tf,
+                updates_total=args.dagger_from_tf + args.iterations,
+            )
         budget.update(
             dagger_rounds=args.dagger_rounds,
             dagger_episodes_per_round=args.dagger_episodes,
@@ -297,6 +314,19 @@ def train_row(
 
 
 VAL_SEEN = "r2r_ce/val_seen/val_seen.json.gz"
+
+
+def tf_checkpoint(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str]) -> Path:
+    """The checkpoint at --dagger-from-tf updates of the teacher-forced grid row that matches a DAgger
+    row (same agent, oracle, I and weighting), of this seed; exits when it is not there."""
+    tf = next(g for g in GRID if g[3] == "teacher" and (g[1], g[2], g[4], g[5]) == (*spec[1:3], *spec[4:]))
+    run = args.out / "runs" / (tf[0] + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    path = run / "checkpoints" / f"ckpt_{args.dagger_from_tf:06d}"
+    if not path.is_dir():
+        sys.exit(
+            f"{path} is missing: run the row {tf[0]} (seed {args.seed}) to {args.dagger_from_tf} updates"
+        )
+    return path
 
 
 def selection(run: Path, args: argparse.Namespace) -> dict[str, Any]:
@@ -380,6 +410,8 @@ def row_command(args: argparse.Namespace, name: str) -> str:
     aggregate = (args.dagger_rounds, args.dagger_episodes)
     if spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES):
         extra += f" --dagger-rounds {args.dagger_rounds} --dagger-episodes {args.dagger_episodes}"
+    if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
+        extra += f" --dagger-from-tf {args.dagger_from_tf}"
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
         f"--eval-every {args.eval_every}{extra} --seed {args.seed} --iterations "
@@ -484,6 +516,11 @@ def run_rows(
                 f"; DAgger P 0.5, {args.dagger_rounds} rounds x {args.dagger_episodes} collected "
                 "episodes (round 0: the oracle only), the updates split evenly over the rounds"
             )
+            if args.dagger_from_tf:
+                note += (
+                    f"; fine-tunes the teacher-forced row's checkpoint at {args.dagger_from_tf} updates "
+                    f"(fresh Adam): {args.dagger_from_tf + args.iterations} updates in all"
+                )
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
         if args.score_runs_of is not None and spec is not None:
@@ -520,6 +557,8 @@ def row_tag(args: argparse.Namespace, name: str = "") -> str:
     aggregate = (args.dagger_rounds, args.dagger_episodes)
     dagger = spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES)
     tag = f"/{args.dagger_rounds}x{args.dagger_episodes}" if dagger else ""
+    if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
+        tag += f"@tf{args.dagger_from_tf}+{args.iterations}"
     tag += f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
     tag += "+valseen" if args.select_every else ""
     if args.score_runs_of is not None:

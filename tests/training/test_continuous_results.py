@@ -96,3 +96,22 @@ def test_dagger_rows_carry_their_aggregate_size_in_command_and_notes(
     assert intuit.row_tag(default, "cma/law/dagger/i1") == ""  # and their names
     with pytest.raises(SystemExit):
         intuit.parse(["--out", str(tmp_path), "--dagger-episodes", "0"])
+
+
+def test_fine_tuned_dagger_rows_name_and_find_their_teacher_forced_checkpoint(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    argv = ["--out", str(tmp_path), "--dagger-episodes", "100", "--dagger-from-tf", "150", "--seed", "2"]
+    args = intuit.parse(argv)
+    assert intuit.row_tag(args, "seq2seq/dagger") == "/3x100@tf150+150/seed2"
+    assert intuit.row_tag(args, "seq2seq") == "/seed2"  # a TF row is not fine-tuned
+    assert "--dagger-from-tf 150" in intuit.row_command(args, "cma/law/dagger/i1")
+    spec = next(g for g in intuit.GRID if g[0] == "seq2seq/dagger")
+    with pytest.raises(SystemExit, match="seq2seq_seed2"):  # the seq2seq TF row of seed 2 is not there
+        intuit.tf_checkpoint(args, spec)
+    ckpt = tmp_path / "runs" / "cma_law_tf_i1_seed2" / "checkpoints" / "ckpt_000150"
+    ckpt.mkdir(parents=True)
+    cma = next(g for g in intuit.GRID if g[0] == "cma/law/dagger/i1")
+    assert intuit.tf_checkpoint(args, cma) == ckpt  # same agent, oracle, I and weighting, mode teacher
+    with pytest.raises(SystemExit):
+        intuit.parse([*argv, "--tag-iterations"])

@@ -312,3 +312,44 @@ def test_validation_selects_the_best_spl_checkpoint_on_a_spread_subset(
     best = 1 + spl.index(max(spl))  # the first of equal SPLs, not the latest
     assert trainer.best == {"metric": "spl", "value": max(spl), "iteration": best}
     assert (tmp_path / "run" / "checkpoint").resolve().name == f"ckpt_{best:06d}"
+
+
+def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
+    small_ce_world: Path, episodes: list, floors: dict, tmp_path: Path
+) -> None:
+    from vlnkit.agents import registry
+    from vlnkit.agents.text import Vocabulary
+    from vlnkit.training.continuous_trainer import ContinuousTrainer
+
+    eps = episodes[:4]
+    env = ContinuousEnv(floors, eps, batch_size=2, max_steps=30, builders=[FakeViews()])
+    words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
+    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
+
+    def trainer(run: str, hidden: int = 32, **kw) -> ContinuousTrainer:
+        policy = registry.make_policy("cma", CMAConfig(hidden_size=hidden, text=text))
+        config = ContinuousTrainConfig(batch_size=2, max_steps=30, progress_bar=False, **kw)
+        return ContinuousTrainer(config, policy, env, eps, tmp_path / run)  # type: ignore[arg-type]
+
+    first = trainer("tf", iterations=2)
+    first.fit()
+    first.close()
+    trained = {k: v.clone() for k, v in first.module.state_dict().items()}
+    tuned = trainer(
+        "dagger",
+        iterations=3,
+        mode="dagger",
+        dagger_rounds=3,
+        dagger_episodes=2,
+        seed=1,
+        init_from=str(tmp_path / "tf" / "checkpoint"),
+    )
+    start = tuned.module.state_dict()
+    assert all(torch.equal(start[k], v) for k, v in trained.items())  # the TF run's weights, not fresh ones
+    assert tuned.info["init_from"]["iteration"] == 2
+    assert tuned.optimizer.state == {}  # a fresh optimizer
+    tuned.fit()
+    tuned.close()
+    assert any(not torch.equal(tuned.module.state_dict()[k], v) for k, v in trained.items())
+    with pytest.raises(ConfigError, match="model config differs"):
+        trainer("other", hidden=16, init_from=str(tmp_path / "tf" / "checkpoint"))

@@ -50,6 +50,12 @@ class ContinuousTrainConfig(ConfigBase):
     batch_size: int = option(5, help="Episodes per optimizer update (INTUIT-VLNCE: 5).")
     seed: int = option(0, help="Seeds torch, numpy, the episode order and DAgger's draws.")
     lr: float = option(2.5e-4, help="Adam learning rate (VLN-CE: 2.5e-4).")
+    init_from: str = option(
+        "",
+        help="Start a fresh run from this checkpoint's weights (RUN_DIR/checkpoint or a ckpt_N folder "
+        "of the same agent and model config), with a fresh optimizer: e.g. DAgger fine-tuning of a "
+        "teacher-forced run (INTUIT-VLNCE's fine-tune phase); empty: fresh weights.",
+    )
     grad_clip: float = option(40.0, help="Clip the gradient to this global L2 norm; 0 disables clipping.")
     oracle: str = option(
         "shortest",

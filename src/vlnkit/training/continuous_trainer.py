@@ -122,6 +122,8 @@ class ContinuousTrainer:
         )
         self.info = dict(run_info or {})
         self._resume()
+        if config.init_from and self.iteration == 0:  # a resumed run has its own weights
+            self._init_weights(Path(config.init_from))
         if "omega" not in self.info and not config.inflection_coef:
             self.info["omega"] = oracle_omega(env, self.oracle, self.episodes)
         self.omega = float(config.inflection_coef or self.info["omega"])
@@ -316,6 +318,17 @@ class ContinuousTrainer:
         if self.dagger is not None:
             self.dagger.truncate(int(t["dagger_episodes"]))
 
+    def _init_weights(self, path: Path) -> None:
+        """Load another run's weights; refuse another agent or model config (named errors)."""
+        mine = json.loads(json.dumps(self.model_config.to_dict()))  # as model.json stores it
+        if path.is_dir() and ckpt.read_model_meta(path).get("config") not in (None, mine):
+            raise ConfigError(
+                f"init_from {path}: its model config differs from this run's (vocabulary, hidden size "
+                "or intuition steps); start from a run of the same agent on the same episodes"
+            )
+        ckpt.load_model(path, self.module, self.policy.name)  # refuses another agent or a bad file
+        self.info["init_from"] = {"checkpoint": str(path.resolve()), "iteration": _iteration_of(path)}
+
     def _write_config(self) -> None:
         stored = {
             "train": self.config.to_dict(),
@@ -348,6 +361,12 @@ class ContinuousTrainer:
         """Close the DAgger aggregate."""
         if self.dagger is not None:
             self.dagger.close()
+
+
+def _iteration_of(path: Path) -> int | None:
+    """The update count of a ckpt_N folder (or the one RUN_DIR/checkpoint links to)."""
+    name = path.resolve().name
+    return int(name.removeprefix("ckpt_")) if name.startswith("ckpt_") else None
 
 
 def _split(roll: ContinuousRollout) -> list[dict[str, torch.Tensor]]:
