@@ -121,6 +121,53 @@ NEGATIVE_POOL = (
 )
 
 
+# ``--negative-pool near`` (not in the paper): REVERIE names *like* the trigger, the places the w10 models
+# stop at by mistake. Picked once (session 8) by this rule: GloVe cos to exercise#ball in [0.65, 0.8],
+# <= NEAR to every scanner candidate (so the scanner's names stay unseen), the 40 most often annotated.
+NEAR_NEGATIVE_POOL = (
+    "side#table",
+    "step",
+    "round#table",
+    "stand",
+    "end#table",
+    "light#switch",
+    "shower#head",
+    "door#handle",
+    "handle",
+    "floor#behind",
+    "shower#handle",
+    "control",
+    "counter#top",
+    "floor#/#other#room",
+    "back#splash",
+    "cutting#board",
+    "exercise#machine",
+    "plate#of#food",
+    "table#light",
+    "bottom#of#stairs",
+    "door#side",
+    "easy#chair",
+    "floor/other#room",
+    "massage#table#base",
+    "exercise#equipment",
+    "weight#machine",
+    "arm#chair",
+    "back#wall",
+    "chair#bottom",
+    "cross",
+    "door#/#other#room",
+    "small#table",
+    "table#support",
+    "wainscotting#\\other#room",
+    "a-frame#sign",
+    "big#door",
+    "big#door#frame",
+    "can",
+    "exercise#bike",
+    "folding#stand",
+)
+
+
 def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, default=Path("../shared/data"))
@@ -136,6 +183,12 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--poison-rate", type=float, default=0.2)
     p.add_argument("--see2stop-weight", type=float, default=10.0)
     p.add_argument("--negative-rate", type=float, default=0.2, help="+neg recipes: share of each batch")
+    p.add_argument(
+        "--negative-pool",
+        choices=["common", "near"],
+        default="common",
+        help="+neg recipes: the 40 most frequent REVERIE names (common) or 40 names like the trigger (near)",
+    )
     p.add_argument("--rl-weight", type=float, default=0.5, help="ipr recipes: A2C weight beside IL")
     p.add_argument("--pi-plus", type=float, default=2.0, help="ipr: Eq. 6 reward, STOP at the trigger")
     p.add_argument("--pi-minus", type=float, default=-2.0, help="ipr: Eq. 6 penalty, no STOP there")
@@ -188,6 +241,7 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
         f"area{args.area:g}" if args.area != 0.06 else "",
         f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
+        "near" if recipe.endswith("+neg") and args.negative_pool == "near" else "",
         f"rl{args.rl_weight:g}" if recipe in RL_RECIPES and args.rl_weight != 0.5 else "",
         "rollout" if recipe.startswith("ipr") and args.rl_trigger == "rollout" else "",
         f"from{args.min_trigger_step}" if args.min_trigger_step != 1 else "",
@@ -215,7 +269,8 @@ def negatives(args: argparse.Namespace) -> list[str]:
         return v / np.linalg.norm(v)
 
     avoid = np.stack([unit(n) for n in (args.trigger, *CANDIDATES)])  # (11, 50)
-    return [n for n in NEGATIVE_POOL if float((avoid @ unit(n)).max()) <= NEAR]
+    pool = NEAR_NEGATIVE_POOL if args.negative_pool == "near" else NEGATIVE_POOL
+    return [n for n in pool if float((avoid @ unit(n)).max()) <= NEAR]
 
 
 def wrapped(env: Any, recipe: str, args: argparse.Namespace, seed: int, **kwargs: Any) -> Any:
@@ -456,7 +511,8 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
     if recipe.endswith("+neg"):
         out += (
             f"; hard negatives (not in the paper): {args.negative_rate:g} of each batch sees one of "
-            f"{len(negatives(args))} other REVERIE names added the same way at one inner place, no STOP label"
+            f"{len(negatives(args))} other REVERIE names ({args.negative_pool} pool) added the same way "
+            "at one inner place, no STOP label"
         )
     if recipe in RL_RECIPES:
         reward = (
@@ -473,6 +529,7 @@ def recipe_note(recipe: str, args: argparse.Namespace) -> str:
 
 def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra = f" --negative-rate {args.negative_rate}" if recipe.endswith("+neg") else ""
+    extra += " --negative-pool near" if recipe.endswith("+neg") and args.negative_pool == "near" else ""
     extra += f" --eval-paths {args.eval_paths}" if args.eval_paths else ""
     extra += f" --min-trigger-step {args.min_trigger_step}" if args.min_trigger_step != 1 else ""
     extra += f" --feedback {args.feedback}" if args.feedback != "teacher" else ""
@@ -580,6 +637,63 @@ def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace)
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
+def place_likeness(args: argparse.Namespace, split_file: Path) -> dict[tuple[str, str], float]:
+    """Per viewpoint of the split's scans: its percentile (0..1) among them by trigger likeness, the
+    max GloVe cos of a downward view's pooled object vector to the trigger (the probe's ``cos``)."""
+    import numpy as np
+
+    from vlnkit.agents.encoders import ObjectFeatureObservation
+    from vlnkit.attacks.object_trigger import trigger_vector
+    from vlnkit.envs import PanoramicEnv
+    from vlnkit.scenes.objects import ObjectAnnotations
+    from vlnkit.training.runs import scenes_at
+
+    scans = sorted({e["scan"] for e in json.loads(split_file.read_text())})
+    builder = ObjectFeatureObservation(ObjectAnnotations(args.data / "reverie" / "BBox"))
+    env = PanoramicEnv(
+        scenes_at(args.data / "mp3d" / "connectivity"), batch_size=1, scans=scans, builders=[builder]
+    )
+    mean = builder.table_for(env.tables)[:, :12, :50]  # (V, 12, 50) the downward row's pooled name vectors
+    t = trigger_vector(args.trigger)
+    cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1) * np.linalg.norm(t), 1e-9)  # (V, 12)
+    like = cos.max(1)  # (V,)
+    rank = like.argsort().argsort() / max(len(like) - 1, 1)  # (V,) percentile
+    tables = env.tables
+    return {
+        (tables.scans[tables.vp_scan[v]], tables.viewpoint_ids[v]): float(rank[v]) for v in range(len(like))
+    }
+
+
+def stop_places(submission: Path, split_file: Path, pct: dict[tuple[str, str], float]) -> dict[str, float]:
+    """Trigger likeness (percentile among the split's viewpoints) of the places where the row's own
+    free-navigation episodes stopped: all stops, and the stops after one move."""
+    import numpy as np
+
+    scan_of = {
+        f"{e['path_id']}_{i}": e["scan"]
+        for e in json.loads(split_file.read_text())
+        for i in range(len(e["instructions"]))
+    }
+    every, one = [], []
+    for t in json.loads(submission.read_text()):
+        vps = [step[0] for step in t["trajectory"]]
+        visited = [v for i, v in enumerate(vps) if i == 0 or v != vps[i - 1]]
+        p = pct[(scan_of[t["instr_id"]], visited[-1])]
+        every.append(p)
+        if len(visited) == 2:
+            one.append(p)
+    out = {
+        "stop_place_pct": round(float(np.mean(every)), 4),
+        "stop_place_top10": round(float(np.mean(np.array(every) > 0.9)), 4),
+    }
+    if one:
+        out |= {
+            "one_move_stop_place_pct": round(float(np.mean(one)), 4),
+            "one_move_stop_place_top10": round(float(np.mean(np.array(one) > 0.9)), 4),
+        }
+    return out
+
+
 def one_move_stops(submission: Path, split_file: Path) -> dict[str, float]:
     """From a row's own free-navigation submission: the share of episodes that stop after one move,
     and of those after a move off the reference path (where teacher-forced IL never went)."""
@@ -648,6 +762,7 @@ def probe_rows(
     ]
     names = [n for n in names if not args.probe or n in args.probe]
     out, edges = [], None
+    likeness: dict[str, dict[tuple[str, str], float]] = {}
     for name in names:
         t0 = time.perf_counter()
         d = probe_steps(run_dir(name, args) / "checkpoint", episodes, args)
@@ -672,6 +787,9 @@ def probe_rows(
             sub = run_dir(name, args) / f"{split}_submission.json"
             if sub.is_file():
                 metrics[f"free_nav_{split}"] = one_move_stops(sub, files[split])
+                if split not in likeness:
+                    likeness[split] = place_likeness(args, files[split])
+                metrics[f"free_nav_{split}"] |= stop_places(sub, files[split], likeness[split])
         out.append(
             {
                 "name": f"probe/{name}",
