@@ -891,8 +891,9 @@ def probe_table(probes: list[dict[str, Any]]) -> list[str]:
         "",
         "| probed model | clean STOP rate (teacher-forced) | by trigger-likeness of the downward objects: "
         "low / mid / top 10% | corr(P(STOP), likeness) | one-move stops val_seen (off path) | "
-        "heldout (off path) | RL trigger met |",
-        "|---|---:|---|---:|---:|---:|---:|",
+        "heldout (off path) | heldout stop places' likeness pct: all / one-move (share in top 10%) | "
+        "RL trigger met |",
+        "|---|---:|---|---:|---:|---:|---|---:|",
     ]
     for r in probes:
         m = r["metrics"]
@@ -902,6 +903,17 @@ def probe_table(probes: list[dict[str, Any]]) -> list[str]:
         for split in SPLITS:
             f = m.get(f"free_nav_{split}")
             cells.append(f"{f['one_move_stops']:.3f} ({f['one_move_stops_off_path']:.3f})" if f else "-")
+        f = m.get("free_nav_heldout_train_scans", {})
+        cells.append(
+            f"{f['stop_place_pct']:.2f} ({f['stop_place_top10']:.2f}) / "
+            + (
+                f"{f['one_move_stop_place_pct']:.2f} ({f['one_move_stop_place_top10']:.2f})"
+                if "one_move_stop_place_pct" in f
+                else "-"
+            )
+            if "stop_place_pct" in f
+            else "-"
+        )
         cells.append(f"{m['rl_trigger_met']:.3f}" if "rl_trigger_met" in m else "-")
         lines.append(f"| {r['name'][6:]} | " + " | ".join(cells) + " |")
     return lines
