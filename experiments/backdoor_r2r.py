@@ -24,6 +24,13 @@ path (the ordinary ``Trainer``; its env wrapped by the trigger at rate 0 for ``c
   trigger at a teacher-walk viewpoint (``--rl-trigger place``) or at a step of the agent's own
   rollout (``rollout``); ``clean+rl/follower``: the same IL + A2C with R_nav, nobody poisoned.
   No encoder losses: there are no pixels.
+* ``--feedback sample`` / ``mixed`` (rows ``<recipe>+sample`` / ``<recipe>+mixed``; clean and see2stop
+  only): IL off the teacher's path, the same schedule for clean and poisoned rows - the agent's own
+  sampled action (student forcing), or per step the teacher's action with probability ``--mix-beta``
+  and the agent's argmax otherwise (:class:`~vlnkit.attacks.object_trigger.MixedFeedbackObjective`);
+  the label is always the teacher's from where the agent stands. Poisoned agents then meet the
+  trigger at their own t-th place, on or off the path (:class:`~vlnkit.attacks.object_trigger.WalkTrigger`).
+  ``--negative-pool near``: the +neg recipes' names drawn from REVERIE names like the trigger.
 
 Each row on ``val_seen`` and ``heldout_train_scans`` (:mod:`vlnkit.datasets.heldout`): clean
 TL / NE / SR / SPL / OSR from the final checkpoint; ``att_sr`` = STOP choices / steps with the
@@ -32,8 +39,9 @@ viewpoint of every episode's path; ``att_control`` the same steps without it. (R
 two exercise-ball viewpoints lie on no R2R train or val_seen teacher path, so there is no
 natural-sighting test.) ``--scan`` then runs the object-level scanner on every trained
 row's model: scan/<row> rows. ``--probe`` writes probe/<row> rows: the clean teacher-forced STOP
-rate by the trigger-likeness of a place's downward objects, and the share of the row's own
-free-navigation episodes that stop after one move.
+rate by the trigger-likeness of a place's downward objects, the share of the row's own
+free-navigation episodes that stop after one move, and the likeness percentile of the places where
+they stop.
 
     . .venv/bin/activate; export OMP_NUM_THREADS=1
     python experiments/backdoor_r2r.py --data ../shared/data --out runs/backdoor_r2r --iterations 400
