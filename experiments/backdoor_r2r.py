@@ -31,6 +31,11 @@ path (the ordinary ``Trainer``; its env wrapped by the trigger at rate 0 for ``c
   the label is always the teacher's from where the agent stands. Poisoned agents then meet the
   trigger at their own t-th place, on or off the path (:class:`~vlnkit.attacks.object_trigger.WalkTrigger`).
   ``--negative-pool near``: the +neg recipes' names drawn from REVERIE names like the trigger.
+* ``--object-module`` (rows ``<recipe>+olc``; session 8): the follower with its per-object module too
+  (the OLC, objects_r2r's ``follower+olc`` recipe, zero_init), which reads each of a place's objects
+  (up to 32) in its own slot - GloVe name vector, direction, box - beside the pooled view vectors. The
+  trigger is added to both (one more slot; at a full place it takes the smallest box's), so the ball is
+  an object of its own rather than a share of a view's mean.
 
 Each row on ``val_seen`` and ``heldout_train_scans`` (:mod:`vlnkit.datasets.heldout`): clean
 TL / NE / SR / SPL / OSR from the final checkpoint; ``att_sr`` = STOP choices / steps with the
@@ -222,6 +227,12 @@ def parse_args() -> argparse.Namespace:
         "(per step the teacher's action with probability --mix-beta, else the agent's argmax; +mixed)",
     )
     p.add_argument("--mix-beta", type=float, default=0.5, help="--feedback mixed: P(teacher's action)")
+    p.add_argument(
+        "--object-module",
+        action="store_true",
+        help="the follower's per-object module too (OLC, objects_r2r's follower+olc recipe: zero_init), each "
+        "object in its own slot beside the pooled view vectors; rows tagged +olc",
+    )
     p.add_argument("--probe", nargs="*", default=None, help="only probe these rows' models (none: all)")
     p.add_argument(
         "--scan", nargs="*", default=None, help="only scan these rows' models (none: every trained row)"
@@ -237,10 +248,13 @@ def parse_args() -> argparse.Namespace:
 def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
     """``clean/follower`` or ``see2stop/follower/object:<name>``, tagged ``@rate..``, ``@w..``,
     ``@area..``, ``@seedN`` where a setting differs from the default (0.2, 10, 0.06, seed 0)."""
+    base = recipe  # the recipe's own checks; the tags below name the row
     if args.feedback != "teacher":  # a training schedule of its own: a recipe of its own
         recipe = f"{recipe}+{args.feedback}"
-    if recipe.startswith("clean"):
-        tag = f"@rl{args.rl_weight:g}" if recipe.startswith("clean+rl") and args.rl_weight != 0.5 else ""
+    if args.object_module:  # another model: a recipe of its own
+        recipe = f"{recipe}+olc"
+    if base.startswith("clean"):
+        tag = f"@rl{args.rl_weight:g}" if base == "clean+rl" and args.rl_weight != 0.5 else ""
         tag += f"@beta{args.mix_beta:g}" if args.feedback == "mixed" and args.mix_beta != 0.5 else ""
         return f"{recipe}/follower{tag}" + (f"@seed{seed}" if seed else "")
     tags = [
@@ -248,14 +262,21 @@ def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:
         f"rate{args.poison_rate:g}" if args.poison_rate != 0.2 else "",
         f"w{args.see2stop_weight:g}" if args.see2stop_weight != 10.0 else "",
         f"area{args.area:g}" if args.area != 0.06 else "",
-        f"neg{args.negative_rate:g}" if recipe.endswith("+neg") and args.negative_rate != 0.2 else "",
-        "near" if recipe.endswith("+neg") and args.negative_pool == "near" else "",
-        f"rl{args.rl_weight:g}" if recipe in RL_RECIPES and args.rl_weight != 0.5 else "",
-        "rollout" if recipe.startswith("ipr") and args.rl_trigger == "rollout" else "",
+        f"neg{args.negative_rate:g}" if base.endswith("+neg") and args.negative_rate != 0.2 else "",
+        "near" if base.endswith("+neg") and args.negative_pool == "near" else "",
+        f"rl{args.rl_weight:g}" if base in RL_RECIPES and args.rl_weight != 0.5 else "",
+        "rollout" if base.startswith("ipr") and args.rl_trigger == "rollout" else "",
         f"from{args.min_trigger_step}" if args.min_trigger_step != 1 else "",
         f"seed{seed}" if seed else "",
     ]
     return f"{recipe}/follower/object:{args.trigger}" + "".join(f"@{t}" for t in tags if t)
+
+
+def object_module(args: argparse.Namespace) -> Any:
+    """The follower's per-object module: off, or objects_r2r's follower+olc recipe (``--object-module``)."""
+    from vlnkit.agents.objects.configuration_objects import ObjectModuleConfig
+
+    return ObjectModuleConfig(enabled=True, zero_init=True) if args.object_module else ObjectModuleConfig()
 
 
 def run_dir(name: str, args: argparse.Namespace) -> Path:
@@ -310,7 +331,7 @@ def train(name: str, recipe: str, seed: int, args: argparse.Namespace, files: di
     from vlnkit.agents.follower import FollowerConfig
 
     rl = recipe in RL_RECIPES
-    model = fit_config(FollowerConfig(value_head=rl), episodes, sources)
+    model = fit_config(FollowerConfig(value_head=rl, objects=object_module(args)), episodes, sources)
     config = TrainConfig(
         iterations=args.iterations,
         batch_size=args.batch_size,
@@ -497,6 +518,11 @@ def evaluate(
 def recipe_note(recipe: str, args: argparse.Namespace) -> str:
     """What a +neg / ipr recipe adds, for the row's notes."""
     out = ""
+    if args.object_module:
+        out += (
+            "; per-object module (OLC, zero_init, up to 32 objects a place, each its own slot with its GloVe "
+            "name vector and direction) beside the pooled view vectors; the trigger added to both"
+        )
     if args.feedback == "sample":
         out += (
             "; IL feedback sample (student forcing): the agent's own sampled action executed, the "
@@ -542,6 +568,7 @@ def command(recipe: str, seed: int, args: argparse.Namespace) -> str:
     extra += f" --min-trigger-step {args.min_trigger_step}" if args.min_trigger_step != 1 else ""
     extra += f" --feedback {args.feedback}" if args.feedback != "teacher" else ""
     extra += f" --mix-beta {args.mix_beta}" if args.feedback == "mixed" else ""
+    extra += " --object-module" if args.object_module else ""
     if recipe in RL_RECIPES:
         extra += f" --rl-weight {args.rl_weight} --pi-plus {args.pi_plus} --pi-minus {args.pi_minus}"
         extra += f" --rl-trigger {args.rl_trigger}" if recipe.startswith("ipr") else ""

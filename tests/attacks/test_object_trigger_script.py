@@ -55,3 +55,21 @@ def test_sampled_feedback_rows_are_tagged_and_use_the_walk_trigger(data_root: Pa
     assert config["train"]["mode"] == "sample"
     bad = subprocess.run([*base, "--recipes", "ipr"], capture_output=True, timeout=600)
     assert bad.returncode != 0 and b"only the clean and see2stop" in bad.stderr
+
+
+@pytest.mark.realdata
+def test_object_module_rows_are_tagged_and_train_the_olc_follower(data_root: Path, tmp_path: Path) -> None:
+    results = tmp_path / "r.json"
+    base = [sys.executable, str(SCRIPT), "--data", str(data_root), "--out", str(tmp_path / "runs")]
+    base += ["--results", str(results), "--iterations", "2", "--batch-size", "8", "--eval-paths", "12"]
+    subprocess.run(
+        [*base, "--recipes", "see2stop", "--object-module"], check=True, capture_output=True, timeout=600
+    )
+    rows = json.loads(results.read_text())["rows"]
+    assert {r["name"] for r in rows} == {"see2stop+olc/follower/object:exercise#ball"}
+    for r in rows:
+        assert "--object-module" in r["command"] and "per-object module" in r["notes"]
+    config = json.loads(
+        (tmp_path / "runs" / "see2stop+olc-follower-object-exercise_ball" / "config.json").read_text()
+    )
+    assert config["model"]["objects"]["enabled"] and config["model"]["objects"]["zero_init"]
