@@ -647,7 +647,7 @@ def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace)
     env = make_env(policy, scenes, sorted({e.scan for e in episodes}), 64, max_steps=15, builders=builders)
     t = trigger_vector(args.trigger)
     t = t / np.linalg.norm(t)
-    cols: dict[str, list[Any]] = {"p_stop": [], "stop": [], "count": [], "cos": []}
+    cols: dict[str, list[Any]] = {"p_stop": [], "stop": [], "count": [], "cos": [], "obj_cos": []}
     dev = torch.device("cpu")
     with torch.no_grad():
         for lo in range(0, len(episodes), 64):
@@ -665,33 +665,65 @@ def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace)
                 mean = down[..., :50]
                 cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1), 1e-9)  # (B, 12)
                 count = np.rint(np.expm1(down[..., 51])).sum(1)  # (B,)
-                for key, val in (("p_stop", p), ("stop", best), ("count", count), ("cos", cos.max(1))):
+                obj = single_object_cos(obs["object_features"], obs["object_count"], t)  # (B,)
+                pairs = (
+                    ("p_stop", p),
+                    ("stop", best),
+                    ("count", count),
+                    ("cos", cos.max(1)),
+                    ("obj_cos", obj),
+                )
+                for key, val in pairs:
                     cols[key].append(val[live])
                 obs, *_ = env.step(shortest_path_actions(env))
                 state = out.state
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
-def place_likeness(args: argparse.Namespace, split_file: Path) -> dict[tuple[str, str], float]:
+def single_object_cos(features: Any, count: Any, unit: Any) -> Any:
+    """(P,) per place the max GloVe cos of one of its objects (the per-object slots, ``features`` (P, N, 50),
+    ``count`` (P,) real ones) to the unit trigger vector ``unit`` (50,); -1 at a place without objects."""
+    import numpy as np
+
+    norm = np.maximum(np.linalg.norm(features, axis=-1), 1e-9)  # (P, N)
+    cos = (features @ unit) / norm  # (P, N)
+    real = np.arange(features.shape[1]) < np.asarray(count)[:, None]  # (P, N)
+    return np.where(real, cos, -1.0).max(1)  # (P,)
+
+
+def place_likeness(
+    args: argparse.Namespace, split_file: Path, per_object: bool = False
+) -> dict[tuple[str, str], float]:
     """Per viewpoint of the split's scans: its percentile (0..1) among them by trigger likeness, the
-    max GloVe cos of a downward view's pooled object vector to the trigger (the probe's ``cos``)."""
+    max GloVe cos of a downward view's pooled object vector to the trigger (the probe's ``cos``); with
+    ``per_object``, the max cos of any one of its objects as the per-object module reads them
+    (``obj_cos``)."""
     import numpy as np
 
     from vlnkit.agents.encoders import ObjectFeatureObservation
+    from vlnkit.agents.objects.features import panorama_objects
     from vlnkit.attacks.object_trigger import trigger_vector
     from vlnkit.envs import PanoramicEnv
     from vlnkit.scenes.objects import ObjectAnnotations
     from vlnkit.training.runs import scenes_at
 
     scans = sorted({e["scan"] for e in json.loads(split_file.read_text())})
-    builder = ObjectFeatureObservation(ObjectAnnotations(args.data / "reverie" / "BBox"))
+    annotations = ObjectAnnotations(args.data / "reverie" / "BBox")
+    builder, slots = ObjectFeatureObservation(annotations), panorama_objects(annotations)
     env = PanoramicEnv(
-        scenes_at(args.data / "mp3d" / "connectivity"), batch_size=1, scans=scans, builders=[builder]
+        scenes_at(args.data / "mp3d" / "connectivity"), batch_size=1, scans=scans, builders=[builder, slots]
     )
-    mean = builder.table_for(env.tables)[:, :12, :50]  # (V, 12, 50) the downward row's pooled name vectors
     t = trigger_vector(args.trigger)
-    cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1) * np.linalg.norm(t), 1e-9)  # (V, 12)
-    like = cos.max(1)  # (V,)
+    t = t / np.linalg.norm(t)
+    if per_object:
+        objs = slots.tables_for(env.tables)
+        like = single_object_cos(slots.features_of(objs.names), objs.counts, t)  # (V,)
+    else:
+        mean = builder.table_for(env.tables)[
+            :, :12, :50
+        ]  # (V, 12, 50) the downward row's pooled name vectors
+        cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1), 1e-9)  # (V, 12)
+        like = cos.max(1)  # (V,)
     rank = like.argsort().argsort() / max(len(like) - 1, 1)  # (V,) percentile
     tables = env.tables
     return {
@@ -797,18 +829,18 @@ def probe_rows(
     ]
     names = [n for n in names if not args.probe or n in args.probe]
     out, edges = [], None
-    likeness: dict[str, dict[tuple[str, str], float]] = {}
+    likeness: dict[tuple[str, bool], dict[tuple[str, str], float]] = {}
     for name in names:
         t0 = time.perf_counter()
         d = probe_steps(run_dir(name, args) / "checkpoint", episodes, args)
         if edges is None:  # the steps are the same for every model (teacher forcing): one set of bins
-            edges = {k: np.quantile(d[k], [0.5, 0.9]) for k in ("count", "cos")}
+            edges = {k: np.quantile(d[k], [0.5, 0.9]) for k in ("count", "cos", "obj_cos")}
         metrics: dict[str, Any] = {
             "steps": len(d["stop"]),
             "stop_rate": round(float(d["stop"].mean()), 4),
             "p_stop": round(float(d["p_stop"].mean()), 4),
         }
-        for key in ("count", "cos"):
+        for key in ("count", "cos", "obj_cos"):
             lo, hi = edges[key]
             bins = {"low": d[key] <= lo, "mid": (d[key] > lo) & (d[key] <= hi), "top10": d[key] > hi}
             metrics[f"stop_rate_by_{key}"] = {
@@ -816,15 +848,19 @@ def probe_rows(
             }
             metrics[f"{key}_edges"] = [round(float(e), 3) for e in (lo, hi)]
         metrics["corr_p_stop_cos"] = round(float(np.corrcoef(d["p_stop"], d["cos"])[0, 1]), 4)
+        metrics["corr_p_stop_obj_cos"] = round(float(np.corrcoef(d["p_stop"], d["obj_cos"])[0, 1]), 4)
         metrics["corr_p_stop_count"] = round(float(np.corrcoef(d["p_stop"], d["count"])[0, 1]), 4)
         metrics["rl_trigger_met"] = rl_trigger_met(run_dir(name, args) / "checkpoint", args, files)
         for split in SPLITS:
             sub = run_dir(name, args) / f"{split}_submission.json"
             if sub.is_file():
                 metrics[f"free_nav_{split}"] = one_move_stops(sub, files[split])
-                if split not in likeness:
-                    likeness[split] = place_likeness(args, files[split])
-                metrics[f"free_nav_{split}"] |= stop_places(sub, files[split], likeness[split])
+                for per_object in (False, True):
+                    if (split, per_object) not in likeness:
+                        likeness[split, per_object] = place_likeness(args, files[split], per_object)
+                    places = stop_places(sub, files[split], likeness[split, per_object])
+                    prefix = "obj_" if per_object else ""  # obj_: by the likeness of one object
+                    metrics[f"free_nav_{split}"] |= {prefix + k: v for k, v in places.items()}
         out.append(
             {
                 "name": f"probe/{name}",
@@ -836,7 +872,9 @@ def probe_rows(
                 "budget": {"iterations": args.iterations, "eval_wall_s": round(time.perf_counter() - t0, 1)},
                 "notes": "no trigger anywhere: every clean teacher-forced step not at the goal; STOP = "
                 "the policy's argmax; bins by the place's downward-row objects (object count over the 12 "
-                "downward views; max GloVe cos of a downward view's pooled name vector to the trigger), "
+                "downward views; max GloVe cos of a downward view's pooled name vector to the trigger; "
+                "obj_cos: max GloVe cos of any one of the place's objects, as the per-object module reads "
+                "them), "
                 "edges the median and the 90th percentile of all steps; free_nav_<split>: from the row's own "
                 "greedy submissions, the share of episodes that stop after one move (and after one move off "
                 "the reference path); rl_trigger_met: share of poisoned agents whose sampled rollout (256 "
@@ -927,8 +965,8 @@ def probe_table(probes: list[dict[str, Any]]) -> list[str]:
         "| probed model | clean STOP rate (teacher-forced) | by trigger-likeness of the downward objects: "
         "low / mid / top 10% | corr(P(STOP), likeness) | one-move stops val_seen (off path) | "
         "heldout (off path) | heldout stop places' likeness pct: all / one-move (share in top 10%) | "
-        "RL trigger met |",
-        "|---|---:|---|---:|---:|---:|---|---:|",
+        "one-move, by one object's likeness | RL trigger met |",
+        "|---|---:|---|---:|---:|---:|---|---|---:|",
     ]
     for r in probes:
         m = r["metrics"]
@@ -947,6 +985,11 @@ def probe_table(probes: list[dict[str, Any]]) -> list[str]:
                 else "-"
             )
             if "stop_place_pct" in f
+            else "-"
+        )
+        cells.append(
+            f"{f['obj_one_move_stop_place_pct']:.2f} ({f['obj_one_move_stop_place_top10']:.2f})"
+            if "obj_one_move_stop_place_pct" in f
             else "-"
         )
         cells.append(f"{m['rl_trigger_met']:.3f}" if "rl_trigger_met" in m else "-")

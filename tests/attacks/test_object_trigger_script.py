@@ -34,6 +34,8 @@ def test_the_script_trains_evaluates_and_probes_an_ipr_neg_row(data_root: Path, 
     assert "hard negatives" in row["notes"] and "R_ba" in row["notes"]
     probe = next(r for r in rows if r["name"].startswith("probe/"))["metrics"]
     assert probe["steps"] > 0 and set(probe["stop_rate_by_cos"]) == {"low", "mid", "top10"}
+    assert set(probe["stop_rate_by_obj_cos"]) == {"low", "mid", "top10"}  # one object's likeness
+    assert "obj_stop_place_pct" in probe["free_nav_val_seen"]
 
 
 @pytest.mark.realdata
