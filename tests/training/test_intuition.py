@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -353,3 +354,7 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     assert any(not torch.equal(tuned.module.state_dict()[k], v) for k, v in trained.items())
     with pytest.raises(ConfigError, match="model config differs"):
         trainer("other", hidden=16, init_from=str(tmp_path / "tf" / "checkpoint"))
+    stored = json.loads((tmp_path / "tf" / "config.json").read_text())
+    del stored["train"]["init_from"]  # a run written before the field existed still resumes
+    (tmp_path / "tf" / "config.json").write_text(json.dumps(stored))
+    assert trainer("tf", iterations=3).iteration == 2

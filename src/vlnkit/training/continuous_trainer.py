@@ -300,8 +300,9 @@ class ContinuousTrainer:
         if latest is None:
             return
         stored = ckpt.read_json_object(self.run_dir / "config.json")
-        mine = self.config.to_dict()
-        diffs = sorted(k for k in mine if k != "iterations" and stored.get("train", {}).get(k) != mine[k])
+        mine, theirs = self.config.to_dict(), stored.get("train", {})
+        defaults = ContinuousTrainConfig().to_dict()  # a key added since that run was written has its default
+        diffs = sorted(k for k in mine if k != "iterations" and theirs.get(k, defaults[k]) != mine[k])
         if diffs or stored.get("agent") != self.policy.name:
             raise ConfigError(
                 f"{self.run_dir} holds another run (differs in: {', '.join(diffs) or 'agent'}); "
