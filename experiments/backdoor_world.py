@@ -800,6 +800,7 @@ def probe(args: argparse.Namespace, setup: P.Setup) -> None:
     out = args.results.with_name("backdoor_world_probe.json")
     report: dict[str, Any] = read_json(out) if out.exists() else {}
     report["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
+    report["machine"] = {"python": platform.python_version(), "torch": torch.__version__, "threads": 1}
     feats = report.setdefault("features", {})
     for trigger in args.triggers:
         for variant in ("original", "anchor+consistency"):
@@ -868,8 +869,17 @@ def with_probe_rows(report: dict[str, Any], data: dict[str, Any]) -> dict[str, A
                 "notes": "teacher-forced See2Stop batches (poisoning rate 0.2) of 96 train episodes",
             }
         )
-    rest = {k: v for k, v in report.items() if k not in ("experiment", "rows")}
-    return {"experiment": "backdoor_world_probe", **rest, "rows": rows}
+    head = {
+        "experiment": "backdoor_world_probe",
+        "command": report["command"],
+        "machine": report.get("machine", {"note": "not recorded by this run (written before the probe did)"}),
+        "settings": {
+            "policy_probe": "96 train episodes (rng seed 0), teacher-forced, poisoning rate 0.2, "
+            "poison seed 11",
+            "study": "the settings of experiments/results/backdoor_world.json",
+        },
+    }
+    return {**head, **{k: v for k, v in report.items() if k not in (*head, "rows")}, "rows": rows}
 
 
 def _flat(record: dict[str, Any]) -> dict[str, float]:

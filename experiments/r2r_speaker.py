@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import shlex
 import sys
 import time
@@ -98,6 +99,8 @@ def main() -> None:
     baseline = next(c for c in json.loads(args.grid.read_text())["cells"] if c["cell"] == BASELINE_CELL)
     write_json(args.results, with_rows(args.results.stem, {
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "machine": {"python": platform.python_version(), "torch": torch.__version__,
+                    "threads": train_values["cpu_threads"], "device": train_values["device"]},
         "speaker": {"iterations": args.speaker_iterations, "final": speaker_stats,
                     "examples": [e.instruction for e in augmented[:5]]},
         "augmented_episodes": len(augmented),

@@ -2,9 +2,9 @@
 
 ``r2r_objects.py`` (its ``cells``), ``world_follower.py`` (its ``runs``) and ``r2r_speaker.py``
 write detailed records of their own; :func:`with_rows` adds the shape every results file shares
-(``experiment``, top-level ``command``, ``rows[]`` with name, split, world, metrics, command,
-budget, notes), derived from those records, so the two never disagree. Run as a script, it
-rewrites existing results files in place (the same numbers, nothing retrained):
+(``experiment``, top-level ``command``, ``machine``, ``settings``, ``rows[]`` with name, split,
+world, metrics, command, budget, notes), derived from those records, so the two never disagree.
+Run as a script, it rewrites existing results files in place (the same numbers, nothing retrained):
 
     python experiments/results_rows.py experiments/results/r2r_objects.json ...
 """
@@ -64,16 +64,32 @@ def speaker_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
+def shared_settings(data: dict[str, Any]) -> dict[str, Any]:
+    """The settings every row of a detailed record shares (RESULTS.md's top-level ``settings``)."""
+    if "cells" in data:
+        return data["settings"]
+    if "runs" in data:
+        return {"world": data["world"], "recipe": data["recipe"]}
+    return {"speaker_iterations": data["speaker"]["iterations"], "follower": data["follower_train_values"]}
+
+
+# files written before the scripts recorded their machine keep this instead of a guess
+MACHINE_NOT_RECORDED = {"note": "not recorded by this run (written before its script recorded the machine)"}
+
+
 def with_rows(experiment: str, data: dict[str, Any]) -> dict[str, Any]:
-    """``data`` with ``experiment`` first and ``rows`` derived from its detailed records."""
+    """``data`` with ``experiment`` first, ``rows`` derived from its detailed records, and its
+    ``machine`` and ``settings`` (kept when the record has them)."""
     if "cells" in data:
         rows = cell_rows(data)
     elif "runs" in data:
         rows = run_rows(data)
     else:
         rows = speaker_rows(data)
-    return {"experiment": experiment, **{k: v for k, v in data.items() if k not in ("experiment", "rows")},
-            "rows": rows}
+    head = {"experiment": experiment, "command": data["command"],
+            "machine": data.get("machine", MACHINE_NOT_RECORDED),
+            "settings": data.get("settings", shared_settings(data))}
+    return {**head, **{k: v for k, v in data.items() if k not in (*head, "rows")}, "rows": rows}
 
 
 def main() -> None:

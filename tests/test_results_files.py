@@ -1,0 +1,43 @@
+"""Every committed results file has RESULTS.md's shape (../shared/RESULTS.md)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
+TOP = ("experiment", "command", "machine", "settings", "rows")
+ROW = ("name", "split", "world", "metrics", "command", "budget")
+
+
+@pytest.mark.parametrize("path", sorted(RESULTS.glob("*.json")), ids=lambda p: p.name)
+def test_results_file_has_the_shared_shape(path: Path) -> None:
+    data = json.loads(path.read_text())
+    assert [k for k in TOP if k not in data] == [], path.name
+    assert data["rows"], path.name
+    for row in data["rows"]:
+        assert [k for k in ROW if k not in row] == [], (path.name, row.get("name"))
+        assert isinstance(row["metrics"], dict), (path.name, row["name"])
+
+
+def test_with_rows_adds_machine_and_settings_it_was_not_given() -> None:
+    spec = importlib.util.spec_from_file_location("results_rows", RESULTS.parent / "results_rows.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    record = {
+        "command": "python experiments/world_follower.py",
+        "world": {"houses": 2, "seed": 0},
+        "recipe": {"iterations": 5},
+        "random": {"sr": 0.1},
+        "runs": [],
+    }
+    out = module.with_rows("world_follower", record)
+    assert list(out)[:4] == ["experiment", "command", "machine", "settings"]
+    assert out["settings"] == {"world": record["world"], "recipe": record["recipe"]}
+    assert out["machine"] == module.MACHINE_NOT_RECORDED
+    given = module.with_rows("world_follower", {**record, "machine": {"threads": 1}})
+    assert given["machine"] == {"threads": 1}
