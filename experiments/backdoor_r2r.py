@@ -663,7 +663,7 @@ def probe_steps(checkpoint: Path, episodes: list[Any], args: argparse.Namespace)
                 p = torch.softmax(out.logits, -1).gather(1, at[:, None])[:, 0].numpy()  # (B,)
                 down = obs["view_object_features"][:, :12]  # (B, 12, 52) row 0: looking down
                 mean = down[..., :50]
-                cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1), 1e-9)  # (B, 12)
+                cos = unit_cos(mean, t)  # (B, 12)
                 count = np.rint(np.expm1(down[..., 51])).sum(1)  # (B,)
                 obj = single_object_cos(obs["object_features"], obs["object_count"], t)  # (B,)
                 pairs = (
@@ -685,10 +685,16 @@ def single_object_cos(features: Any, count: Any, unit: Any) -> Any:
     ``count`` (P,) real ones) to the unit trigger vector ``unit`` (50,); -1 at a place without objects."""
     import numpy as np
 
-    norm = np.maximum(np.linalg.norm(features, axis=-1), 1e-9)  # (P, N)
-    cos = (features @ unit) / norm  # (P, N)
     real = np.arange(features.shape[1]) < np.asarray(count)[:, None]  # (P, N)
-    return np.where(real, cos, -1.0).max(1)  # (P,)
+    return np.where(real, unit_cos(features, unit), -1.0).max(1)  # (P,)
+
+
+def unit_cos(vectors: Any, unit: Any) -> Any:
+    """(..., ) the cosine of each GloVe vector of ``vectors`` (..., 50) to the unit vector ``unit``
+    (50,); 0 for an all-zero vector (a view or slot without objects)."""
+    import numpy as np
+
+    return (vectors @ unit) / np.maximum(np.linalg.norm(vectors, axis=-1), 1e-9)
 
 
 def place_likeness(
@@ -722,8 +728,7 @@ def place_likeness(
         mean = builder.table_for(env.tables)[
             :, :12, :50
         ]  # (V, 12, 50) the downward row's pooled name vectors
-        cos = (mean @ t) / np.maximum(np.linalg.norm(mean, axis=-1), 1e-9)  # (V, 12)
-        like = cos.max(1)  # (V,)
+        like = unit_cos(mean, t).max(1)  # (V,)
     rank = like.argsort().argsort() / max(len(like) - 1, 1)  # (V,) percentile
     tables = env.tables
     return {
