@@ -275,7 +275,7 @@ def train_row(
         config = dataclasses.replace(config, init_from=str(tf_checkpoint(args, spec)))
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
-    grid_run = args.out / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    grid_run = grid_run_dir(args.out, name, args.seed)
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
         shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues the grid row's run (resumed)
     start = time.time()
@@ -316,11 +316,16 @@ def train_row(
 VAL_SEEN = "r2r_ce/val_seen/val_seen.json.gz"
 
 
+def grid_run_dir(out: Path, name: str, seed: int) -> Path:
+    """The run folder of grid row ``name`` for a seed under ``out``."""
+    return out / "runs" / (name + (f"/seed{seed}" if seed else "")).replace("/", "_")
+
+
 def tf_checkpoint(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str]) -> Path:
     """The checkpoint at --dagger-from-tf updates of the teacher-forced grid row that matches a DAgger
     row (same agent, oracle, I and weighting), of this seed; exits when it is not there."""
     tf = next(g for g in GRID if g[3] == "teacher" and (g[1], g[2], g[4], g[5]) == (*spec[1:3], *spec[4:]))
-    run = args.out / "runs" / (tf[0] + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    run = grid_run_dir(args.out, tf[0], args.seed)
     path = run / "checkpoints" / f"ckpt_{args.dagger_from_tf:06d}"
     if not path.is_dir():
         sys.exit(
@@ -351,7 +356,7 @@ def score_other_run(
     args: argparse.Namespace, name: str, val: list[Any]
 ) -> tuple[dict[str, float], dict[str, Any]]:
     """Score the grid row ``name`` of ``--score-runs-of`` (its seed's run, as trained) on ``val``."""
-    run = args.score_runs_of / "runs" / (name + (f"/seed{args.seed}" if args.seed else "")).replace("/", "_")
+    run = grid_run_dir(args.score_runs_of, name, args.seed)
     if not (run / "checkpoint").exists():
         sys.exit(f"{run} holds no checkpoint to score")
     config = read_json(run / "config.json")
