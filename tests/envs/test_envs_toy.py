@@ -173,6 +173,19 @@ def test_teacher_refuses_unknown_goals(toy: Scenes) -> None:
     assert env.trajectories()[0]["instr_id"] == "" and obs["instructions"] == ["", ""]
 
 
+def test_set_goal_moves_the_goal_mid_episode(toy: Scenes) -> None:
+    env = PanoramicEnv(toy, [], 2, scans=["toy"])
+    env.reset(options={"starts": [0, 1]})  # no known goal: distance nan
+    env.set_goal(0, 2)
+    env.set_goal(1, 4)
+    assert env.goal.tolist() == [2, 4]
+    obs, reward, _, _, info = env.step(panoramic_teacher(env))
+    assert obs["viewpoint"].tolist() == [2, 4] and info["distance"].tolist() == [0.0, 0.0]
+    assert reward.tolist() == pytest.approx([2.0, math.sqrt(5)])  # progress from the new goals' distances
+    with pytest.raises(ConfigError, match="not on agent 1's scan toy"):
+        env.set_goal(1, 99)
+
+
 def test_truncation_and_time_limit(toy: Scenes) -> None:
     env = PanoramicEnv(toy, EPISODES[:2], 2, max_steps=3)
     env.reset()

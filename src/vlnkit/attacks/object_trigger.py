@@ -281,8 +281,7 @@ class WalkTrigger(ObjectTriggerInjection):
         for b in np.flatnonzero(due).tolist():
             vp = int(env.viewpoint[b])
             self._trigger_vp[b] = vp
-            # the nav env keeps no setter for a goal; these are the three fields a reset sets
-            env._goal[b], env._goal_col[b], env._dist[b] = vp, env.tables.vp_local[vp], 0.0
+            env.set_goal(b, vp)
         return super()._inject(obs)
 
     def step(self, actions: Any) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:

@@ -199,6 +199,20 @@ class BatchedNavEnv(NavEnvCore):
         """(B,) global goal viewpoint, -1 where unknown."""
         return self._goal.copy()
 
+    def set_goal(self, b: int, goal: int) -> None:
+        """Move agent ``b``'s goal to the global viewpoint ``goal`` mid-episode (distance updated).
+
+        For wrappers that decide the goal as the episode unfolds (a backdoor's trigger place).
+        """
+        t = self.tables
+        here = int(self.viewpoint[b])
+        if not 0 <= goal < len(t.vp_local) or t.vp_scan[goal] != t.vp_scan[here]:
+            scan = t.scans[t.vp_scan[here]]
+            raise ConfigError(f"set_goal: viewpoint {goal} is not on agent {b}'s scan {scan}")
+        col = int(t.vp_local[goal])
+        self._goal[b], self._goal_col[b], self._nan[b] = goal, col, 0.0
+        self._dist[b] = t.dist_flat[t.row_base[here] + col]
+
     # ----------------------------------------------------------------- reset
 
     def _reset(self, idx: np.ndarray, options: dict[str, Any]) -> None:
