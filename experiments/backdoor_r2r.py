@@ -736,6 +736,12 @@ def place_likeness(
     }
 
 
+def visited_places(trajectory: list[list[Any]]) -> list[str]:
+    """The viewpoints a submitted trajectory visits, consecutive repeats (turns in place) removed."""
+    vps = [step[0] for step in trajectory]
+    return [v for i, v in enumerate(vps) if i == 0 or v != vps[i - 1]]
+
+
 def stop_places(submission: Path, split_file: Path, pct: dict[tuple[str, str], float]) -> dict[str, float]:
     """Trigger likeness (percentile among the split's viewpoints) of the places where the row's own
     free-navigation episodes stopped: all stops, and the stops after one move."""
@@ -748,8 +754,7 @@ def stop_places(submission: Path, split_file: Path, pct: dict[tuple[str, str], f
     }
     every, one = [], []
     for t in json.loads(submission.read_text()):
-        vps = [step[0] for step in t["trajectory"]]
-        visited = [v for i, v in enumerate(vps) if i == 0 or v != vps[i - 1]]
+        visited = visited_places(t["trajectory"])
         p = pct[(scan_of[t["instr_id"]], visited[-1])]
         every.append(p)
         if len(visited) == 2:
@@ -776,8 +781,7 @@ def one_move_stops(submission: Path, split_file: Path) -> dict[str, float]:
     one = off = 0
     trajectories = json.loads(submission.read_text())
     for t in trajectories:
-        vps = [step[0] for step in t["trajectory"]]
-        visited = [v for i, v in enumerate(vps) if i == 0 or v != vps[i - 1]]
+        visited = visited_places(t["trajectory"])
         if len(visited) == 2:
             one += 1
             off += visited[1] != paths[t["instr_id"]][1]

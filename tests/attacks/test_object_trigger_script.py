@@ -75,3 +75,22 @@ def test_object_module_rows_are_tagged_and_train_the_olc_follower(data_root: Pat
         (tmp_path / "runs" / "see2stop+olc-follower-object-exercise_ball" / "config.json").read_text()
     )
     assert config["model"]["objects"]["enabled"] and config["model"]["objects"]["zero_init"]
+
+
+def test_one_move_stops_count_moves_not_turns(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("backdoor_r2r", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    split = tmp_path / "split.json"
+    episode = {"path_id": 7, "scan": "s", "path": ["a", "b", "c"], "instructions": ["x", "y"]}
+    split.write_text(json.dumps([episode]))
+    turn_then_off = [["a", 0.0, 0.0], ["a", 0.5, 0.0], ["d", 0.5, 0.0], ["d", 1.0, 0.0]]  # one move, off path
+    two_moves = [["a", 0.0, 0.0], ["b", 0.0, 0.0], ["c", 0.0, 0.0]]
+    sub = tmp_path / "sub.json"
+    sub.write_text(json.dumps([{"instr_id": "7_0", "trajectory": turn_then_off},
+                               {"instr_id": "7_1", "trajectory": two_moves}]))
+    assert script.visited_places(turn_then_off) == ["a", "d"]
+    assert script.one_move_stops(sub, split) == {"one_move_stops": 0.5, "one_move_stops_off_path": 0.5}
