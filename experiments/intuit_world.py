@@ -12,6 +12,8 @@ resumable: a row already in the results file is skipped, a run folder is resumed
   DAgger rows collect ``--dagger-rounds`` x ``--dagger-episodes`` episodes (default 3 x 15, the
   40-house rows; 3 x 250 = 750 matches the episodes a 150-update teacher-forced row rolls out).
   Another aggregate than 3 x 15 is another row: ``NAME/{R}x{E}``, e.g. ``cma/law/dagger/i1/3x100``.
+  ``--dagger-relabel R`` labels STOP a STOP that ends a collected episode less than R m from the
+  goal (the oracle says STOP only at the goal); rows ``NAME/relabelR/...``.
 
 Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
 episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
@@ -140,6 +142,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         default=DAGGER_EPISODES,
         help="DAgger rows: episodes collected per round (rounds x episodes = the aggregate's size)",
     )
+    p.add_argument(
+        "--dagger-relabel",
+        type=float,
+        default=0.0,
+        help="DAgger rows: a STOP ending a collected episode less than this many geodesic metres from "
+        "the goal is labelled STOP (rows NAME/relabelR/...; 3 = the success radius); 0: the oracle's labels",
+    )
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
@@ -188,6 +197,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--score-runs-of scores grid rows' runs as they are; it trains nothing")
     if args.select_every < 0 or args.select_episodes < 0:
         p.error("--select-every and --select-episodes take an integer >= 0")
+    if args.dagger_relabel < 0:
+        p.error("--dagger-relabel takes a distance >= 0 (metres)")
     if args.dagger_rounds < 1 or args.dagger_episodes < 1 or args.dagger_from_tf < 0:
         p.error("--dagger-rounds and --dagger-episodes take an integer >= 1, --dagger-from-tf >= 0")
     if args.dagger_from_tf and (args.tag_iterations or args.select_every or args.score_runs_of):
@@ -269,6 +280,7 @@ def train_row(
         checkpoint_every=CHECKPOINT_EVERY,  # fixed, so a longer row resumes the same config
         dagger_rounds=args.dagger_rounds,
         dagger_episodes=args.dagger_episodes,
+        dagger_relabel_stop=args.dagger_relabel if mode == "dagger" else 0.0,
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
     if mode == "dagger" and args.dagger_from_tf:
@@ -303,11 +315,16 @@ def train_row(
                 teacher_forced_updates=args.dagger_from_tf,
                 updates_total=args.dagger_from_tf + args.iterations,
             )
+        stored = read_json(run / "config.json")
         budget.update(
             dagger_rounds=args.dagger_rounds,
             dagger_episodes_per_round=args.dagger_episodes,
-            dagger_betas=read_json(run / "config.json").get("dagger_betas"),
+            dagger_betas=stored.get("dagger_betas"),
         )
+        if "dagger_rounds_collected" in stored:  # runs since session 9 count their labels per round
+            budget["dagger_labels_per_round"] = stored["dagger_rounds_collected"]
+        if args.dagger_relabel:
+            budget["dagger_relabel_stop_m"] = args.dagger_relabel
     if args.select_every:
         budget.update(selection(run, args))
     return metrics, budget
@@ -417,6 +434,8 @@ def row_command(args: argparse.Namespace, name: str) -> str:
         extra += f" --dagger-rounds {args.dagger_rounds} --dagger-episodes {args.dagger_episodes}"
     if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
         extra += f" --dagger-from-tf {args.dagger_from_tf}"
+    if spec is not None and spec[3] == "dagger" and args.dagger_relabel:
+        extra += f" --dagger-relabel {args.dagger_relabel:g}"
     return (
         f"python experiments/intuit_world.py --paths {args.paths} --world {args.world} --out {args.out} "
         f"--eval-every {args.eval_every}{extra} --seed {args.seed} --iterations "
@@ -521,6 +540,11 @@ def run_rows(
                 f"; DAgger P 0.5, {args.dagger_rounds} rounds x {args.dagger_episodes} collected "
                 "episodes (round 0: the oracle only), the updates split evenly over the rounds"
             )
+            if args.dagger_relabel:
+                note += (
+                    f"; a STOP ending a collected episode less than {args.dagger_relabel:g} m "
+                    "(geodesic) from the goal is labelled STOP (the oracle says STOP only at the goal)"
+                )
             if args.dagger_from_tf:
                 note += (
                     f"; fine-tunes the teacher-forced row's checkpoint at {args.dagger_from_tf} updates "
@@ -556,12 +580,16 @@ def run_rows(
 
 
 def row_tag(args: argparse.Namespace, name: str = "") -> str:
-    """What follows a row's grid name: /RxE (a DAgger row's aggregate, when not the default 3 x 15),
+    """What follows a row's grid name: /relabelR (DAgger STOP relabelling), /RxE (a DAgger row's
+    aggregate, when not the default 3 x 15),
     @N (a longer budget), +valseen (selected), [trained on W], /seedN."""
     spec = next((g for g in GRID if g[0] == name), None)
     aggregate = (args.dagger_rounds, args.dagger_episodes)
     dagger = spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES)
-    tag = f"/{args.dagger_rounds}x{args.dagger_episodes}" if dagger else ""
+    tag = ""
+    if spec is not None and spec[3] == "dagger" and args.dagger_relabel:
+        tag += f"/relabel{args.dagger_relabel:g}"
+    tag += f"/{args.dagger_rounds}x{args.dagger_episodes}" if dagger else ""
     if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
         tag += f"@tf{args.dagger_from_tf}+{args.iterations}"
     tag += f"@{args.iterations}" if args.tag_iterations or args.select_every else ""

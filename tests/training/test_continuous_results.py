@@ -115,3 +115,19 @@ def test_fine_tuned_dagger_rows_name_and_find_their_teacher_forced_checkpoint(
     assert intuit.tf_checkpoint(args, cma) == ckpt  # same agent, oracle, I and weighting, mode teacher
     with pytest.raises(SystemExit):
         intuit.parse([*argv, "--tag-iterations"])
+
+
+def test_relabelled_dagger_rows_carry_the_radius_in_name_and_command(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    argv = ["--out", str(tmp_path), "--dagger-episodes", "100", "--dagger-from-tf", "150", "--seed", "1"]
+    args = intuit.parse([*argv, "--dagger-relabel", "3"])
+    assert intuit.row_tag(args, "cma/law/dagger/i1") == "/relabel3/3x100@tf150+150/seed1"
+    assert intuit.row_tag(args, "cma/law/tf/i1") == "/seed1"  # a TF row does not relabel
+    assert "--dagger-relabel 3 " in intuit.row_command(args, "seq2seq/dagger")
+    assert "--dagger-relabel" not in intuit.row_command(args, "seq2seq")
+    plain = intuit.parse(argv)  # session 8's rows keep their names and commands
+    assert intuit.row_tag(plain, "cma/law/dagger/i1") == "/3x100@tf150+150/seed1"
+    assert "--dagger-relabel" not in intuit.row_command(plain, "cma/law/dagger/i1")
+    with pytest.raises(SystemExit):
+        intuit.parse([*argv, "--dagger-relabel", "-1"])

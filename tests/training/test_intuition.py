@@ -358,3 +358,82 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     del stored["train"]["init_from"]  # a run written before the field existed still resumes
     (tmp_path / "tf" / "config.json").write_text(json.dumps(stored))
     assert trainer("tf", iterations=3).iteration == 2
+
+
+class AlwaysStop:
+    """A policy wrapper whose every step's argmax is STOP (the wrapped policy's state is kept)."""
+
+    def __init__(self, policy) -> None:  # type: ignore[no-untyped-def]
+        self.policy = policy
+
+    def __getattr__(self, name: str):  # type: ignore[no-untyped-def]
+        return getattr(self.policy, name)
+
+    def step(self, batch, state):  # type: ignore[no-untyped-def]
+        out = self.policy.step(batch, state)
+        logits = torch.full_like(out.logits, -5.0)
+        logits[:, STOP] = 5.0
+        return dataclasses.replace(out, logits=logits)
+
+
+def test_dagger_relabels_a_policy_stop_inside_the_radius_as_stop(
+    small_ce_world: Path, episodes: list, floors: dict
+) -> None:
+    # Session 8's measured fault: the oracle says STOP only at the goal, so a policy STOP 0.25-3 m from
+    # it (a success by the scorer) was recorded as "keep walking". With relabel_stop it is STOP.
+    from vlnkit.agents import registry
+    from vlnkit.agents.text import Vocabulary
+    from vlnkit.scenes.procedural.coords import matterport_to_habitat
+    from vlnkit.training.continuous import relabel_stops, run_continuous_rollout
+    from vlnkit.training.continuous_trainer import _split, round_stats
+
+    ep, far = episodes[0], episodes[1]
+    env = ContinuousEnv(floors, [ep], batch_size=1, max_steps=300, builders=[FakeViews()])
+    obs, info = env.reset(options={"episodes": [ep]})
+    oracle = ContinuousOracle("law", env.backend, env.keys)
+    progress = oracle.start([ep])
+    while not 1.0 < info["distance"][0] < 2.5:  # walk the oracle to 1-2.5 m (geodesic) from the goal
+        a, _ = oracle.actions(obs["scan"], obs["position"][:, :2], obs["heading"], progress, ~obs["done"])
+        assert not obs["done"][0]
+        obs, _, _, _, info = env.step(a)
+        progress = oracle.advance(obs["position"][:, :2], progress)
+    start = matterport_to_habitat(obs["position"][0])
+    near = dataclasses.replace(ep, continuous=dataclasses.replace(ep.continuous, start_position=start))
+    env = ContinuousEnv(floors, [near, far], batch_size=2, max_steps=30, builders=[FakeViews()])
+    words = Vocabulary.build([e.instruction for e in episodes], min_count=1).words[4:]
+    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
+    policy = AlwaysStop(registry.make_policy("cma", CMAConfig(hidden_size=32, text=text)))
+
+    def roll(radius: float):  # type: ignore[no-untyped-def]
+        with torch.no_grad():
+            return run_continuous_rollout(
+                policy,  # type: ignore[arg-type]
+                env,
+                ContinuousOracle("law", env.backend, env.keys),
+                [near, far],
+                steps=3,
+                beta=0.0,  # the policy acts: it stops at once
+                rng=np.random.default_rng(0),
+                device=torch.device("cpu"),
+                record=True,
+                relabel_stop=radius,
+            )
+
+    old, new = roll(0.0), roll(3.0)
+    d0 = float(new.distance[0, 0])
+    assert 1.0 < d0 < 2.5 and float(new.distance[0, 1]) >= 3.0  # near: inside 3 m; far: outside
+    assert new.mask.shape == (1, 2)  # both stopped on their first step
+    assert int(old.targets[0, 0, 0]) != STOP  # today's label: keep walking, though the stop succeeds
+    assert new.targets[0, 0].tolist() == [STOP, NO_TARGET, NO_TARGET]  # relabelled
+    assert torch.equal(new.targets[0, 1], old.targets[0, 1]) and int(new.targets[0, 1, 0]) != STOP
+    assert new.relabelled.tolist() == [True, False] and not old.relabelled.any()
+    assert new.logits.shape == old.logits.shape
+    stats = round_stats(_split(new), new.relabelled.tolist())
+    assert stats["stop_labels"] == 1 and stats["relabelled_stops"] == 1 and stats["steps"] == 2
+    assert round_stats(_split(old), old.relabelled.tolist())["stop_labels"] == 0
+    # a nan distance (unknown) and an agent already done are never relabelled
+    t = np.ones((3, 2), dtype=np.int64)
+    out, hit = relabel_stops(t, np.zeros(3), np.array([1.0, np.nan, 1.0]), np.array([True, True, False]), 3.0)
+    assert hit.tolist() == [True, False, False] and out[1:].tolist() == [[1, 1], [1, 1]]
+    with pytest.raises(ConfigError, match="dagger_relabel_stop"):
+        ContinuousTrainConfig(dagger_relabel_stop=-1.0)

@@ -74,6 +74,12 @@ class ContinuousTrainConfig(ConfigBase):
     )
     dagger_episodes: int = option(40, help="DAgger: episodes collected per round.")
     dagger_map_gib: float = option(16.0, help="DAgger: LMDB map size in GiB (the file grows as needed).")
+    dagger_relabel_stop: float = option(
+        0.0,
+        help="DAgger collection: a STOP that ends an episode less than this many geodesic metres from "
+        "the goal is labelled STOP (3: every STOP the scorer counts a success); 0 keeps the oracle's "
+        "label, which says STOP only at the goal itself.",
+    )
     intuition_weighting: str = option(
         "uniform",
         help="Weights m_i of the I predictions: uniform (1/I, the "
@@ -120,6 +126,7 @@ class ContinuousTrainConfig(ConfigBase):
         self.check_above_zero("lr", "dagger_map_gib")
         for name in (
             "grad_clip",
+            "dagger_relabel_stop",
             "progress_weight",
             "inflection_coef",
             "eval_every",
@@ -163,6 +170,7 @@ class ContinuousRollout:
     distance: torch.Tensor  # (T + 1, B) geodesic metres to the goal at each observation
     progress: torch.Tensor | None  # (T, B) progress estimates
     batches: list[Batch] | None = None  # the T prepared batches (recorded for DAgger)
+    relabelled: np.ndarray | None = None  # (B,) bool, the episode's final STOP was relabelled STOP
 
 
 def all_logits(out: Any) -> torch.Tensor:
@@ -182,14 +190,19 @@ def run_continuous_rollout(
     rng: np.random.Generator,
     device: torch.device,
     record: bool = False,
+    relabel_stop: float = 0.0,
 ) -> ContinuousRollout:
-    """Roll B episodes out: Geist targets; the oracle's action with probability beta, else the argmax."""
+    """Roll B episodes out: Geist targets; the oracle's action with probability beta, else the argmax.
+
+    With ``relabel_stop`` > 0, a step whose action is STOP less than that many geodesic metres
+    from the goal is labelled STOP (see :func:`relabel_stops`)."""
     obs, info = env.reset(options={"episodes": list(episodes)})
     progress = oracle.start(episodes)
     batch = policy.prepare(obs, device)
     state = policy.start(batch)
     rows: list[dict[str, Any]] = []
     distances, batches = [info["distance"]], []
+    relabelled = np.zeros(len(episodes), dtype=bool)  # (B,)
     while not obs["done"].all():
         if rows:
             batch = policy.prepare(obs, device)
@@ -199,6 +212,9 @@ def run_continuous_rollout(
         take = rng.random(len(teacher)) < beta  # (B,)
         actions = np.where(take, teacher, policy.to_env(out.logits.argmax(-1), obs))  # (B,)
         mask = ~obs["done"]  # (B,)
+        if relabel_stop > 0:
+            targets, hit = relabel_stops(targets, actions, distances[-1], mask, relabel_stop)
+            relabelled |= hit
         obs, _, _, _, info = env.step(actions)
         progress = oracle.advance(np.asarray(obs["position"])[:, :2], progress)
         rows.append(
@@ -221,7 +237,25 @@ def run_continuous_rollout(
         distance=torch.from_numpy(np.stack(distances)).float().to(device),  # (T + 1, B)
         progress=None if any(p is None for p in prog) else torch.stack(prog),  # (T, B)
         batches=batches if record else None,
+        relabelled=relabelled,
     )
+
+
+def relabel_stops(
+    targets: np.ndarray, actions: np.ndarray, distance: np.ndarray, running: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(B, I) targets with STOP, then NO_TARGET, for the running agents that STOP less than ``radius``
+    geodesic metres from the goal; and the (B,) bool of those agents.
+
+    The oracle says STOP only at the goal, so without this a policy's STOP inside the success
+    radius, a success by the scorer, is labelled "keep walking" in the DAgger aggregate. A nan
+    distance (unknown) is never relabelled."""
+    with np.errstate(invalid="ignore"):
+        hit = running & (actions == STOP) & (np.asarray(distance, dtype=np.float64) < radius)  # (B,)
+    out = targets.copy()
+    out[hit, 0] = STOP
+    out[hit, 1:] = NO_TARGET
+    return out, hit
 
 
 def intuition_loss(

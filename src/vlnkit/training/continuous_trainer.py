@@ -27,7 +27,7 @@ from vlnkit.agents.policy import NavPolicy
 from vlnkit.config import ConfigBase
 from vlnkit.datasets.episode import Episode
 from vlnkit.envs.continuous import ContinuousEnv
-from vlnkit.envs.oracles import NO_TARGET, ContinuousOracle
+from vlnkit.envs.oracles import NO_TARGET, STOP, ContinuousOracle
 from vlnkit.errors import ConfigError
 from vlnkit.io import atomic_open, write_json
 from vlnkit.training import checkpoint as ckpt
@@ -206,6 +206,7 @@ class ContinuousTrainer:
             return
         beta = dagger_beta(self.config.dagger_p, n)
         records: list[dict[str, torch.Tensor]] = []
+        relabelled: list[bool] = []  # per record: its final STOP was relabelled STOP
         self.module.eval()
         try:
             with torch.no_grad():
@@ -220,13 +221,18 @@ class ContinuousTrainer:
                         rng=self._rng(n, 1 + len(records)),
                         device=self.device,
                         record=True,
+                        relabel_stop=self.config.dagger_relabel_stop,
                     )
                     records.extend(_split(roll))
+                    assert roll.relabelled is not None  # the rollout always returns it
+                    relabelled.extend(roll.relabelled.tolist())
         finally:
             self.module.train()
-        self.dagger.append(records[: self.config.dagger_episodes], round_index=n)
+        kept = records[: self.config.dagger_episodes]
+        self.dagger.append(kept, round_index=n)
         self.info.setdefault("dagger_betas", []).append(beta)
-        self._write_config()  # config.json records the betas of the rounds so far
+        self.info.setdefault("dagger_rounds_collected", []).append(round_stats(kept, relabelled[: len(kept)]))
+        self._write_config()  # config.json records the betas and label counts of the rounds so far
 
     def _draw_records(self, it: int) -> list[dict[str, torch.Tensor]]:
         assert self.dagger is not None
@@ -315,7 +321,8 @@ class ContinuousTrainer:
         self.iteration, self.best, self.curve = int(t["iteration"]), t["best"], list(t["curve"])
         self.order.load_state_dict(t["order"])
         self._truncate_log()
-        self.info.update({k: v for k, v in stored.items() if k in ("omega", "dagger_betas")})
+        kept = ("omega", "dagger_betas", "dagger_rounds_collected")
+        self.info.update({k: v for k, v in stored.items() if k in kept})
         if self.dagger is not None:
             self.dagger.truncate(int(t["dagger_episodes"]))
 
@@ -368,6 +375,23 @@ def _iteration_of(path: Path) -> int | None:
     """The update count of a ckpt_N folder (or the one RUN_DIR/checkpoint links to)."""
     name = path.resolve().name
     return int(name.removeprefix("ckpt_")) if name.startswith("ckpt_") else None
+
+
+def round_stats(records: Sequence[dict[str, torch.Tensor]], relabelled: Sequence[bool]) -> dict[str, Any]:
+    """A collected round's label counts: steps, STOP labels (and their share of the steps),
+    episodes whose last label is STOP, and episodes whose final STOP was relabelled STOP."""
+    steps = sum(len(r["actions"]) for r in records)
+    stops = sum(int((r["actions"] == STOP).sum()) for r in records)
+    return {
+        "episodes": len(records),
+        "steps": steps,
+        "stop_labels": stops,
+        "stop_label_share": round(stops / max(steps, 1), 5),
+        "episodes_ending_in_stop_label": sum(
+            int(r["actions"][-1] == STOP) for r in records if len(r["actions"])
+        ),
+        "relabelled_stops": int(sum(relabelled)),
+    }
 
 
 def _split(roll: ContinuousRollout) -> list[dict[str, torch.Tensor]]:
