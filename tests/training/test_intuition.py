@@ -435,5 +435,7 @@ def test_dagger_relabels_a_policy_stop_inside_the_radius_as_stop(
     t = np.ones((3, 2), dtype=np.int64)
     out, hit = relabel_stops(t, np.zeros(3), np.array([1.0, np.nan, 1.0]), np.array([True, True, False]), 3.0)
     assert hit.tolist() == [True, False, False] and out[1:].tolist() == [[1, 1], [1, 1]]
+    t[0, 0] = STOP  # the oracle's own STOP at the goal: labelled STOP already, not counted as relabelled
+    assert not relabel_stops(t, np.zeros(3), np.ones(3), np.ones(3, dtype=bool), 3.0)[1][0]
     with pytest.raises(ConfigError, match="dagger_relabel_stop"):
         ContinuousTrainConfig(dagger_relabel_stop=-1.0)

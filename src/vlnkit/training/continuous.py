@@ -245,7 +245,8 @@ def relabel_stops(
     targets: np.ndarray, actions: np.ndarray, distance: np.ndarray, running: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """(B, I) targets with STOP, then NO_TARGET, for the running agents that STOP less than ``radius``
-    geodesic metres from the goal; and the (B,) bool of those agents.
+    geodesic metres from the goal; and the (B,) bool of the agents whose label this changed (the
+    oracle's own STOP at the goal is labelled STOP already).
 
     The oracle says STOP only at the goal, so without this a policy's STOP inside the success
     radius, a success by the scorer, is labelled "keep walking" in the DAgger aggregate. A nan
@@ -255,7 +256,7 @@ def relabel_stops(
     out = targets.copy()
     out[hit, 0] = STOP
     out[hit, 1:] = NO_TARGET
-    return out, hit
+    return out, hit & (targets[:, 0] != STOP)
 
 
 def intuition_loss(

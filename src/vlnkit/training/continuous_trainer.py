@@ -379,7 +379,8 @@ def _iteration_of(path: Path) -> int | None:
 
 def round_stats(records: Sequence[dict[str, torch.Tensor]], relabelled: Sequence[bool]) -> dict[str, Any]:
     """A collected round's label counts: steps, STOP labels (and their share of the steps),
-    episodes whose last label is STOP, and episodes whose final STOP was relabelled STOP."""
+    episodes whose last label is STOP, and episodes whose final STOP label was the oracle's "keep
+    walking" before relabelling."""
     steps = sum(len(r["actions"]) for r in records)
     stops = sum(int((r["actions"] == STOP).sum()) for r in records)
     return {
