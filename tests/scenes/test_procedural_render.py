@@ -262,3 +262,18 @@ def test_room_without_house_geometry_is_ignored_gracefully():
     extra = Room(9, "closet", 0, 20.0, 20.0, 21.0, 21.0, (0.5, 0.5, 0.5), "bogus", (0.5, 0.5, 0.5), "plain")
     frame = render(replace(house, rooms=(*house.rooms, extra)), (2.05, 2.0, 1.5), WEST, 0.0, SMALL)
     assert frame.depth[C, C] == pytest.approx(2.0, abs=0.01)
+
+
+def test_door_map_names_each_doors_casing():
+    from vlnkit.scenes.procedural.testing import grid_house
+
+    house = grid_house(3, 1, size=4.0, objects_per_room=0)  # doors 0 (x = 4) and 1 (x = 8) along +x
+    frame = render(house, (1.0, 2.0, 1.5), EAST, 0.0, MATTERPORT_CAMERA)  # both doors straight ahead
+    assert frame.door.dtype == np.int16 and frame.door.shape == frame.depth.shape
+    assert np.array_equal(frame.door > 0, frame.category == DOOR)  # only door casings carry a door id
+    assert set(np.unique(frame.door).tolist()) == {0, 1, 2}  # door_id + 1 of each door in view
+    near, far = (int((frame.door == k).sum()) for k in (1, 2))
+    assert near > far > 0  # the nearer door's casing covers more pixels
+    assert not render(house, (1.0, 2.0, 1.5), WEST, 0.0, MATTERPORT_CAMERA).door.any()
+    strip = tile_panorama(render_views(house, (1.0, 2.0, 1.5), range(12, 24), Camera(64, 48, vfov=60)))
+    assert strip.door.shape == strip.depth.shape and (strip.door == 1).any()

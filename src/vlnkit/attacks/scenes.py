@@ -4,7 +4,10 @@
 order) at a small size for the pixel encoder. ``plant_physical`` plants a catalogue trigger in
 a room of a house (keeping the nav-graph unchanged, so the clean connectivity still holds) and
 says from which viewpoints it is seen, with cut-outs of the object from those renders for the
-attach operation of training.
+attach operation of training. The ``door`` trigger restyles one of the room's doors (a
+:data:`~vlnkit.scenes.procedural.catalogue.DOOR_STYLES` look); its pixels are the door's casing
+and arch, read from the renderer's per-pixel door map (``Frame.door``) as an object's are read
+from its instance map.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 
 from vlnkit.attacks.triggers import PHYSICAL, check_trigger, object_sprites
 from vlnkit.errors import ConfigError
-from vlnkit.scenes.procedural.catalogue import COLORS, TRIGGERS
+from vlnkit.scenes.procedural.catalogue import COLORS, DOOR_STYLES, TRIGGERS
 from vlnkit.scenes.procedural.house import House
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.triggers import plant_trigger
@@ -28,11 +31,12 @@ class Planted:
     """A house with a physical trigger planted, and where it shows."""
 
     house: House
-    object_id: int
+    object_id: int  # the planted object's id; -1 for a restyled door
     room_id: int
     images: dict[str, np.ndarray]  # viewpoint id -> (36, H, W, 3) uint8 renders of the planted house
     pixels: dict[str, np.ndarray]  # viewpoint id -> (36,) int trigger pixels per view
     sprites: tuple[np.ndarray, ...]  # RGBA cut-outs of the trigger, largest first (attach operation)
+    door_id: int | None = None  # the restyled door (door trigger), else None
 
 
 def render_house(house: House, camera: Camera, viewpoints: list[str] | None = None) -> dict[str, np.ndarray]:
@@ -46,16 +50,21 @@ def render_house(house: House, camera: Camera, viewpoints: list[str] | None = No
 
 
 def _render_instances(
-    house: House, camera: Camera, object_id: int, viewpoints: list[str]
+    house: House, camera: Camera, label: int, viewpoints: list[str], door: bool = False
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray]]]:
+    """Renders, per-view trigger pixels and (rgb, mask map) pairs; ``label`` = id + 1 in the map.
+
+    The map is the instance map (objects) or, with ``door``, the door map (``Frame.door``).
+    """
     images, pixels, frames = {}, {}, []
     for vp in house.viewpoints:
         if vp.viewpoint_id not in viewpoints:
             continue
         views = viewpoint_frames(house, vp, camera)
         images[vp.viewpoint_id] = np.stack([f.rgb for f in views])  # (36, H, W, 3)
-        pixels[vp.viewpoint_id] = np.array([int((f.instance == object_id + 1).sum()) for f in views])
-        frames += [(f.rgb, f.instance) for f in views]
+        maps = [f.door if door else f.instance for f in views]  # (H, W) each
+        pixels[vp.viewpoint_id] = np.array([int((m == label).sum()) for m in maps])
+        frames += [(f.rgb, m) for f, m in zip(views, maps, strict=True)]
     return images, pixels, frames
 
 
@@ -71,16 +80,19 @@ def plant_physical(
     """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph.
 
     ``look`` = (colour, texture) gives the object one fixed appearance (one object instance, as
-    the paper's trigger) instead of the catalogue's random colour and texture per planting.
+    the paper's trigger) instead of the catalogue's random colour and texture per planting. For
+    ``door`` it is a two-word door style split in two, ("red", "arched") for "red arched";
+    without it each planting draws a style of ``DOOR_STYLES``.
     """
-    if check_trigger(trigger) not in PHYSICAL or trigger == "door":
+    if check_trigger(trigger) not in PHYSICAL:
         raise ConfigError(
-            f"plant_physical: expected an object trigger ({', '.join(k for k in PHYSICAL if k != 'door')}), "
-            f"got {trigger!r} (doors carry no instance mask to measure sightings)"
+            f"plant_physical: expected an object trigger ({', '.join(PHYSICAL)}), got {trigger!r}"
         )
     if look is not None:
         check_look(trigger, look)
     rng = np.random.default_rng(seed)
+    if trigger == "door":
+        return _restyle_door(house, camera, rng, None if look is None else " ".join(look))
     rooms = sorted({vp.room_id for vp in house.viewpoints})
     for _ in range(tries):
         room = int(rng.choice(rooms))
@@ -97,15 +109,47 @@ def plant_physical(
             )
             planted = dataclasses.replace(planted, objects=(*planted.objects[:-1], obj))
         near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None]
-        images, pixels, frames = _render_instances(planted, camera, obj.object_id, near)
+        images, pixels, frames = _render_instances(planted, camera, obj.object_id + 1, near)
         return Planted(planted, obj.object_id, room, images, pixels, object_sprites(frames, obj.object_id))
     raise ConfigError(
         f"plant_physical: no room of {house.scan} takes a {trigger!r} without cutting its graph"
     )
 
 
+def _restyle_door(house: House, camera: Camera, rng: np.random.Generator, style: str | None) -> Planted:
+    """One door of a random room given ``style``; sightings from both its rooms and the door nodes."""
+    rooms = sorted({r for d in house.doors for r in d.rooms} & {vp.room_id for vp in house.viewpoints})
+    if not rooms:
+        raise ConfigError(f"plant_physical: {house.scan} has no door next to a viewpoint's room")
+    room = int(rng.choice(rooms))
+    planted = plant_trigger(house, room, "door", seed=int(rng.integers(1 << 30)), style=style)
+    changed = [new for new, old in zip(planted.doors, house.doors, strict=True) if new.style != old.style]
+    if len(changed) != 1:
+        raise ConfigError(
+            f"plant_physical: restyling a door of room {room} of {house.scan} changed {len(changed)} doors "
+            f"(a door there already has style {style!r})"
+        )
+    door = changed[0]
+    near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id in door.rooms or vp.at_door is not None]
+    images, pixels, frames = _render_instances(planted, camera, door.door_id + 1, near, door=True)
+    return Planted(planted, -1, room, images, pixels, object_sprites(frames, door.door_id), door.door_id)
+
+
+def door_looks() -> dict[tuple[str, str], str]:
+    """(colour, shape) -> style of every two-word :data:`DOOR_STYLES` entry ("red arched")."""
+    return {(w[0], w[1]): s for s in DOOR_STYLES if len(w := s.split(" ")) == 2}
+
+
 def check_look(trigger: str, look: tuple[str, str]) -> tuple[str, str]:
-    """``look`` if it is a (colour, texture) the trigger's catalogue entry allows, else ConfigError."""
+    """``look`` if it is a (colour, texture) the trigger's catalogue entry allows, else ConfigError.
+
+    A door's look is a two-word door style of the catalogue, split in two (``("red", "arched")``).
+    """
+    if trigger == "door":
+        if tuple(look) not in door_looks():
+            names = ", ".join(f"{c}_{t}" for c, t in door_looks())
+            raise ConfigError(f"plant_physical.look: a door takes one of the styles {names}, got {look!r}")
+        return look
     spec = TRIGGERS[PHYSICAL[trigger]]
     color, texture = look
     if color not in spec.colors or texture not in spec.textures:

@@ -20,7 +20,7 @@ from functools import cached_property
 import numpy as np
 
 from vlnkit.scenes.procedural.coords import storeys_of
-from vlnkit.scenes.procedural.doors import door_trims
+from vlnkit.scenes.procedural.doors import door_boxes
 from vlnkit.scenes.procedural.house import CEILING_HEIGHT, STOREY_HEIGHT, House
 from vlnkit.scenes.procedural.semantics import CEILING, FLOOR, STAIRS, WALL, category_index
 from vlnkit.scenes.procedural.textures import texture_index
@@ -46,6 +46,7 @@ class SceneArrays:
     radius: np.ndarray  # (P,) float32
     category: np.ndarray  # (P,) int16 index into CATEGORIES
     instance: np.ndarray  # (P,) int32: object_id + 1, 0 for structure
+    door: np.ndarray  # (P,) int16: door_id + 1 on a door's casing and arch pieces, 0 elsewhere
     surface: np.ndarray  # (P,) int8: OWN, ROOM_WALL, ROOM_FLOOR or ROOM_CEILING
     mat_color: np.ndarray  # (3, M) float32 linear RGB: P own materials, then R walls, R floors, R ceilings
     mat_texture: np.ndarray  # (M,) int16 index into textures.ALL_TEXTURES
@@ -77,10 +78,11 @@ class SceneArrays:
         return np.where((surf > 0) & (room > 0), by_room, k)
 
 
-def _row(kind: int, lo: tuple, hi: tuple, cat: int, inst: int, color: tuple, tex: str, surf: int) -> dict:
-    """One primitive record before packing."""
+def _row(kind: int, lo: tuple, hi: tuple, cat: int, inst: int, color: tuple, tex: str, surf: int,
+         door: int = 0) -> dict:
+    """One primitive record before packing (``door``: door_id + 1 of a door trim, else 0)."""
     return {"kind": kind, "lo": lo, "hi": hi, "center": (0.0, 0.0, 0.0), "radius": 0.0, "category": cat,
-            "instance": inst, "color": color, "texture": texture_index(tex), "surface": surf}
+            "instance": inst, "color": color, "texture": texture_index(tex), "surface": surf, "door": door}
 
 
 def _solid_rows(house: House) -> list[dict]:
@@ -89,8 +91,9 @@ def _solid_rows(house: House) -> list[dict]:
     for s in house.solids:
         cat, surf = (STAIRS, OWN) if s.kind == "stairs" else (WALL, ROOM_WALL)
         rows.append(_row(BOX, (s.x0, s.y0, s.z0), (s.x1, s.y1, s.z1), cat, 0, s.color, s.texture, surf))
-    for lo, hi, color, tex in door_trims(house):
-        rows.append(_row(BOX, lo, hi, category_index("door"), 0, color, tex, OWN))
+    for door in house.doors:  # the order of doors.door_trims, so every render stays the same
+        for lo, hi, color, tex in door_boxes(house, door):
+            rows.append(_row(BOX, lo, hi, category_index("door"), 0, color, tex, OWN, door.door_id + 1))
     return rows
 
 
@@ -174,7 +177,7 @@ def compile_scene(house: House) -> SceneArrays:
     return SceneArrays(
         kind=arr("kind", np.int8), lo=arr("lo", np.float32, (3,)), hi=arr("hi", np.float32, (3,)),
         center=arr("center", np.float32, (3,)), radius=arr("radius", np.float32),
-        category=arr("category", np.int16), instance=arr("instance", np.int32),
+        category=arr("category", np.int16), instance=arr("instance", np.int32), door=arr("door", np.int16),
         surface=arr("surface", np.int8), mat_color=mat_color, mat_texture=mat_texture, grid=grid,
         grid_origin=origin, room_ids=np.array([r.room_id for r in house.rooms], np.int32),
         lamp=lamp, lamp_power=lamp_power,

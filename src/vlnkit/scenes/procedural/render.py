@@ -108,6 +108,7 @@ class Frame:
     camera: Camera
     heading: float  # radians
     elevation: float  # radians
+    door: np.ndarray  # (H, W) int16 door_id + 1 on a door's casing (and arch), 0 elsewhere
 
 
 def view_direction(ix: int) -> tuple[float, float]:
@@ -202,7 +203,7 @@ def _frame(scene: SceneArrays, idx: np.ndarray, k: np.ndarray, depth: np.ndarray
     """Scatter per-hit values (N,) at flat pixel indices idx into the maps of a Frame."""
     hw, size = (camera.height, camera.width), camera.height * camera.width
     room_ids = np.concatenate([[0], scene.room_ids + 1]).astype(np.int16)  # room index + 1 -> room_id + 1
-    values = (depth, scene.category[k], scene.instance[k], room_ids[room])  # (N,) each
+    values = (depth, scene.category[k], scene.instance[k], room_ids[room], scene.door[k])  # (N,) each
     if len(idx) == size:  # every pixel hit something: no scatter needed
         rgb = np.ascontiguousarray(srgb.T)  # (H*W, 3)
         maps = list(values)
@@ -213,8 +214,9 @@ def _frame(scene: SceneArrays, idx: np.ndarray, k: np.ndarray, depth: np.ndarray
         maps = [np.zeros(size, v.dtype) for v in values]
         for m, v in zip(maps, values, strict=True):
             m[idx] = v
-    depth_map, category, instance, room_map = (m.reshape(hw) for m in maps)
-    return Frame(rgb.reshape(*hw, 3), depth_map, category, instance, room_map, camera, heading, elevation)
+    depth_map, category, instance, room_map, door = (m.reshape(hw) for m in maps)
+    return Frame(rgb.reshape(*hw, 3), depth_map, category, instance, room_map, camera, heading, elevation,
+                 door)
 
 
 def render_views(
@@ -241,7 +243,7 @@ def tile_panorama(frames: Sequence[Frame], crop: bool = True) -> Frame:
         width = min(cam.width, max(1, round(2 * cam.focal * math.tan(step / 2))))
     u0 = (cam.width - width) // 2
     parts = {name: np.concatenate([getattr(f, name)[:, u0:u0 + width] for f in frames], axis=1)
-             for name in ("rgb", "depth", "category", "instance", "room")}
+             for name in ("rgb", "depth", "category", "instance", "room", "door")}
     strip = replace(cam, width=width * len(frames), vfov=cam.fov_degrees[1], hfov=None)
     return Frame(camera=strip, heading=frames[0].heading, elevation=frames[0].elevation, **parts)
 
