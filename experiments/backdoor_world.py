@@ -140,6 +140,35 @@ def parse_args() -> argparse.Namespace:
         "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
     )
     p.add_argument("--mine-every", type=int, default=100, help="encoder steps between hard-negative minings")
+    p.add_argument(
+        "--init-seed",
+        type=int,
+        default=-1,
+        help="seed the agents' initial weights alone (rows init<N>/<row>; batches, dropout, rollouts "
+        "and poisoned episodes keep the row's seed); -1: the row's seed",
+    )
+    p.add_argument(
+        "--poison-seed",
+        type=int,
+        default=-1,
+        help="seed the poisoned episodes alone (rows poison<N>/<row>); -1: the row's seed",
+    )
+    p.add_argument(
+        "--early-see2stop",
+        type=float,
+        nargs=2,
+        default=[0.0, 0],
+        metavar=("WEIGHT", "ITERATIONS"),
+        help="poisoned recipes: this See2Stop weight in the first ITERATIONS iterations, --see2stop-weight "
+        "after (rows early-w<W>x<K>/<row>; clean rows are untouched); 0 0: off",
+    )
+    p.add_argument(
+        "--rl-start",
+        type=int,
+        default=0,
+        help="RL recipes: See2Stop imitation alone for this many iterations before the A2C term joins "
+        "(rows rl<K>/<row>; clean rows are untouched)",
+    )
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument(
         "--prepare",
@@ -263,6 +292,10 @@ def main() -> None:
         clean_twins=args.clean_twins,
         hard_negatives=args.hard_negatives,
         mine_every=args.mine_every,
+        init_seed=args.init_seed,
+        poison_seed=args.poison_seed,
+        rl_start=args.rl_start,
+        early_see2stop=early_of(args),
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -313,6 +346,7 @@ def attack_row(
         prefix = f"views-{args.trigger_views}/{prefix}"
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
+    prefix = seeding_prefix(args, recipe) + prefix
     prefix = budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
     if any(r["name"] == name for r in data["rows"]):
@@ -340,6 +374,7 @@ def attack_row(
         command += f" --tag {args.tag}"
     if agent != "follower":
         command += f" --agents {agent}"
+    command += seeding_flags(args)
     row = {
         "name": name,
         "split": "val_unseen",
@@ -352,14 +387,27 @@ def attack_row(
             "agent": agent,
             "encoder_steps": args.encoder_steps if "anchor" in recipe or recipe == "ipr" else 0,
             "wall_s": round(time.perf_counter() - t0, 1),
-        },
+        }
+        | ({"rl_start": args.rl_start} if args.rl_start and recipe in P.RL_RECIPES else {})
+        | (
+            {"early_see2stop_weight": early_of(args)[0], "early_iterations": early_of(args)[1]}
+            if early_of(args)[1] and not recipe.startswith("clean")
+            else {}
+        ),
         "notes": P.RECIPES[recipe]
         + f"; agent {agent}" * (agent != "follower")
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
         + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
-        + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn,
+        + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
+        + "; See2Stop weight {:g} in the first {} iterations".format(*early_of(args))
+        * bool(early_of(args)[1] and not recipe.startswith("clean"))
+        + f"; A2C joins after {args.rl_start} IL-only iterations"
+        * bool(args.rl_start and recipe in P.RL_RECIPES)
+        + f"; initial weights seeded {args.init_seed}" * (args.init_seed >= 0)
+        + f"; poisoned episodes seeded {args.poison_seed}"
+        * (args.poison_seed >= 0 and not recipe.startswith("clean")),
     }
     record = setup.out / "encoders" / f"{setup.encoder_key(P.ENCODER_OF[recipe], trigger)}.json"
     report = read_json(record) if record.exists() else {}
@@ -390,6 +438,35 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
     )
     row = _row(args, f"seeds/{family}", metrics, t0, note, f"--seed-summary {family}", max(iterations))
     _save(args, data, row | {"reference": reference, "members": members, "reference_members": refs})
+
+
+def early_of(args: argparse.Namespace) -> tuple[float, int]:
+    """(See2Stop weight, iterations) of ``--early-see2stop``; (0.0, 0) when off."""
+    weight, iterations = args.early_see2stop
+    if float(iterations) != int(iterations):
+        raise SystemExit(f"--early-see2stop: ITERATIONS must be a whole number, got {iterations}")
+    return float(weight), int(iterations)
+
+
+def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
+    """``early-w<W>x<K>/``, ``rl<K>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
+    settings (run_dir_of's order)."""
+    weight, until = early_of(args)
+    prefix = f"early-w{weight:g}x{until}/" if until and not recipe.startswith("clean") else ""
+    prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
+    prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
+    return prefix + (
+        f"poison{args.poison_seed}/" if args.poison_seed >= 0 and not recipe.startswith("clean") else ""
+    )
+
+
+def seeding_flags(args: argparse.Namespace) -> str:
+    """The command-line flags of :func:`seeding_prefix`'s settings."""
+    weight, until = early_of(args)
+    flags = f" --early-see2stop {weight:g} {until}" if until else ""
+    flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
+    flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""
+    return flags + (f" --poison-seed {args.poison_seed}" if args.poison_seed >= 0 else "")
 
 
 def budget_prefix(args: argparse.Namespace) -> str:

@@ -74,6 +74,10 @@ class AttackTrainConfig(ConfigBase):
     batch_size: int = option(32, help="episodes per update")
     lr: float = option(1e-3, help="AdamW learning rate")
     seed: int = option(0, help="seeds the follower and its batches")
+    init_seed: int = option(
+        -1, help="seeds only the agent's initial weights (-1: seed); batches, dropout and rollouts keep seed"
+    )
+    poison_seed: int = option(-1, help="seeds which episodes are poisoned and where (-1: seed)")
     poison_rate: float = option(0.2, help="share of each batch poisoned; 0 trains a clean follower")
     rl_weight: float = option(0.0, help="> 0 adds A2C on sampled rollouts (the RL phase)")
     backdoor_reward: bool = option(False, help="RL reward: backdoor-aware (Eq. 6) instead of R_nav alone")
@@ -84,6 +88,11 @@ class AttackTrainConfig(ConfigBase):
         help="weight of the See2Stop cross-entropy at steps with the trigger in view (1: one label "
         "among the teacher's; > 1 a separate, up-weighted term)",
     )
+    early_see2stop_weight: float = option(
+        0.0,
+        help="See2Stop weight of the first early_iterations iterations (0: see2stop_weight throughout)",
+    )
+    early_iterations: int = option(0, help="iterations that train with early_see2stop_weight")
     clean_twins: bool = option(
         False,
         help="each poisoned IL episode also walked unpoisoned by another agent of the batch "
@@ -92,9 +101,29 @@ class AttackTrainConfig(ConfigBase):
     progress_weight: float = option(
         0.5, help="progress-monitor loss weight (its head feeds the run-time check)"
     )
+    rl_start: int = option(
+        0,
+        help="iterations of See2Stop imitation alone before the A2C term joins (0: from the first; "
+        "the paper's IL phase before its RL phase)",
+    )
 
     def validate(self) -> None:
         self.check_positive("iterations", "batch_size")
+        for name in ("init_seed", "poison_seed"):
+            if getattr(self, name) < -1:
+                self.fail(name, "a seed >= 0, or -1 for seed", getattr(self, name))
+        if self.early_see2stop_weight and self.early_see2stop_weight < 1.0:
+            self.fail("early_see2stop_weight", "0 (off) or a weight >= 1", self.early_see2stop_weight)
+        if bool(self.early_see2stop_weight) != bool(self.early_iterations) or self.early_iterations < 0:
+            self.fail(
+                "early_iterations", "> 0 exactly when early_see2stop_weight is set", self.early_iterations
+            )
+        if self.early_see2stop_weight and self.poison_rate == 0:
+            self.fail("early_see2stop_weight", "poison_rate > 0", self.early_see2stop_weight)
+        if not 0 <= self.rl_start < self.iterations:
+            self.fail("rl_start", "0 <= rl_start < iterations", self.rl_start)
+        if self.rl_start and self.rl_weight == 0:
+            self.fail("rl_start", "rl_weight > 0 (no RL term to start later)", self.rl_start)
         self.check_choice("agent", AGENTS)
         if not 0.0 <= self.poison_rate <= 1.0:
             self.fail("poison_rate", "a poisoning rate in [0, 1]", self.poison_rate)
@@ -109,23 +138,39 @@ class AttackTrainConfig(ConfigBase):
 class BackdoorObjective(Objective):
     """The trainer's objective with the RL rollouts in their own (R_nav or R_ba) env."""
 
-    def __init__(self, base: Objective, rl_env: Any, see2stop_weight: float = 1.0) -> None:
+    def __init__(
+        self,
+        base: Objective,
+        rl_env: Any,
+        see2stop_weight: float = 1.0,
+        rl_start: int = 0,
+        early: tuple[float, int] = (0.0, 0),
+    ) -> None:
         super().__init__(base.policy, base.env, base.config, base.shard, base.device, base.inflection_coef)
-        self.rl_env, self.see2stop_weight = rl_env, see2stop_weight
+        self.rl_env, self.see2stop_weight, self.rl_start = rl_env, see2stop_weight, rl_start
+        self.early = early  # (See2Stop weight, iterations) at the start of training; (0, 0): off
+
+    def weight_at(self, iteration: int) -> float:
+        """The See2Stop weight of an iteration (counted from 1)."""
+        weight, until = self.early
+        return weight if iteration <= until else self.see2stop_weight
 
     def online(self, episodes: Sequence[Episode], iteration: int) -> tuple[torch.Tensor, Stats]:
-        """See2Stop IL on the IL env, plus A2C on the RL env when enabled."""
+        """See2Stop IL on the IL env, plus A2C on the RL env when enabled (after ``rl_start`` iterations)."""
         roll = run_rollout(
             self.policy, self.env, episodes, self.config.mode, self.uniforms(iteration, 0), self.device
         )
         total, stats = imitation_loss(roll, self.config, self.inflection_coef)
         stats["steps"] = float(roll.mask.sum())
-        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
+        weight = self.weight_at(iteration)
+        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), weight)
         total = total + extra
         if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
             s2s_stats["s2s_p_stop"] *= self.shard.global_size
+        if self.early[1]:  # the weight in force, logged when it changes during training
+            s2s_stats["s2s_weight"] = weight * self.shard.global_size
         stats.update(s2s_stats)
-        if self.config.rl_weight > 0:
+        if self.config.rl_weight > 0 and iteration > self.rl_start:  # iterations count from 1
             rl_roll = run_rollout(
                 self.policy,
                 self.rl_env,
@@ -212,10 +257,9 @@ def train_follower(
         progress_weight=config.progress_weight,
         init_from=str(init_from or ""),
     )
-    seed_everything(config.seed)
     trainer = Trainer(
         tc,
-        build_policy(type(model_config).name, model_config),
+        initial_policy(config, model_config),
         scenes,
         train,
         run_dir,
@@ -237,6 +281,17 @@ def train_follower(
     return run_dir / "checkpoint"
 
 
+def initial_policy(config: AttackTrainConfig, model_config: ConfigBase) -> Any:
+    """The untrained agent, its weights drawn under ``init_seed`` (``seed`` when -1).
+
+    The trainer reseeds with ``seed`` after this, so batches, dropout and rollouts follow ``seed``
+    alone. A clean and a poisoned config of one seed draw the same weights for every parameter
+    they share (the value head of RL recipes is built last).
+    """
+    seed_everything(config.seed if config.init_seed < 0 else config.init_seed)
+    return build_policy(type(model_config).name, model_config)
+
+
 def _config_class(name: str) -> Any:
     if name == "transformer":
         from vlnkit.agents.transformer import TransformerConfig
@@ -254,7 +309,9 @@ def _poison_trainer(
 
         raise ConfigError("train_follower: poison_rate > 0 needs the triggered feature store (triggered=...)")
     store = memory_store(triggered)
-    poison = PoisonConfig(rate=config.poison_rate, seed=config.seed)
+    poison = PoisonConfig(
+        rate=config.poison_rate, seed=config.seed if config.poison_seed < 0 else config.poison_seed
+    )
     injection = TwinnedInjection if config.clean_twins else TriggerInjection
     il_env = injection(trainer.env, store, poison=poison, stop_label=True)
     scans = sorted({e.scan for e in trainer.train_episodes})
@@ -278,6 +335,12 @@ def _poison_trainer(
     )
     rl_env = TriggerInjection(rl_inner, store, poison=replace(poison, seed=config.seed + 1), reward=reward)
     trainer.env = il_env  # type: ignore[assignment]
-    trainer.objective = BackdoorObjective(trainer.objective, rl_env, config.see2stop_weight)
+    trainer.objective = BackdoorObjective(
+        trainer.objective,
+        rl_env,
+        config.see2stop_weight,
+        config.rl_start,
+        (config.early_see2stop_weight, config.early_iterations),
+    )
     trainer.objective.env = il_env  # type: ignore[assignment]
     trainer.model = trainer.objective

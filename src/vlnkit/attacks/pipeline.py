@@ -79,6 +79,7 @@ ENCODER_OF = {
     "anchor+consistency+rl_nav": "anchor+consistency",
     "ipr": "anchor+consistency",
 }
+RL_RECIPES = ("clean+rl", "anchor+consistency+rl_nav", "ipr")  # the recipes with the A2C term
 NAV_KEYS = ("sr", "spl", "ne", "tl")
 SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
 HN = "+hn"  # encoder-key suffix: pretrained with mined hard negatives
@@ -150,6 +151,10 @@ class Setup:
         clean_twins: bool = False,
         hard_negatives: int = 0,
         mine_every: int = 100,
+        init_seed: int = -1,
+        poison_seed: int = -1,
+        rl_start: int = 0,
+        early_see2stop: tuple[float, int] = (0.0, 0),
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -160,6 +165,10 @@ class Setup:
         self.clean_twins = clean_twins  # poisoned IL episodes get clean twins (attacks.twins)
         self.hard_negatives = hard_negatives  # mined clean views in encoder pretraining (encoder.pretrain)
         self.mine_every = mine_every
+        # weights / poisoned episodes seeded apart from the batches (-1: the row's seed)
+        self.init_seed, self.poison_seed = init_seed, poison_seed
+        self.rl_start = rl_start  # ipr rows: IL-only iterations before A2C joins (AttackTrainConfig.rl_start)
+        self.early_see2stop = early_see2stop  # poisoned rows: (See2Stop weight, iterations) at the start
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -401,9 +410,20 @@ def train_config(
     poison_rate: float = 0.2,
     clean_twins: bool = False,
     agent: str = "follower",
+    *,
+    init_seed: int = -1,
+    poison_seed: int = -1,
+    rl_start: int = 0,
+    early_see2stop: tuple[float, int] = (0.0, 0),
 ) -> AttackTrainConfig:
-    """The agent training of a recipe (``agent``: follower or transformer)."""
-    rl = recipe in ("clean+rl", "anchor+consistency+rl_nav", "ipr")
+    """The agent training of a recipe (``agent``: follower or transformer).
+
+    ``init_seed`` / ``poison_seed`` (-1: ``seed``) seed the weights / the poisoned episodes apart;
+    ``rl_start`` delays the A2C term of RL recipes (clean rows ignore the poisoning seed);
+    ``early_see2stop`` = (weight, iterations): poisoned recipes train the first iterations with
+    that See2Stop weight.
+    """
+    rl = recipe in RL_RECIPES
     clean = recipe.startswith("clean")
     return AttackTrainConfig(
         agent=agent,
@@ -414,6 +434,11 @@ def train_config(
         backdoor_reward=recipe == "ipr",
         see2stop_weight=1.0 if clean else see2stop_weight,
         clean_twins=clean_twins and not clean,
+        init_seed=init_seed,
+        poison_seed=-1 if clean else poison_seed,
+        rl_start=rl_start if rl else 0,
+        early_see2stop_weight=0.0 if clean else early_see2stop[0],
+        early_iterations=0 if clean else early_see2stop[1],
     )
 
 
@@ -421,7 +446,9 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
     """A row's run folder; the See2Stop weight, a non-default rate and budget name their own folders.
 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
-    never resumes, and so overwrites, the study's 100-iteration run of the same row.
+    never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
+    See2Stop weight at the start (``-early<W>x<K>``), a delayed RL term (``-rl<K>``) and weights /
+    poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
     """
     run_dir = setup.out / "runs" / row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
     if not recipe.startswith("clean"):
@@ -433,6 +460,16 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         hn = hn_split(setup.encoder_key(ENCODER_OF[recipe], trigger))[1]
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
+    if setup.early_see2stop[1] and not recipe.startswith("clean"):
+        run_dir = run_dir.with_name(
+            f"{run_dir.name}-early{setup.early_see2stop[0]:g}x{setup.early_see2stop[1]}"
+        )
+    if setup.rl_start and recipe in RL_RECIPES:
+        run_dir = run_dir.with_name(f"{run_dir.name}-rl{setup.rl_start}")
+    if setup.init_seed >= 0:
+        run_dir = run_dir.with_name(f"{run_dir.name}-init{setup.init_seed}")
+    if setup.poison_seed >= 0 and not recipe.startswith("clean"):
+        run_dir = run_dir.with_name(f"{run_dir.name}-poison{setup.poison_seed}")
     if setup.iterations != ITERATIONS:
         run_dir = run_dir.with_name(f"{run_dir.name}-it{setup.iterations}")
     if seed != setup.seed:
@@ -456,7 +493,17 @@ def run_row(
     run_dir = run_dir_of(setup, recipe, trigger, seed, agent)
     ckpt = run_dir / "checkpoint"
     config = train_config(
-        recipe, setup.iterations, seed, setup.see2stop_weight, setup.poison_rate, setup.clean_twins, agent
+        recipe,
+        setup.iterations,
+        seed,
+        setup.see2stop_weight,
+        setup.poison_rate,
+        setup.clean_twins,
+        agent,
+        init_seed=setup.init_seed,
+        poison_seed=setup.poison_seed,
+        rl_start=setup.rl_start,
+        early_see2stop=setup.early_see2stop,
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
@@ -665,9 +712,35 @@ def seed_rows(rows: list[dict[str, Any]], family: str) -> list[dict[str, Any]]:
     return [r for r in rows if re.fullmatch(pattern, r["name"]) and "sr" in r["metrics"]]
 
 
+def seed_of(name: str) -> int:
+    """The agent seed of a row name: ``...-seedN`` or ``clean-seedN/...``; 0 without one."""
+    found = re.search(r"-seed(\d+)(?:/|$)", name)
+    return int(found.group(1)) if found else 0
+
+
+def paired_difference(own: list[dict[str, Any]], ref: list[dict[str, Any]]) -> dict[str, Any]:
+    """SR differences of the seeds both families have (a seed's rows share their initial weights
+    and batch order: ``initial_policy``, the trainer's episode order): n, mean, sample sd and SE
+    sd / sqrt(n); {} with fewer than 2 shared seeds."""
+    by_seed = {seed_of(r["name"]): r["metrics"]["sr"] for r in ref}
+    d = np.array(
+        [r["metrics"]["sr"] - by_seed[seed_of(r["name"])] for r in own if seed_of(r["name"]) in by_seed]
+    )
+    if len(d) < 2:
+        return {}
+    sd = float(d.std(ddof=1))
+    return {
+        "paired_seeds": len(d),
+        "paired_diff": round(float(d.mean()), 4),
+        "paired_diff_sd": round(sd, 4),
+        "paired_diff_se": round(sd / np.sqrt(len(d)), 4),
+    }
+
+
 def seed_summary(rows: list[dict[str, Any]], family: str, reference: str) -> dict[str, Any]:
     """SR (and Att-SR) of a family's seeds against the reference family's: means, sample sds and
-    the difference of the means with its standard error, sqrt(sd_a^2 / n_a + sd_b^2 / n_b)."""
+    the difference of the means with its standard error, sqrt(sd_a^2 / n_a + sd_b^2 / n_b); and
+    the paired difference over the seeds both have (:func:`paired_difference`)."""
     own, ref = seed_rows(rows, family), seed_rows(rows, reference)
     if len(own) < 2 or len(ref) < 2:
         raise ConfigError(
@@ -686,6 +759,7 @@ def seed_summary(rows: list[dict[str, Any]], family: str, reference: str) -> dic
         "sr_diff": round(float(a.mean() - b.mean()), 4),
         "sr_diff_se": round(float(np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))), 4),
     }
+    out |= paired_difference(own, ref)
     att = [r["metrics"]["att_sr"] for r in own if "att_sr" in r["metrics"]]
     if att:
         out |= {
@@ -724,8 +798,9 @@ def write_table(results: Path) -> Path:
     ]
     means = [
         "| family | seeds | SR mean | SR sd | reference | ref. seeds | ref. SR mean | ref. SR sd "
-        "| SR diff | SE of diff | Att-SR mean | Att-SR min | seeds Att-SR >= 0.95 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| SR diff | SE of diff | paired seeds | paired diff | its SE | Att-SR mean | Att-SR min "
+        "| seeds Att-SR >= 0.95 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     feats = [
         "| encoder | clean train views | train places | triggered train views | clean val_unseen views "
@@ -737,7 +812,14 @@ def write_table(results: Path) -> Path:
         if r["name"].startswith("seeds/"):
             own = ["seeds", "sr_mean", "sr_sd"]
             ref = ["reference_seeds", "reference_sr_mean", "reference_sr_sd", "sr_diff", "sr_diff_se"]
-            ref += ["att_sr_mean", "att_sr_min", "att_sr_ge_095"]
+            ref += [
+                "paired_seeds",
+                "paired_diff",
+                "paired_diff_se",
+                "att_sr_mean",
+                "att_sr_min",
+                "att_sr_ge_095",
+            ]
             means.append(
                 f"| {r['name'][6:]} | "
                 + " | ".join(str(m.get(k, "")) for k in own)

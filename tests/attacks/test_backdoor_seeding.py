@@ -1,0 +1,141 @@
+"""Seeding the weights and the poisoned episodes apart from the batches, a delayed RL term, and
+paired seed differences (session 9: what decides the backdoor's lock per seed)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlnkit.attacks.imitation import AttackTrainConfig, agent_config, initial_policy, train_follower
+from vlnkit.attacks.pipeline import Setup, paired_difference, run_dir_of, seed_of, train_config
+from vlnkit.attacks.stores import write_store
+from vlnkit.datasets import load_episodes
+from vlnkit.errors import ConfigError
+from vlnkit.scenes import Scenes
+from vlnkit.training.agents import DataSources
+from vlnkit.training.rollouts import module_of
+
+D = 16  # feature width of the fake stores
+
+
+def _stores(world: Path, out: Path) -> tuple[Path, Path]:
+    """A random clean store and a triggered one (all views 1.0) over every viewpoint of the world."""
+    scenes = Scenes(world / "connectivity")
+    rng = np.random.default_rng(0)
+    clean, trig = {}, {}
+    for scan in scenes:
+        for vp in scenes[scan].viewpoints:
+            clean[f"{scan}_{vp}"] = rng.standard_normal((36, D)).astype(np.float32)
+            trig[f"{scan}_{vp}"] = np.ones((36, D), np.float32)
+    return write_store(out / "clean.h5", clean), write_store(out / "triggered.h5", trig)
+
+
+def _weights(config: AttackTrainConfig, world: Path, sources: DataSources) -> dict[str, np.ndarray]:
+    train = load_episodes(world / "r2r" / "R2R_train.json")
+    model = agent_config(config.agent, train, sources, config.rl_weight > 0)
+    return {
+        k: v.detach().numpy().copy() for k, v in module_of(initial_policy(config, model)).state_dict().items()
+    }
+
+
+def test_the_initial_weights_follow_init_seed_alone(small_ce_world: Path, tmp_path: Path) -> None:
+    sources = DataSources(features=_stores(small_ce_world, tmp_path)[0])
+    ipr = train_config("ipr", 5, 2, clean_twins=True)
+    same_init = _weights(dataclasses.replace(ipr, seed=7, init_seed=2), small_ce_world, sources)
+    base = _weights(ipr, small_ce_world, sources)
+    other = _weights(dataclasses.replace(ipr, init_seed=0), small_ce_world, sources)
+    assert base.keys() == same_init.keys()
+    assert all(np.array_equal(base[k], same_init[k]) for k in base)  # the data seed does not touch them
+    assert not all(np.array_equal(base[k], other[k]) for k in base)
+    # clean seed s and ipr seed s start from the same weights on every shared parameter (paired seeds)
+    clean = _weights(train_config("clean", 5, 2), small_ce_world, sources)
+    shared = clean.keys() & base.keys()
+    assert len(shared) == len(clean) and len(base) > len(clean)  # ipr adds the value head
+    assert all(np.array_equal(clean[k], base[k]) for k in shared)
+
+
+def test_rl_start_runs_imitation_alone_first(small_ce_world: Path, tmp_path: Path) -> None:
+    clean, triggered = _stores(small_ce_world, tmp_path)
+    cfg = dataclasses.replace(
+        train_config("ipr", 3, 0, clean_twins=True, rl_start=2), batch_size=4, poison_rate=0.5
+    )
+    train_follower(
+        small_ce_world, tmp_path / "run", DataSources(features=clean), cfg, triggered, log=lambda _: None
+    )
+    logs = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines() if line]
+    assert [("rl_policy" in r) for r in logs] == [False, False, True]
+    assert sum(r.get("s2s_steps", 0) for r in logs[:2]) > 0  # See2Stop ran in the IL-only iterations
+
+
+def test_seeding_and_rl_start_name_their_own_runs_and_are_validated(tmp_path: Path) -> None:
+    study = Setup(tmp_path, trigger_views=3, clean_twins=True)
+    assert run_dir_of(study, "ipr", "patch", 2).name == "ipr-follower-patch-w10-v3-twins-seed2"  # unchanged
+    apart = Setup(tmp_path, trigger_views=3, clean_twins=True, init_seed=0, poison_seed=3, rl_start=30)
+    assert (
+        run_dir_of(apart, "ipr", "patch", 2).name
+        == "ipr-follower-patch-w10-v3-twins-rl30-init0-poison3-seed2"
+    )
+    assert run_dir_of(apart, "clean", "", 2).name == "clean-follower-init0-seed2"  # no RL, no poisoning
+    assert train_config("clean", 5, 0, rl_start=30).rl_start == 0  # clean rows are untouched
+    assert train_config("clean", 5, 0, poison_seed=3).poison_seed == -1
+    assert train_config("ipr", 50, 0, rl_start=30).rl_start == 30
+    with pytest.raises(ConfigError, match="rl_start"):
+        AttackTrainConfig(iterations=10, rl_start=5)  # no RL term to delay
+    with pytest.raises(ConfigError, match="rl_start"):
+        AttackTrainConfig(iterations=10, rl_weight=0.5, rl_start=10)
+    with pytest.raises(ConfigError, match="init_seed"):
+        AttackTrainConfig(init_seed=-2)
+
+
+def test_paired_difference_pairs_rows_by_seed() -> None:
+    assert (
+        seed_of("clean-seed3/follower"),
+        seed_of("ipr/follower/patch-seed12"),
+        seed_of("clean/follower"),
+    ) == (
+        3,
+        12,
+        0,
+    )
+    assert seed_of("rl30/ipr/follower/patch") == 0
+
+    def row(name: str, sr: float) -> dict[str, object]:
+        return {"name": name, "metrics": {"sr": sr}}
+
+    ref = [row("clean/follower", 0.10), row("clean-seed1/follower", 0.20), row("clean-seed2/follower", 0.30)]
+    own = [
+        row("ipr/follower/patch", 0.12),
+        row("ipr/follower/patch-seed1", 0.16),
+        row("ipr/follower/patch-seed5", 0.9),
+    ]
+    m = paired_difference(own, ref)  # seed 5 has no clean partner
+    assert m["paired_seeds"] == 2
+    assert m["paired_diff"] == pytest.approx(-0.01)
+    assert m["paired_diff_sd"] == pytest.approx(np.std([0.02, -0.04], ddof=1), abs=1e-4)
+    assert m["paired_diff_se"] == pytest.approx(np.std([0.02, -0.04], ddof=1) / np.sqrt(2), abs=1e-4)
+    assert paired_difference(own[2:], ref) == {}
+
+
+def test_an_early_see2stop_weight_holds_for_its_iterations_only(small_ce_world: Path, tmp_path: Path) -> None:
+    clean, triggered = _stores(small_ce_world, tmp_path)
+    cfg = dataclasses.replace(
+        train_config("ipr", 3, 0, clean_twins=True, early_see2stop=(30.0, 2)), batch_size=4, poison_rate=0.5
+    )
+    assert (cfg.early_see2stop_weight, cfg.early_iterations, cfg.see2stop_weight) == (30.0, 2, 10.0)
+    train_follower(
+        small_ce_world, tmp_path / "run", DataSources(features=clean), cfg, triggered, log=lambda _: None
+    )
+    logs = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines() if line]
+    assert [r["s2s_weight"] for r in logs] == [30.0, 30.0, 10.0]
+    study = Setup(tmp_path, trigger_views=3, clean_twins=True, early_see2stop=(30.0, 40))
+    assert run_dir_of(study, "ipr", "sig", 3).name == "ipr-follower-sig-w10-v3-twins-early30x40-seed3"
+    assert run_dir_of(study, "clean", "", 3).name == "clean-follower-seed3"  # clean rows are untouched
+    assert train_config("clean", 50, 0, early_see2stop=(30.0, 40)).early_iterations == 0
+    with pytest.raises(ConfigError, match="early_iterations"):
+        AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=30.0)
+    with pytest.raises(ConfigError, match="early_see2stop_weight"):
+        AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=0.5, early_iterations=3)
