@@ -54,13 +54,24 @@ def test_attack_train_passes_the_trigger_views_and_twins_to_the_study(
         seen.update(
             views=setup.trigger_views, twins=setup.clean_twins, recipe=recipe, trigger=trigger, agent=agent
         )
+        seen["early"] = setup.early_see2stop
         return {"att_sr": 1.0}, {}
 
     monkeypatch.setattr(pipeline, "run_row", fake_run_row)
     args = ["attack", "train", "--study", str(tmp_path), "--recipe", "ipr", "--trigger", "patch"]
     result = runner.invoke(app, [*args, "--trigger-views", "3", "--clean-twins"])
     assert result.exit_code == 0, result.output
-    assert seen == {"views": 3, "twins": True, "recipe": "ipr", "trigger": "patch", "agent": "follower"}
+    assert seen == {
+        "views": 3,
+        "twins": True,
+        "recipe": "ipr",
+        "trigger": "patch",
+        "agent": "follower",
+        "early": (0.0, 0),
+    }
+    early = runner.invoke(app, [*args, "--early-see2stop-weight", "30", "--early-iterations", "30"])
+    assert early.exit_code == 0, early.output
+    assert seen["early"] == (30.0, 30)
     assert runner.invoke(app, args).exit_code == 0
     assert seen["views"] == 1 and seen["twins"] is False  # the library defaults
     assert runner.invoke(app, [*args, "--agent", "transformer"]).exit_code == 0

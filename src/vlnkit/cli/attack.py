@@ -48,6 +48,7 @@ def _setup(
     see2stop_weight: float | None = None,
     trigger_views: int | None = None,
     clean_twins: bool = False,
+    early_see2stop: tuple[float, int] = (0.0, 0),
 ) -> Setup:
     from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, TRIGGER_VIEWS, Setup
 
@@ -60,6 +61,7 @@ def _setup(
         see2stop_weight=weight,
         trigger_views=views,
         clean_twins=clean_twins,
+        early_see2stop=early_see2stop,
     )
 
 
@@ -98,6 +100,12 @@ def attack_train(
     agent: Annotated[
         str, typer.Option(help="follower (EnvDrop-style) or transformer (small HAMT-style).")
     ] = "follower",
+    early_see2stop_weight: Annotated[
+        float, typer.Option(help="See2Stop weight of the first --early-iterations iterations (0: off).")
+    ] = 0.0,
+    early_iterations: Annotated[
+        int, typer.Option(help="Iterations trained with --early-see2stop-weight (poisoned recipes).")
+    ] = 0,
 ) -> None:
     """Train one recipe's agent in the study (reused when trained) and print its metrics as JSON."""
     from vlnkit.attacks.imitation import AGENTS
@@ -109,7 +117,15 @@ def attack_train(
     if agent not in AGENTS:
         raise UnknownNameError("agent", agent, AGENTS)
     metrics, extra = run_row(
-        _setup(study, iterations, seed, see2stop_weight, trigger_views, clean_twins),
+        _setup(
+            study,
+            iterations,
+            seed,
+            see2stop_weight,
+            trigger_views,
+            clean_twins,
+            (early_see2stop_weight, early_iterations),
+        ),
         recipe,
         trigger,
         agent=agent,
