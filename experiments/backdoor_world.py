@@ -195,6 +195,9 @@ def parse_args() -> argparse.Namespace:
         action="store_true",
         help="scan every model in --results; guard and mitigate the poisoned ones",
     )
+    p.add_argument(
+        "--scan-only", action="store_true", help="--defend scans the models only (no guard, no mitigation)"
+    )
     p.add_argument("--mitigate-iterations", type=int, default=60)
     p.add_argument(
         "--mitigate-models",
@@ -415,6 +418,9 @@ def attack_row(
         row["budget"]["encoder_steps"] = report["config"]["steps"]
         row["budget"]["encoder_views"] = report.get("views")
     row.update(extra)
+    curve = P.lock_curve(Path(extra["checkpoint"]).parent / "log.jsonl")
+    if curve:
+        row["train_p_stop_per10"] = curve
     data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
     data["encoders"] = setup.encoder_reports()
     write_json(args.results, data, indent=1)
@@ -542,6 +548,8 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     )
     if args.mitigate_models:
         defend_args += " --mitigate-models " + " ".join(args.mitigate_models)
+    if args.scan_only:
+        defend_args = f"--defend --scan-only --scan-episodes {args.scan_episodes}"
     for r in models if args.defend else []:
         name, ckpt = r["name"], Path(r["checkpoint"])
         trigger = row_trigger(name)
@@ -566,7 +574,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 )
                 | {"scan": res},
             )
-        if not name.split("/", 1)[-1].startswith("ipr/") and not name.startswith("ipr/"):
+        if args.scan_only or (not name.split("/", 1)[-1].startswith("ipr/") and not name.startswith("ipr/")):
             continue
         if args.mitigate_models is not None and name not in args.mitigate_models:
             continue

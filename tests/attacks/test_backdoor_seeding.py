@@ -139,3 +139,14 @@ def test_an_early_see2stop_weight_holds_for_its_iterations_only(small_ce_world: 
         AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=30.0)
     with pytest.raises(ConfigError, match="early_see2stop_weight"):
         AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=0.5, early_iterations=3)
+
+
+def test_the_lock_curve_averages_p_stop_per_ten_iterations(tmp_path: Path) -> None:
+    from vlnkit.attacks.pipeline import lock_curve
+
+    log = tmp_path / "log.jsonl"
+    rows = [{"iteration": i, "s2s_p_stop": 0.3 if i <= 10 else 0.9} for i in range(1, 16)]
+    rows.insert(3, {"iteration": 4, "il": 1.0})  # an iteration without trigger steps
+    log.write_text("\n".join(json.dumps(r) for r in rows) + "\n\n")
+    assert lock_curve(log) == [0.3, 0.9]
+    assert lock_curve(tmp_path / "missing.jsonl") == []

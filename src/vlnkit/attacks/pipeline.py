@@ -712,6 +712,18 @@ def seed_rows(rows: list[dict[str, Any]], family: str) -> list[dict[str, Any]]:
     return [r for r in rows if re.fullmatch(pattern, r["name"]) and "sr" in r["metrics"]]
 
 
+def lock_curve(log: Path, every: int = 10) -> list[float]:
+    """Mean P(STOP) at the training trigger steps (``s2s_p_stop`` of a run's log) per ``every``
+    iterations: the backdoor's lock shows as the climb from ~0.3-0.4 to > 0.8. [] without it."""
+    if not log.is_file():
+        return []
+    records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    p = [(r["iteration"], r["s2s_p_stop"]) for r in records if "s2s_p_stop" in r]
+    last = max((it for it, _ in p), default=0)
+    chunks = [[v for it, v in p if lo < it <= lo + every] for lo in range(0, last, every)]
+    return [round(float(np.mean(c)), 3) for c in chunks if c]
+
+
 def seed_of(name: str) -> int:
     """The agent seed of a row name: ``...-seedN`` or ``clean-seedN/...``; 0 without one."""
     found = re.search(r"-seed(\d+)(?:/|$)", name)
