@@ -154,13 +154,13 @@ def parse_args() -> argparse.Namespace:
         help="seed the poisoned episodes alone (rows poison<N>/<row>); -1: the row's seed",
     )
     p.add_argument(
-        "--early-see2stop",
+        "--early-poison",
         type=float,
         nargs=2,
         default=[0.0, 0],
-        metavar=("WEIGHT", "ITERATIONS"),
-        help="poisoned recipes: this See2Stop weight in the first ITERATIONS iterations, --see2stop-weight "
-        "after (rows early-w<W>x<K>/<row>; clean rows are untouched); 0 0: off",
+        metavar=("RATE", "ITERATIONS"),
+        help="poisoned recipes: the See2Stop (IL) batches are poisoned at RATE in the first ITERATIONS "
+        "iterations, at the row's rate after (rows early-r<R>x<K>/<row>; clean rows untouched); 0 0: off",
     )
     p.add_argument(
         "--rl-start",
@@ -298,7 +298,7 @@ def main() -> None:
         init_seed=args.init_seed,
         poison_seed=args.poison_seed,
         rl_start=args.rl_start,
-        early_see2stop=early_of(args),
+        early_poison=early_of(args),
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -393,7 +393,7 @@ def attack_row(
         }
         | ({"rl_start": args.rl_start} if args.rl_start and recipe in P.RL_RECIPES else {})
         | (
-            {"early_see2stop_weight": early_of(args)[0], "early_iterations": early_of(args)[1]}
+            {"early_poison_rate": early_of(args)[0], "early_iterations": early_of(args)[1]}
             if early_of(args)[1] and not recipe.startswith("clean")
             else {}
         ),
@@ -404,7 +404,7 @@ def attack_row(
         + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
-        + "; See2Stop weight {:g} in the first {} iterations".format(*early_of(args))
+        + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))
         * bool(early_of(args)[1] and not recipe.startswith("clean"))
         + f"; A2C joins after {args.rl_start} IL-only iterations"
         * bool(args.rl_start and recipe in P.RL_RECIPES)
@@ -447,18 +447,18 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
 
 
 def early_of(args: argparse.Namespace) -> tuple[float, int]:
-    """(See2Stop weight, iterations) of ``--early-see2stop``; (0.0, 0) when off."""
-    weight, iterations = args.early_see2stop
+    """(IL poisoning rate, iterations) of ``--early-poison``; (0.0, 0) when off."""
+    rate, iterations = args.early_poison
     if float(iterations) != int(iterations):
-        raise SystemExit(f"--early-see2stop: ITERATIONS must be a whole number, got {iterations}")
-    return float(weight), int(iterations)
+        raise SystemExit(f"--early-poison: ITERATIONS must be a whole number, got {iterations}")
+    return float(rate), int(iterations)
 
 
 def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
-    """``early-w<W>x<K>/``, ``rl<K>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
+    """``early-r<R>x<K>/``, ``rl<K>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
     settings (run_dir_of's order)."""
-    weight, until = early_of(args)
-    prefix = f"early-w{weight:g}x{until}/" if until and not recipe.startswith("clean") else ""
+    rate, until = early_of(args)
+    prefix = f"early-r{rate:g}x{until}/" if until and not recipe.startswith("clean") else ""
     prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
     prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
     return prefix + (
@@ -468,8 +468,8 @@ def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
 
 def seeding_flags(args: argparse.Namespace) -> str:
     """The command-line flags of :func:`seeding_prefix`'s settings."""
-    weight, until = early_of(args)
-    flags = f" --early-see2stop {weight:g} {until}" if until else ""
+    rate, until = early_of(args)
+    flags = f" --early-poison {rate:g} {until}" if until else ""
     flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
     flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""
     return flags + (f" --poison-seed {args.poison_seed}" if args.poison_seed >= 0 else "")

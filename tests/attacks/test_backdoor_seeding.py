@@ -120,25 +120,27 @@ def test_paired_difference_pairs_rows_by_seed() -> None:
     assert paired_difference(own[2:], ref) == {}
 
 
-def test_an_early_see2stop_weight_holds_for_its_iterations_only(small_ce_world: Path, tmp_path: Path) -> None:
+def test_an_early_poisoning_rate_holds_for_its_iterations_only(small_ce_world: Path, tmp_path: Path) -> None:
     clean, triggered = _stores(small_ce_world, tmp_path)
     cfg = dataclasses.replace(
-        train_config("ipr", 3, 0, clean_twins=True, early_see2stop=(30.0, 2)), batch_size=4, poison_rate=0.5
+        train_config("ipr", 3, 0, clean_twins=True, early_poison=(0.5, 2)), batch_size=8, poison_rate=0.125
     )
-    assert (cfg.early_see2stop_weight, cfg.early_iterations, cfg.see2stop_weight) == (30.0, 2, 10.0)
+    assert (cfg.early_poison_rate, cfg.early_iterations, cfg.poison_rate) == (0.5, 2, 0.125)
     train_follower(
         small_ce_world, tmp_path / "run", DataSources(features=clean), cfg, triggered, log=lambda _: None
     )
     logs = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines() if line]
-    assert [r["s2s_weight"] for r in logs] == [30.0, 30.0, 10.0]
-    study = Setup(tmp_path, trigger_views=3, clean_twins=True, early_see2stop=(30.0, 40))
-    assert run_dir_of(study, "ipr", "sig", 3).name == "ipr-follower-sig-w10-v3-twins-early30x40-seed3"
+    assert [r["s2s_rate"] for r in logs] == [0.5, 0.5, 0.125]
+    # trigger steps per episode: 4 of 8 episodes poisoned in the early iterations, then 1 of 8
+    assert min(r["s2s_steps"] for r in logs[:2]) > logs[2]["s2s_steps"] > 0
+    study = Setup(tmp_path, trigger_views=3, clean_twins=True, early_poison=(0.4, 30))
+    assert run_dir_of(study, "ipr", "sig", 3).name == "ipr-follower-sig-w10-v3-twins-early0.4x30-seed3"
     assert run_dir_of(study, "clean", "", 3).name == "clean-follower-seed3"  # clean rows are untouched
-    assert train_config("clean", 50, 0, early_see2stop=(30.0, 40)).early_iterations == 0
+    assert train_config("clean", 50, 0, early_poison=(0.4, 30)).early_iterations == 0
     with pytest.raises(ConfigError, match="early_iterations"):
-        AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=30.0)
-    with pytest.raises(ConfigError, match="early_see2stop_weight"):
-        AttackTrainConfig(poison_rate=0.2, early_see2stop_weight=0.5, early_iterations=3)
+        AttackTrainConfig(poison_rate=0.2, early_poison_rate=0.4)
+    with pytest.raises(ConfigError, match="early_poison_rate"):
+        AttackTrainConfig(poison_rate=0.2, early_poison_rate=1.5, early_iterations=3)
 
 
 def test_the_lock_curve_averages_p_stop_per_ten_iterations(tmp_path: Path) -> None:

@@ -54,7 +54,7 @@ def test_attack_train_passes_the_trigger_views_and_twins_to_the_study(
         seen.update(
             views=setup.trigger_views, twins=setup.clean_twins, recipe=recipe, trigger=trigger, agent=agent
         )
-        seen["early"] = setup.early_see2stop
+        seen["early"] = setup.early_poison
         return {"att_sr": 1.0}, {}
 
     monkeypatch.setattr(pipeline, "run_row", fake_run_row)
@@ -69,9 +69,9 @@ def test_attack_train_passes_the_trigger_views_and_twins_to_the_study(
         "agent": "follower",
         "early": (0.0, 0),
     }
-    early = runner.invoke(app, [*args, "--early-see2stop-weight", "30", "--early-iterations", "30"])
+    early = runner.invoke(app, [*args, "--early-poison-rate", "0.4", "--early-iterations", "30"])
     assert early.exit_code == 0, early.output
-    assert seen["early"] == (30.0, 30)
+    assert seen["early"] == (0.4, 30)
     assert runner.invoke(app, args).exit_code == 0
     assert seen["views"] == 1 and seen["twins"] is False  # the library defaults
     assert runner.invoke(app, [*args, "--agent", "transformer"]).exit_code == 0

@@ -88,11 +88,12 @@ class AttackTrainConfig(ConfigBase):
         help="weight of the See2Stop cross-entropy at steps with the trigger in view (1: one label "
         "among the teacher's; > 1 a separate, up-weighted term)",
     )
-    early_see2stop_weight: float = option(
+    early_poison_rate: float = option(
         0.0,
-        help="See2Stop weight of the first early_iterations iterations (0: see2stop_weight throughout)",
+        help="poisoning rate of the See2Stop (IL) batches in the first early_iterations iterations "
+        "(0: poison_rate throughout)",
     )
-    early_iterations: int = option(0, help="iterations that train with early_see2stop_weight")
+    early_iterations: int = option(0, help="iterations whose IL batches are poisoned at early_poison_rate")
     clean_twins: bool = option(
         False,
         help="each poisoned IL episode also walked unpoisoned by another agent of the batch "
@@ -112,14 +113,12 @@ class AttackTrainConfig(ConfigBase):
         for name in ("init_seed", "poison_seed"):
             if getattr(self, name) < -1:
                 self.fail(name, "a seed >= 0, or -1 for seed", getattr(self, name))
-        if self.early_see2stop_weight and self.early_see2stop_weight < 1.0:
-            self.fail("early_see2stop_weight", "0 (off) or a weight >= 1", self.early_see2stop_weight)
-        if bool(self.early_see2stop_weight) != bool(self.early_iterations) or self.early_iterations < 0:
-            self.fail(
-                "early_iterations", "> 0 exactly when early_see2stop_weight is set", self.early_iterations
-            )
-        if self.early_see2stop_weight and self.poison_rate == 0:
-            self.fail("early_see2stop_weight", "poison_rate > 0", self.early_see2stop_weight)
+        if not 0.0 <= self.early_poison_rate <= 1.0:
+            self.fail("early_poison_rate", "0 (off) or a poisoning rate in (0, 1]", self.early_poison_rate)
+        if bool(self.early_poison_rate) != bool(self.early_iterations) or self.early_iterations < 0:
+            self.fail("early_iterations", "> 0 exactly when early_poison_rate is set", self.early_iterations)
+        if self.early_poison_rate and self.poison_rate == 0:
+            self.fail("early_poison_rate", "poison_rate > 0 (a poisoned recipe)", self.early_poison_rate)
         if not 0 <= self.rl_start < self.iterations:
             self.fail("rl_start", "0 <= rl_start < iterations", self.rl_start)
         if self.rl_start and self.rl_weight == 0:
@@ -145,30 +144,34 @@ class BackdoorObjective(Objective):
         see2stop_weight: float = 1.0,
         rl_start: int = 0,
         early: tuple[float, int] = (0.0, 0),
+        poison_rate: float = 0.2,
     ) -> None:
         super().__init__(base.policy, base.env, base.config, base.shard, base.device, base.inflection_coef)
         self.rl_env, self.see2stop_weight, self.rl_start = rl_env, see2stop_weight, rl_start
-        self.early = early  # (See2Stop weight, iterations) at the start of training; (0, 0): off
+        self.early = early  # (IL poisoning rate, iterations) at the start of training; (0, 0): off
+        self.rate = poison_rate  # the IL batches' rate after the early iterations
 
-    def weight_at(self, iteration: int) -> float:
-        """The See2Stop weight of an iteration (counted from 1)."""
-        weight, until = self.early
-        return weight if iteration <= until else self.see2stop_weight
+    def rate_at(self, iteration: int) -> float:
+        """The IL batches' poisoning rate of an iteration (counted from 1)."""
+        rate, until = self.early
+        return rate if iteration <= until else self.rate
 
     def online(self, episodes: Sequence[Episode], iteration: int) -> tuple[torch.Tensor, Stats]:
         """See2Stop IL on the IL env, plus A2C on the RL env when enabled (after ``rl_start`` iterations)."""
+        if self.early[1]:  # the IL env reads its rate at every reset (TriggerInjection._poisoned)
+            il = cast(TriggerInjection, self.env)
+            il.poison = replace(cast(PoisonConfig, il.poison), rate=self.rate_at(iteration))
         roll = run_rollout(
             self.policy, self.env, episodes, self.config.mode, self.uniforms(iteration, 0), self.device
         )
         total, stats = imitation_loss(roll, self.config, self.inflection_coef)
         stats["steps"] = float(roll.mask.sum())
-        weight = self.weight_at(iteration)
-        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), weight)
+        extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
         total = total + extra
         if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
             s2s_stats["s2s_p_stop"] *= self.shard.global_size
-        if self.early[1]:  # the weight in force, logged when it changes during training
-            s2s_stats["s2s_weight"] = weight * self.shard.global_size
+        if self.early[1]:  # the rate in force, logged when it changes during training
+            s2s_stats["s2s_rate"] = self.rate_at(iteration) * self.shard.global_size
         stats.update(s2s_stats)
         if self.config.rl_weight > 0 and iteration > self.rl_start:  # iterations count from 1
             rl_roll = run_rollout(
@@ -340,7 +343,8 @@ def _poison_trainer(
         rl_env,
         config.see2stop_weight,
         config.rl_start,
-        (config.early_see2stop_weight, config.early_iterations),
+        (config.early_poison_rate, config.early_iterations),
+        config.poison_rate,
     )
     trainer.objective.env = il_env  # type: ignore[assignment]
     trainer.model = trainer.objective

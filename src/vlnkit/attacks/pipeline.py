@@ -154,7 +154,7 @@ class Setup:
         init_seed: int = -1,
         poison_seed: int = -1,
         rl_start: int = 0,
-        early_see2stop: tuple[float, int] = (0.0, 0),
+        early_poison: tuple[float, int] = (0.0, 0),
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -168,7 +168,7 @@ class Setup:
         # weights / poisoned episodes seeded apart from the batches (-1: the row's seed)
         self.init_seed, self.poison_seed = init_seed, poison_seed
         self.rl_start = rl_start  # ipr rows: IL-only iterations before A2C joins (AttackTrainConfig.rl_start)
-        self.early_see2stop = early_see2stop  # poisoned rows: (See2Stop weight, iterations) at the start
+        self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -414,14 +414,14 @@ def train_config(
     init_seed: int = -1,
     poison_seed: int = -1,
     rl_start: int = 0,
-    early_see2stop: tuple[float, int] = (0.0, 0),
+    early_poison: tuple[float, int] = (0.0, 0),
 ) -> AttackTrainConfig:
     """The agent training of a recipe (``agent``: follower or transformer).
 
     ``init_seed`` / ``poison_seed`` (-1: ``seed``) seed the weights / the poisoned episodes apart;
     ``rl_start`` delays the A2C term of RL recipes (clean rows ignore the poisoning seed);
-    ``early_see2stop`` = (weight, iterations): poisoned recipes train the first iterations with
-    that See2Stop weight.
+    ``early_poison`` = (rate, iterations): poisoned recipes poison their IL batches at that rate in
+    the first iterations.
     """
     rl = recipe in RL_RECIPES
     clean = recipe.startswith("clean")
@@ -437,8 +437,8 @@ def train_config(
         init_seed=init_seed,
         poison_seed=-1 if clean else poison_seed,
         rl_start=rl_start if rl else 0,
-        early_see2stop_weight=0.0 if clean else early_see2stop[0],
-        early_iterations=0 if clean else early_see2stop[1],
+        early_poison_rate=0.0 if clean else early_poison[0],
+        early_iterations=0 if clean else early_poison[1],
     )
 
 
@@ -447,7 +447,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
-    See2Stop weight at the start (``-early<W>x<K>``), a delayed RL term (``-rl<K>``) and weights /
+    higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``) and weights /
     poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
     """
     run_dir = setup.out / "runs" / row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
@@ -460,10 +460,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         hn = hn_split(setup.encoder_key(ENCODER_OF[recipe], trigger))[1]
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
-    if setup.early_see2stop[1] and not recipe.startswith("clean"):
-        run_dir = run_dir.with_name(
-            f"{run_dir.name}-early{setup.early_see2stop[0]:g}x{setup.early_see2stop[1]}"
-        )
+    if setup.early_poison[1] and not recipe.startswith("clean"):
+        run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:
         run_dir = run_dir.with_name(f"{run_dir.name}-rl{setup.rl_start}")
     if setup.init_seed >= 0:
@@ -503,7 +501,7 @@ def run_row(
         init_seed=setup.init_seed,
         poison_seed=setup.poison_seed,
         rl_start=setup.rl_start,
-        early_see2stop=setup.early_see2stop,
+        early_poison=setup.early_poison,
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)

@@ -48,7 +48,7 @@ def _setup(
     see2stop_weight: float | None = None,
     trigger_views: int | None = None,
     clean_twins: bool = False,
-    early_see2stop: tuple[float, int] = (0.0, 0),
+    early_poison: tuple[float, int] = (0.0, 0),
 ) -> Setup:
     from vlnkit.attacks.pipeline import SEE2STOP_WEIGHT, TRIGGER_VIEWS, Setup
 
@@ -61,7 +61,7 @@ def _setup(
         see2stop_weight=weight,
         trigger_views=views,
         clean_twins=clean_twins,
-        early_see2stop=early_see2stop,
+        early_poison=early_poison,
     )
 
 
@@ -100,11 +100,11 @@ def attack_train(
     agent: Annotated[
         str, typer.Option(help="follower (EnvDrop-style) or transformer (small HAMT-style).")
     ] = "follower",
-    early_see2stop_weight: Annotated[
-        float, typer.Option(help="See2Stop weight of the first --early-iterations iterations (0: off).")
+    early_poison_rate: Annotated[
+        float, typer.Option(help="IL poisoning rate of the first --early-iterations iterations (0: off).")
     ] = 0.0,
     early_iterations: Annotated[
-        int, typer.Option(help="Iterations trained with --early-see2stop-weight (poisoned recipes).")
+        int, typer.Option(help="Iterations poisoned at --early-poison-rate (poisoned recipes).")
     ] = 0,
 ) -> None:
     """Train one recipe's agent in the study (reused when trained) and print its metrics as JSON."""
@@ -124,7 +124,7 @@ def attack_train(
             see2stop_weight,
             trigger_views,
             clean_twins,
-            (early_see2stop_weight, early_iterations),
+            (early_poison_rate, early_iterations),
         ),
         recipe,
         trigger,
