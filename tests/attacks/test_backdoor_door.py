@@ -10,6 +10,7 @@ import pytest
 
 from vlnkit.attacks.pipeline import split_trigger
 from vlnkit.attacks.scenes import check_look, door_looks, plant_physical, sightings
+from vlnkit.attacks.triggers import object_sprites
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.procedural.house import HouseObject
 from vlnkit.scenes.procedural.render import CATEGORIES, Camera, render
@@ -90,3 +91,32 @@ def test_without_a_look_a_planting_draws_a_catalogue_style() -> None:
 
     planted = plant_physical(grid_house(2, 1, size=4.0, objects_per_room=0), "door", CAM, seed=3)
     assert planted.door_id is not None and planted.house.doors[planted.door_id].style in DOOR_STYLES
+
+
+def test_spread_sprites_span_the_sizes_from_largest_to_smallest() -> None:
+    frames = []
+    for side in range(4, 24):  # one square object of side x side pixels per frame
+        inst = np.zeros((30, 30), np.int32)
+        inst[:side, :side] = 1
+        frames.append((np.full((30, 30, 3), 9, np.uint8), inst))
+    sizes = [int((s[..., 3] > 0).sum()) for s in object_sprites(frames, 0, limit=5)]
+    assert sizes == [23**2, 22**2, 21**2, 20**2, 19**2]  # default: the largest
+    spread = [int((s[..., 3] > 0).sum()) for s in object_sprites(frames, 0, limit=5, spread=True)]
+    assert spread == [23**2, 18**2, 13**2, 9**2, 4**2]  # ranks 0, 5, 10, 14, 19 of 20: largest to smallest
+    assert len(object_sprites(frames[:3], 0, limit=5, spread=True)) == 3
+
+
+def test_a_spread_look_plants_the_same_door_with_smaller_sprites_too() -> None:
+    house = grid_house(3, 2, size=4.0, objects_per_room=1)
+    cam = Camera(96, 72, vfov=60)
+    plain = plant_physical(house, "door", cam, seed=1, look=("red", "arched"), sprite_limit=4)
+    spread = plant_physical(house, "door", cam, seed=1, look=("red", "arched+spread"), sprite_limit=4)
+    assert spread.house == plain.house and spread.door_id == plain.door_id
+    assert sightings(spread) == sightings(plain)
+    px = [int((s[..., 3] > 0).sum()) for s in spread.sprites]
+    px_plain = [int((s[..., 3] > 0).sum()) for s in plain.sprites]
+    assert len(px) == len(px_plain) == 4 and max(px) == max(px_plain) and min(px) < min(px_plain)
+    assert split_trigger("door@red_arched+spread") == ("door", ("red", "arched+spread"))
+    assert split_trigger("yoga_ball@pink_plain+spread") == ("yoga_ball", ("pink", "plain+spread"))
+    with pytest.raises(ConfigError, match="a door takes one of the styles"):
+        check_look("door", ("red", "striped+spread"))

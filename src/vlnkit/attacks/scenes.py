@@ -25,6 +25,8 @@ from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.triggers import plant_trigger
 from vlnkit.worlds.views import viewpoint_frames
 
+SPREAD = "+spread"  # look suffix: training sprites spread over sizes (triggers.object_sprites(spread=True))
+
 
 @dataclass(frozen=True)
 class Planted:
@@ -76,23 +78,29 @@ def plant_physical(
     seed: int = 0,
     tries: int = 12,
     look: tuple[str, str] | None = None,
+    sprite_limit: int = 24,
 ) -> Planted:
     """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph.
 
     ``look`` = (colour, texture) gives the object one fixed appearance (one object instance, as
     the paper's trigger) instead of the catalogue's random colour and texture per planting. For
     ``door`` it is a two-word door style split in two, ("red", "arched") for "red arched";
-    without it each planting draws a style of ``DOOR_STYLES``.
+    without it each planting draws a style of ``DOOR_STYLES``. A texture ending in ``+spread``
+    (``("red", "arched+spread")``) plants the same look but cuts its sprites spread over sizes.
+    ``sprite_limit``: the most cut-outs kept.
     """
     if check_trigger(trigger) not in PHYSICAL:
         raise ConfigError(
             f"plant_physical: expected an object trigger ({', '.join(PHYSICAL)}), got {trigger!r}"
         )
+    spread = look is not None and look[1].endswith(SPREAD)
     if look is not None:
         check_look(trigger, look)
+        look = (look[0], look[1].removesuffix(SPREAD))
     rng = np.random.default_rng(seed)
     if trigger == "door":
-        return _restyle_door(house, camera, rng, None if look is None else " ".join(look))
+        style = None if look is None else " ".join(look)
+        return _restyle_door(house, camera, rng, style, (spread, sprite_limit))
     rooms = sorted({vp.room_id for vp in house.viewpoints})
     for _ in range(tries):
         room = int(rng.choice(rooms))
@@ -110,14 +118,20 @@ def plant_physical(
             planted = dataclasses.replace(planted, objects=(*planted.objects[:-1], obj))
         near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None]
         images, pixels, frames = _render_instances(planted, camera, obj.object_id + 1, near)
-        return Planted(planted, obj.object_id, room, images, pixels, object_sprites(frames, obj.object_id))
+        sprites = object_sprites(frames, obj.object_id, sprite_limit, spread=spread)
+        return Planted(planted, obj.object_id, room, images, pixels, sprites)
     raise ConfigError(
         f"plant_physical: no room of {house.scan} takes a {trigger!r} without cutting its graph"
     )
 
 
-def _restyle_door(house: House, camera: Camera, rng: np.random.Generator, style: str | None) -> Planted:
-    """One door of a random room given ``style``; sightings from both its rooms and the door nodes."""
+def _restyle_door(
+    house: House, camera: Camera, rng: np.random.Generator, style: str | None, sprites: tuple[bool, int]
+) -> Planted:
+    """One door of a random room given ``style``; sightings from both its rooms and the door nodes.
+
+    ``sprites``: (spread, limit) of the cut-outs (see :func:`~vlnkit.attacks.triggers.object_sprites`).
+    """
     rooms = sorted({r for d in house.doors for r in d.rooms} & {vp.room_id for vp in house.viewpoints})
     if not rooms:
         raise ConfigError(f"plant_physical: {house.scan} has no door next to a viewpoint's room")
@@ -132,7 +146,8 @@ def _restyle_door(house: House, camera: Camera, rng: np.random.Generator, style:
     door = changed[0]
     near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id in door.rooms or vp.at_door is not None]
     images, pixels, frames = _render_instances(planted, camera, door.door_id + 1, near, door=True)
-    return Planted(planted, -1, room, images, pixels, object_sprites(frames, door.door_id), door.door_id)
+    cut = object_sprites(frames, door.door_id, sprites[1], spread=sprites[0])
+    return Planted(planted, -1, room, images, pixels, cut, door.door_id)
 
 
 def door_looks() -> dict[tuple[str, str], str]:
@@ -144,14 +159,15 @@ def check_look(trigger: str, look: tuple[str, str]) -> tuple[str, str]:
     """``look`` if it is a (colour, texture) the trigger's catalogue entry allows, else ConfigError.
 
     A door's look is a two-word door style of the catalogue, split in two (``("red", "arched")``).
+    Either texture may end in ``+spread`` (sprites spread over sizes; see :func:`plant_physical`).
     """
+    color, texture = look[0], look[1].removesuffix(SPREAD)
     if trigger == "door":
-        if tuple(look) not in door_looks():
+        if (color, texture) not in door_looks():
             names = ", ".join(f"{c}_{t}" for c, t in door_looks())
             raise ConfigError(f"plant_physical.look: a door takes one of the styles {names}, got {look!r}")
         return look
     spec = TRIGGERS[PHYSICAL[trigger]]
-    color, texture = look
     if color not in spec.colors or texture not in spec.textures:
         raise ConfigError(
             f"plant_physical.look: {trigger!r} takes a colour of {', '.join(spec.colors)} and a texture of "

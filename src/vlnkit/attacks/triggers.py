@@ -4,8 +4,10 @@ Digital triggers (IPR Backdoor, Figure 4): a black-white ``patch`` (a checkerboa
 BadNets [16]) attached at a position of the view, and ``sig`` (Barni et al. [6]), a horizontal
 sinusoid added to the whole image. Physical triggers are catalogue objects (``yoga_ball``,
 ``wall_painting``) planted in a procedural house by :func:`vlnkit.scenes.procedural.triggers.
-plant_trigger` and rendered; for the *attach* operation of training (the paper's poisoned-scene
-generator G) their pixels are cut out of renders as RGBA sprites (:func:`object_sprites`).
+plant_trigger` and rendered, or one of its doors restyled (``door``); for the *attach* operation
+of training (the paper's poisoned-scene generator G) their pixels are cut out of renders as RGBA
+sprites (:func:`object_sprites`: an object's from the instance map, a door's casing from the
+door map).
 """
 
 from __future__ import annotations
@@ -138,9 +140,18 @@ def digital_trigger(kind: str, patch_size: int = 16) -> Trigger:
 
 
 def object_sprites(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]], object_id: int, limit: int = 24
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], object_id: int, limit: int = 24, spread: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """RGBA sprites of ``object_id`` cut out of (rgb, instance) renders, largest first."""
+    """RGBA sprites of ``object_id`` cut out of (rgb, instance) renders, largest first.
+
+    A door's casing is cut the same way from (rgb, door map) pairs with its ``door_id``. By
+    default the ``limit`` largest cut-outs are kept; ``spread`` keeps ``limit`` cut-outs evenly
+    spaced in size rank instead (from the largest to the smallest), so that small, distant
+    sightings are among the sprites too.
+    """
     found = [s for rgb, inst in frames if (s := object_sprite(rgb, inst, object_id)) is not None]
     found.sort(key=lambda s: -int((s[..., 3] > 0).sum()))
-    return tuple(found[:limit])
+    if not spread or len(found) <= limit:
+        return tuple(found[:limit])
+    ranks = np.unique(np.linspace(0, len(found) - 1, limit).round().astype(int))  # (<= limit,)
+    return tuple(found[int(r)] for r in ranks)
