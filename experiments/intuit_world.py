@@ -572,7 +572,7 @@ def run_rows(
                 "notes": note,
             }
         ]
-        data["worlds"][world]["omega"] = OMEGAS
+        data["worlds"][world].setdefault("omega", {}).update(OMEGAS)  # this process knows only its oracles
         data["seed_means"] = seed_means(data["rows"])
         write_json(args.results, data, indent=1)
         write_table(args.results, data)
