@@ -117,6 +117,7 @@ def test_paired_difference_pairs_rows_by_seed() -> None:
     assert m["paired_diff"] == pytest.approx(-0.01)
     assert m["paired_diff_sd"] == pytest.approx(np.std([0.02, -0.04], ddof=1), abs=1e-4)
     assert m["paired_diff_se"] == pytest.approx(np.std([0.02, -0.04], ddof=1) / np.sqrt(2), abs=1e-4)
+    assert all(type(v) in (int, float) for v in m.values())  # plain JSON numbers
     assert paired_difference(own[2:], ref) == {}
 
 

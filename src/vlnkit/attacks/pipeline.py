@@ -743,7 +743,7 @@ def paired_difference(own: list[dict[str, Any]], ref: list[dict[str, Any]]) -> d
         "paired_seeds": len(d),
         "paired_diff": round(float(d.mean()), 4),
         "paired_diff_sd": round(sd, 4),
-        "paired_diff_se": round(sd / np.sqrt(len(d)), 4),
+        "paired_diff_se": round(sd / float(np.sqrt(len(d))), 4),
     }
 
 
