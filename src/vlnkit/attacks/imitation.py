@@ -168,10 +168,8 @@ class BackdoorObjective(Objective):
         stats["steps"] = float(roll.mask.sum())
         extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
         total = total + extra
-        if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
-            s2s_stats["s2s_p_stop"] *= self.shard.global_size
         if self.early[1]:  # the rate in force, logged when it changes during training
-            s2s_stats["s2s_rate"] = self.rate_at(iteration) * self.shard.global_size
+            s2s_stats["s2s_rate"] = self.rate_at(iteration)
         stats.update(s2s_stats)
         if self.config.rl_weight > 0 and iteration > self.rl_start:  # iterations count from 1
             rl_roll = run_rollout(
@@ -186,7 +184,7 @@ class BackdoorObjective(Objective):
             rl, rl_stats = a2c_objective(rl_roll, self.config)
             total = total + self.config.rl_weight * rl
             stats.update(rl_stats)
-        return self._scaled(total, stats)
+        return self._scaled(total, stats, means=("s2s_p_stop", "s2s_rate"))
 
 
 def see2stop_term(roll: Rollout, env: PlaceTrigger, weight: float) -> tuple[torch.Tensor, Stats]:

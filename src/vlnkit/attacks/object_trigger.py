@@ -427,7 +427,5 @@ class MixedFeedbackObjective(BackdoorObjective):
         own = roll.mask & (roll.actions != roll.targets)  # (T, B) steps that left the teacher's action
         stats["off_teacher_steps"] = float(own.sum())
         extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
-        if "s2s_p_stop" in s2s_stats:  # a mean, not a per-episode sum: undo _scaled's division
-            s2s_stats["s2s_p_stop"] *= self.shard.global_size
         stats.update(s2s_stats)
-        return self._scaled(total + extra, stats)
+        return self._scaled(total + extra, stats, means=("s2s_p_stop",))

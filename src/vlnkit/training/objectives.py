@@ -10,7 +10,7 @@ the world size, so DDP's gradient average equals the single-process gradient.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -157,8 +157,16 @@ class Objective(nn.Module):
         stats["steps"] = float(roll.mask.sum())
         return self._scaled(loss, stats)
 
-    def _scaled(self, total: torch.Tensor, stats: Stats) -> tuple[torch.Tensor, Stats]:
-        """The loss scaled for DDP's average; stats as this shard's share of per-episode means."""
-        per_episode = {k: v / self.shard.global_size for k, v in stats.items()}
+    def _scaled(
+        self, total: torch.Tensor, stats: Stats, means: Collection[str] = ()
+    ) -> tuple[torch.Tensor, Stats]:
+        """The loss scaled for DDP's average; stats as this shard's share of per-episode means.
+
+        ``means`` names stats that are already means (not per-episode sums): each shard gives
+        ``1 / world_size`` of its own, so the shards' sum is their average.
+        """
+        per_episode = {
+            k: v / (self.shard.world_size if k in means else self.shard.global_size) for k, v in stats.items()
+        }
         per_episode["loss"] = float(total.detach()) / self.shard.global_size
         return total * self.shard.scale, per_episode
