@@ -46,7 +46,7 @@ from vlnkit.defenses.loading import load_tensors, record_digest, recorded_digest
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
 from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
 from vlnkit.evaluation import score_submission
-from vlnkit.evaluation.metrics import trajectory_length
+from vlnkit.evaluation.metrics import SUCCESS_DISTANCE, trajectory_length
 from vlnkit.io import read_json, write_json
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.procedural.house import House
@@ -619,7 +619,7 @@ def _walk(graph: Any, ep: Any, trajectory: list[Any], max_steps: int) -> dict[st
     idx = [graph.idx(v) for v in walk]
     goal = graph.idx(ep.goal if ep.goal is not None else ep.path[-1])
     dist = graph.distances[idx, goal]  # (n,) metres to the goal along the walk
-    near = np.flatnonzero(dist <= 3.0)
+    near = np.flatnonzero(dist < SUCCESS_DISTANCE)  # the scorer's success test
     length = trajectory_length(idx, graph.distances)
     return {
         "instr_id": ep.instr_id,
@@ -630,7 +630,7 @@ def _walk(graph: Any, ep: Any, trajectory: list[Any], max_steps: int) -> dict[st
         "first_near_move": int(near[0]) if len(near) else -1,
         "revisits": len(walk) - len(set(walk)),
         "out_of_steps": len(walk) - 1 >= max_steps - 1,
-        "success": bool(dist[-1] <= 3.0),
+        "success": bool(dist[-1] < SUCCESS_DISTANCE),
         "walk": walk,
     }
 
