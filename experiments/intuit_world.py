@@ -14,6 +14,10 @@ resumable: a row already in the results file is skipped, a run folder is resumed
   Another aggregate than 3 x 15 is another row: ``NAME/{R}x{E}``, e.g. ``cma/law/dagger/i1/3x100``.
   ``--dagger-relabel R`` labels STOP a STOP that ends a collected episode less than R m from the
   goal (the oracle says STOP only at the goal); rows ``NAME/relabelR/...``.
+  ``--teacher-fine-tune`` (with ``--dagger-from-tf N``) fine-tunes teacher-forced rows too from their
+  own TF@N checkpoint with a fresh Adam (rows ``NAME/freshadam@tfN+ITERATIONS``; ``NAME@2N`` resumed
+  the run, Adam included); ``--carry-adam`` loads the checkpoint's Adam state in any fine-tune
+  (rows ``.../carryadam...``).
 
 Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
 episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
@@ -149,6 +153,18 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         help="DAgger rows: a STOP ending a collected episode less than this many geodesic metres from "
         "the goal is labelled STOP (rows NAME/relabelR/...; 3 = the success radius); 0: the oracle's labels",
     )
+    p.add_argument(
+        "--teacher-fine-tune",
+        action="store_true",
+        help="with --dagger-from-tf N: teacher-forced rows also start a fresh run from their own TF@N "
+        "checkpoint (rows NAME/freshadam@tfN+ITERATIONS, or /carryadam with --carry-adam)",
+    )
+    p.add_argument(
+        "--carry-adam",
+        action="store_true",
+        help="with --dagger-from-tf: the fine-tune loads the checkpoint's Adam state "
+        "(rows .../carryadam...); default a fresh Adam",
+    )
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
@@ -203,6 +219,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--dagger-rounds and --dagger-episodes take an integer >= 1, --dagger-from-tf >= 0")
     if args.dagger_from_tf and (args.tag_iterations or args.select_every or args.score_runs_of):
         p.error("--dagger-from-tf trains its own run from a teacher-forced checkpoint")
+    if (args.teacher_fine_tune or args.carry_adam) and not args.dagger_from_tf:
+        p.error("--teacher-fine-tune and --carry-adam fine-tune a checkpoint: give --dagger-from-tf N")
     if args.world is None:
         args.world = Path(f"/tmp/vlnkit/intuit_world_{args.paths}")
     if args.seeds is None:
@@ -283,8 +301,10 @@ def train_row(
         dagger_relabel_stop=args.dagger_relabel if mode == "dagger" else 0.0,
     )
     config = dataclasses.replace(config, inflection_coef=omega_of(args, oracle))
-    if mode == "dagger" and args.dagger_from_tf:
-        config = dataclasses.replace(config, init_from=str(tf_checkpoint(args, spec)))
+    if fine_tunes(args, spec):
+        config = dataclasses.replace(
+            config, init_from=str(tf_checkpoint(args, spec)), init_optimizer=args.carry_adam
+        )
     model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = grid_run_dir(args.out, name, args.seed)
@@ -308,13 +328,14 @@ def train_row(
         "wall_s": round(wall, 1),
         "eval_wall_s": round(time.time() - start - wall, 1),
     }
+    if fine_tunes(args, spec):
+        budget.update(
+            init_from=config.init_from,
+            teacher_forced_updates=args.dagger_from_tf,
+            updates_total=args.dagger_from_tf + args.iterations,
+            optimizer="carried over from init_from" if args.carry_adam else "fresh Adam",
+        )
     if mode == "dagger":
-        if args.dagger_from_tf:
-            budget.update(
-                init_from=config.init_from,
-                teacher_forced_updates=args.dagger_from_tf,
-                updates_total=args.dagger_from_tf + args.iterations,
-            )
         stored = read_json(run / "config.json")
         budget.update(
             dagger_rounds=args.dagger_rounds,
@@ -331,6 +352,13 @@ def train_row(
 
 
 VAL_SEEN = "r2r_ce/val_seen/val_seen.json.gz"
+
+
+def fine_tunes(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str] | None) -> bool:
+    """Whether a grid row starts from its teacher-forced row's checkpoint (--dagger-from-tf)."""
+    if spec is None or not args.dagger_from_tf:
+        return False
+    return spec[3] == "dagger" or args.teacher_fine_tune
 
 
 def grid_run_dir(out: Path, name: str, seed: int) -> Path:
@@ -432,8 +460,10 @@ def row_command(args: argparse.Namespace, name: str) -> str:
     aggregate = (args.dagger_rounds, args.dagger_episodes)
     if spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES):
         extra += f" --dagger-rounds {args.dagger_rounds} --dagger-episodes {args.dagger_episodes}"
-    if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
+    if fine_tunes(args, spec):
         extra += f" --dagger-from-tf {args.dagger_from_tf}"
+        extra += " --teacher-fine-tune" if spec is not None and spec[3] == "teacher" else ""
+        extra += " --carry-adam" if args.carry_adam else ""
     if spec is not None and spec[3] == "dagger" and args.dagger_relabel:
         extra += f" --dagger-relabel {args.dagger_relabel:g}"
     return (
@@ -545,11 +575,12 @@ def run_rows(
                     f"; a STOP ending a collected episode less than {args.dagger_relabel:g} m "
                     "(geodesic) from the goal is labelled STOP (the oracle says STOP only at the goal)"
                 )
-            if args.dagger_from_tf:
-                note += (
-                    f"; fine-tunes the teacher-forced row's checkpoint at {args.dagger_from_tf} updates "
-                    f"(fresh Adam): {args.dagger_from_tf + args.iterations} updates in all"
-                )
+        if fine_tunes(args, spec):
+            adam = "its Adam state carried over" if args.carry_adam else "fresh Adam"
+            note += (
+                f"; fine-tunes the teacher-forced row's checkpoint at {args.dagger_from_tf} updates "
+                f"({adam}): {args.dagger_from_tf + args.iterations} updates in all"
+            )
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
         if args.score_runs_of is not None and spec is not None:
@@ -589,8 +620,11 @@ def row_tag(args: argparse.Namespace, name: str = "") -> str:
     tag = ""
     if spec is not None and spec[3] == "dagger" and args.dagger_relabel:
         tag += f"/relabel{args.dagger_relabel:g}"
+    tag += "/carryadam" if fine_tunes(args, spec) and args.carry_adam else ""
+    if spec is not None and spec[3] == "teacher" and fine_tunes(args, spec) and not args.carry_adam:
+        tag += "/freshadam"  # the lever: NAME@2N resumed the run with its Adam
     tag += f"/{args.dagger_rounds}x{args.dagger_episodes}" if dagger else ""
-    if spec is not None and spec[3] == "dagger" and args.dagger_from_tf:
+    if fine_tunes(args, spec):
         tag += f"@tf{args.dagger_from_tf}+{args.iterations}"
     tag += f"@{args.iterations}" if args.tag_iterations or args.select_every else ""
     tag += "+valseen" if args.select_every else ""

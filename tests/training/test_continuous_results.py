@@ -131,3 +131,23 @@ def test_relabelled_dagger_rows_carry_the_radius_in_name_and_command(
     assert "--dagger-relabel" not in intuit.row_command(plain, "cma/law/dagger/i1")
     with pytest.raises(SystemExit):
         intuit.parse([*argv, "--dagger-relabel", "-1"])
+
+
+def test_fine_tune_levers_carry_their_optimizer_in_name_command_and_budget(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    argv = ["--out", str(tmp_path), "--dagger-episodes", "100", "--dagger-from-tf", "150"]
+    tf = intuit.parse([*argv, "--teacher-fine-tune"])
+    assert intuit.row_tag(tf, "cma/law/tf/i1") == "/freshadam@tf150+150"  # not cma/law/tf/i1@300
+    assert "--dagger-from-tf 150 --teacher-fine-tune" in intuit.row_command(tf, "cma/law/tf/i1")
+    assert intuit.row_tag(tf, "cma/law/dagger/i1") == "/3x100@tf150+150"  # DAgger rows as before
+    spec = next(g for g in intuit.GRID if g[0] == "cma/law/tf/i1")
+    assert intuit.fine_tunes(tf, spec) and not intuit.fine_tunes(intuit.parse(argv), spec)
+    carry = intuit.parse([*argv, "--dagger-relabel", "3", "--carry-adam", "--seed", "1"])
+    assert intuit.row_tag(carry, "cma/law/dagger/i1") == "/relabel3/carryadam/3x100@tf150+150/seed1"
+    assert "--carry-adam" in intuit.row_command(carry, "cma/law/dagger/i1")
+    assert "--carry-adam" not in intuit.row_command(intuit.parse(argv), "cma/law/dagger/i1")
+    assert intuit.row_tag(carry, "cma/law/tf/i1") == "/seed1"  # a TF row without --teacher-fine-tune
+    for bad in (["--teacher-fine-tune"], ["--carry-adam"]):
+        with pytest.raises(SystemExit):
+            intuit.parse(["--out", str(tmp_path), *bad])  # nothing to fine-tune from

@@ -360,6 +360,47 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     assert trainer("tf", iterations=3).iteration == 2
 
 
+def test_init_optimizer_carries_the_checkpoints_adam_state_with_this_runs_lr(
+    small_ce_world: Path, episodes: list, floors: dict, tmp_path: Path
+) -> None:
+    from vlnkit.agents import registry
+    from vlnkit.agents.text import Vocabulary
+    from vlnkit.training.continuous_trainer import ContinuousTrainer
+
+    eps = episodes[:4]
+    env = ContinuousEnv(floors, eps, batch_size=2, max_steps=30, builders=[FakeViews()])
+    words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
+    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
+
+    def trainer(run: str, **kw) -> ContinuousTrainer:
+        policy = registry.make_policy("cma", CMAConfig(hidden_size=32, text=text))
+        config = ContinuousTrainConfig(batch_size=2, max_steps=30, progress_bar=False, **kw)
+        return ContinuousTrainer(config, policy, env, eps, tmp_path / run)  # type: ignore[arg-type]
+
+    first = trainer("tf", iterations=2, lr=1e-3)
+    first.fit()
+    first.close()
+    adam = first.optimizer.state_dict()
+    source = str(tmp_path / "tf" / "checkpoint")
+    fresh = trainer("fresh", iterations=3, init_from=source, lr=5e-4)
+    assert fresh.optimizer.state == {}  # the default: a fresh Adam, as every earlier row
+    carried = trainer("carried", iterations=3, init_from=source, init_optimizer=True, lr=5e-4)
+    state = carried.optimizer.state_dict()
+    assert state["state"].keys() == adam["state"].keys() and len(adam["state"]) > 0
+    for k, moments in adam["state"].items():
+        assert float(state["state"][k]["step"]) == 2.0  # the TF run's two updates
+        assert torch.equal(state["state"][k]["exp_avg"], moments["exp_avg"])
+        assert torch.equal(state["state"][k]["exp_avg_sq"], moments["exp_avg_sq"])
+    assert all(g["lr"] == 5e-4 for g in carried.optimizer.param_groups)  # this run's lr, not the stored one
+    assert carried.info["init_from"]["optimizer"] == "carried over"
+    carried.fit()
+    carried.close()
+    stored = json.loads((tmp_path / "carried" / "config.json").read_text())
+    assert stored["train"]["init_optimizer"] is True
+    with pytest.raises(ConfigError, match="init_optimizer"):
+        ContinuousTrainConfig(init_optimizer=True)  # nothing to carry it from
+
+
 class AlwaysStop:
     """A policy wrapper whose every step's argmax is STOP (the wrapped policy's state is kept)."""
 

@@ -56,6 +56,11 @@ class ContinuousTrainConfig(ConfigBase):
         "of the same agent and model config), with a fresh optimizer: e.g. DAgger fine-tuning of a "
         "teacher-forced run (INTUIT-VLNCE's fine-tune phase); empty: fresh weights.",
     )
+    init_optimizer: bool = option(
+        False,
+        help="With init_from: also load that checkpoint's Adam state (moments and step counts; the "
+        "learning rate stays this config's lr) instead of a fresh Adam.",
+    )
     grad_clip: float = option(40.0, help="Clip the gradient to this global L2 norm; 0 disables clipping.")
     oracle: str = option(
         "shortest",
@@ -135,6 +140,8 @@ class ContinuousTrainConfig(ConfigBase):
         ):
             if not getattr(self, name) >= 0:
                 self.fail(name, "a number >= 0", getattr(self, name))
+        if self.init_optimizer and not self.init_from:
+            self.fail("init_optimizer", "false unless init_from names a checkpoint", self.init_optimizer)
         self.check_choice("oracle", ORACLES)
         self.check_choice("mode", MODES)
         self.check_choice("intuition_weighting", WEIGHTINGS)

@@ -336,6 +336,11 @@ class ContinuousTrainer:
             )
         ckpt.load_model(path, self.module, self.policy.name)  # refuses another agent or a bad file
         self.info["init_from"] = {"checkpoint": str(path.resolve()), "iteration": _iteration_of(path)}
+        if self.config.init_optimizer:  # Adam's moments and step counts carry over; lr is this run's
+            ckpt.load_training_state(path, self.optimizer)
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.config.lr
+            self.info["init_from"]["optimizer"] = "carried over"
 
     def _write_config(self) -> None:
         stored = {
