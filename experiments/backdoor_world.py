@@ -263,6 +263,8 @@ def merge(args: argparse.Namespace) -> None:
             print(f"{part}: not there yet, skipped", flush=True)
             continue
         other = read_json(part)
+        for row in other["rows"]:  # a merged row reruns into the merged file
+            row["command"] = re.sub(r" --results \S+", "", row["command"]) + results_flag(args)
         names = {r["name"] for r in other["rows"]}
         data["rows"] = [r for r in data["rows"] if r["name"] not in names] + other["rows"]
         data.setdefault("encoders", {}).update(other.get("encoders", {}))
@@ -371,6 +373,7 @@ def attack_row(
     if args.views_prefix:
         command += " --views-prefix"
     command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
+    command += results_flag(args)
     if args.hard_negatives:
         command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
     if args.tag:
@@ -486,6 +489,11 @@ def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -
     print(f"{row['name']}: {row['metrics']}", flush=True)
 
 
+def results_flag(args: argparse.Namespace) -> str:
+    """`` --results FILE`` for a row written to another results file than the default (else '')."""
+    return "" if args.results.resolve() == RESULTS.resolve() else f" --results {args.results}"
+
+
 def _row(
     args: argparse.Namespace,
     name: str,
@@ -500,7 +508,7 @@ def _row(
         "split": "val_unseen",
         "world": P.Setup(args.out).world_label(),
         "metrics": metrics,
-        "command": f"python experiments/backdoor_world.py --out {args.out} {command}",
+        "command": f"python experiments/backdoor_world.py --out {args.out} {command}{results_flag(args)}",
         "budget": {"iterations": iterations, "wall_s": round(time.perf_counter() - t0, 1)},
         "notes": notes,
     }
