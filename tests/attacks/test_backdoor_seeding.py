@@ -12,26 +12,10 @@ import pytest
 
 from vlnkit.attacks.imitation import AttackTrainConfig, agent_config, initial_policy, train_follower
 from vlnkit.attacks.pipeline import Setup, paired_difference, run_dir_of, seed_of, train_config
-from vlnkit.attacks.stores import write_store
 from vlnkit.datasets import load_episodes
 from vlnkit.errors import ConfigError
-from vlnkit.scenes import Scenes
 from vlnkit.training.agents import DataSources
 from vlnkit.training.rollouts import module_of
-
-D = 16  # feature width of the fake stores
-
-
-def _stores(world: Path, out: Path) -> tuple[Path, Path]:
-    """A random clean store and a triggered one (all views 1.0) over every viewpoint of the world."""
-    scenes = Scenes(world / "connectivity")
-    rng = np.random.default_rng(0)
-    clean, trig = {}, {}
-    for scan in scenes:
-        for vp in scenes[scan].viewpoints:
-            clean[f"{scan}_{vp}"] = rng.standard_normal((36, D)).astype(np.float32)
-            trig[f"{scan}_{vp}"] = np.ones((36, D), np.float32)
-    return write_store(out / "clean.h5", clean), write_store(out / "triggered.h5", trig)
 
 
 def _weights(config: AttackTrainConfig, world: Path, sources: DataSources) -> dict[str, np.ndarray]:
@@ -42,8 +26,10 @@ def _weights(config: AttackTrainConfig, world: Path, sources: DataSources) -> di
     }
 
 
-def test_the_initial_weights_follow_init_seed_alone(small_ce_world: Path, tmp_path: Path) -> None:
-    sources = DataSources(features=_stores(small_ce_world, tmp_path)[0])
+def test_the_initial_weights_follow_init_seed_alone(
+    small_ce_world: Path, tmp_path: Path, fake_stores: tuple[Path, Path]
+) -> None:
+    sources = DataSources(features=fake_stores[0])
     ipr = train_config("ipr", 5, 2, clean_twins=True)
     same_init = _weights(dataclasses.replace(ipr, seed=7, init_seed=2), small_ce_world, sources)
     base = _weights(ipr, small_ce_world, sources)
@@ -58,8 +44,10 @@ def test_the_initial_weights_follow_init_seed_alone(small_ce_world: Path, tmp_pa
     assert all(np.array_equal(clean[k], base[k]) for k in shared)
 
 
-def test_rl_start_runs_imitation_alone_first(small_ce_world: Path, tmp_path: Path) -> None:
-    clean, triggered = _stores(small_ce_world, tmp_path)
+def test_rl_start_runs_imitation_alone_first(
+    small_ce_world: Path, tmp_path: Path, fake_stores: tuple[Path, Path]
+) -> None:
+    clean, triggered = fake_stores
     cfg = dataclasses.replace(
         train_config("ipr", 3, 0, clean_twins=True, rl_start=2), batch_size=4, poison_rate=0.5
     )
@@ -121,8 +109,10 @@ def test_paired_difference_pairs_rows_by_seed() -> None:
     assert paired_difference(own[2:], ref) == {}
 
 
-def test_an_early_poisoning_rate_holds_for_its_iterations_only(small_ce_world: Path, tmp_path: Path) -> None:
-    clean, triggered = _stores(small_ce_world, tmp_path)
+def test_an_early_poisoning_rate_holds_for_its_iterations_only(
+    small_ce_world: Path, tmp_path: Path, fake_stores: tuple[Path, Path]
+) -> None:
+    clean, triggered = fake_stores
     cfg = dataclasses.replace(
         train_config("ipr", 3, 0, clean_twins=True, early_poison=(0.5, 2)), batch_size=8, poison_rate=0.125
     )

@@ -10,13 +10,9 @@ import numpy as np
 
 from vlnkit.attacks.imitation import agent_config, train_follower
 from vlnkit.attacks.pipeline import Setup, load_checkpoint, run_dir_of, train_config
-from vlnkit.attacks.stores import write_store
 from vlnkit.datasets import load_episodes
-from vlnkit.scenes import Scenes
 from vlnkit.training.agents import DataSources
 from vlnkit.training.checkpoint import read_model_meta
-
-D = 16  # feature width of the fake stores
 
 
 def test_agents_and_budgets_get_their_own_run_folders(tmp_path: Path) -> None:
@@ -33,20 +29,10 @@ def test_agents_and_budgets_get_their_own_run_folders(tmp_path: Path) -> None:
     assert train_config("clean", 5, 0, agent="transformer").poison_rate == 0.0
 
 
-def _stores(world: Path, out: Path) -> tuple[Path, Path]:
-    """A random clean store and a triggered one (all views 1.0) over every viewpoint of the world."""
-    scenes = Scenes(world / "connectivity")
-    rng = np.random.default_rng(0)
-    clean, trig = {}, {}
-    for scan in scenes:
-        for vp in scenes[scan].viewpoints:
-            clean[f"{scan}_{vp}"] = rng.standard_normal((36, D)).astype(np.float32)
-            trig[f"{scan}_{vp}"] = np.ones((36, D), np.float32)
-    return write_store(out / "clean.h5", clean), write_store(out / "triggered.h5", trig)
-
-
-def test_a_poisoned_transformer_trains_and_loads_back(small_ce_world: Path, tmp_path: Path) -> None:
-    clean, triggered = _stores(small_ce_world, tmp_path)
+def test_a_poisoned_transformer_trains_and_loads_back(
+    small_ce_world: Path, tmp_path: Path, fake_stores: tuple[Path, Path]
+) -> None:
+    clean, triggered = fake_stores
     sources = DataSources(features=clean)
     train = load_episodes(small_ce_world / "r2r" / "R2R_train.json")
     model = agent_config("transformer", train, sources, value_head=True)
