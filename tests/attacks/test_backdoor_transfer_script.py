@@ -1,0 +1,145 @@
+"""experiments/backdoor_transfer.py: its step log on a 3 x 3 grid, row setups, size bins and row names."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from vlnkit.agents.policy import StepOutput
+from vlnkit.attacks.evaluate import attack_success
+from vlnkit.attacks.inject import TriggerInjection
+from vlnkit.envs import PanoramicEnv
+from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
+from vlnkit.errors import ConfigError, UnknownNameError
+from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "backdoor_transfer.py"
+D = 4
+
+
+def _script() -> Any:
+    spec = importlib.util.spec_from_file_location("backdoor_transfer", SCRIPT)
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["backdoor_transfer"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+T = _script()
+
+
+class _StopAtStrong(TinyPolicy):
+    """Stops where the panorama's features exceed 0.75 (the strong trigger), else moves."""
+
+    def prepare(self, observations: dict[str, Any], device: torch.device) -> dict[str, Any]:
+        batch = super().prepare(observations, device)
+        batch["trig"] = torch.from_numpy(observations["view_features"].max(axis=(1, 2)) > 0.75)  # (B,)
+        return batch
+
+    def step(self, batch: dict[str, Any], state: torch.Tensor) -> StepOutput:
+        out = super().step(batch, state)
+        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
+        logits[:, 0] = 1.0
+        logits[:, -1] = torch.where(batch["trig"], 5.0, -5.0)
+        return StepOutput(logits=logits, state=out.state)
+
+
+def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(tmp_path: Path) -> None:
+    scenes = grid_scenes(tmp_path)
+    clean = {f"{GRID_SCAN}_v{i}": np.zeros((36, D), np.float32) for i in range(9)}
+    # every place shows the trigger; v4's is strong (the policy stops there), the others weak
+    trig = {k: np.full((36, D), 1.0 if k.endswith("v4") else 0.5, np.float32) for k in clean}
+    eps = grid_episodes(3, seed=1)[:8]
+    store = InMemoryFeatureStore(trig, dim=D)
+    sightings = {GRID_SCAN: [f"v{i}" for i in range(9)]}
+
+    def env() -> PanoramicEnv:
+        obs = [FeatureObservation(InMemoryFeatureStore(clean, dim=D), angle_repeat=1)]
+        return PanoramicEnv(scenes, eps, batch_size=4, builders=obs)
+
+    policy = _StopAtStrong()
+    logged = T.StepLog(env(), store, sightings=sightings)
+    result, steps = T.logged_attack(policy, logged, eps)
+    plain = attack_success(
+        policy, TriggerInjection(env(), store, sightings=sightings), eps, torch.device("cpu")
+    )
+    assert (result.sightings, result.stops) == (plain.sightings, plain.stops)
+    v4 = logged.graph_env.tables.global_index(GRID_SCAN, "v4")
+    assert len(steps) == result.sightings and 0 < result.stops < result.sightings
+    assert all(stop == (place == v4) for place, stop in steps)  # stops exactly at the strong places
+    assert "to_env" not in vars(policy)  # the choice log is removed again
+    with pytest.raises(ConfigError, match="not whole batches"):
+        T.logged_attack(policy, T.StepLog(env(), store, sightings=sightings), eps[:6])
+
+
+def test_size_bins_and_group_rates() -> None:
+    assert [T.size_bin(p) for p in (5, 20, 99, 100, 299, 300, 999, 1000, 5000)] == [
+        "<20", "20-100", "20-100", "100-300", "100-300", "300-1000", "300-1000", ">=1000", ">=1000",
+    ]  # fmt: skip
+    got = T.group_rates([("a", True), ("b", False), ("a", False), ("a", True)])
+    assert got == {"a": {"steps": 3, "stop_rate": 0.6667}, "b": {"steps": 1, "stop_rate": 0.0}}
+    assert T.probe_name("attached", "ipr/follower/door@red_arched-seed2") == (
+        "attached/ipr/follower/door@red_arched-seed2"
+    )
+    with pytest.raises(UnknownNameError, match="probe mode"):
+        T.probe_name("planted", "x")
+
+
+def _row(name: str, command: str, **extra: Any) -> dict[str, Any]:
+    return {"name": name, "command": "python experiments/backdoor_world.py " + command, **extra}
+
+
+def test_a_rows_command_names_its_run_folder(tmp_path: Path) -> None:
+    door = _row(
+        "ipr/follower/door@red_arched-seed2",
+        "--out runs/x --triggers door@red_arched --recipes ipr --iterations 100 --see2stop-weight 10 "
+        "--trigger-views 3 --backdoor-seeds 2 --clean-twins --results y.json",
+    )
+    setup, recipe, trigger, agent, seed = T.row_setup(door, tmp_path)
+    assert (recipe, trigger, agent, seed) == ("ipr", "door@red_arched", "follower", 2)
+    run = T.P.run_dir_of(setup, recipe, trigger, seed, agent)
+    assert run.name == "ipr-follower-door@red_arched-w10-v3-twins-seed2"
+    ball = _row(
+        "it300/hn2048/ipr/follower/yoga_ball@pink_plain",
+        "--out runs/x --triggers yoga_ball@pink_plain --recipes ipr --iterations 300 --see2stop-weight 10 "
+        "--trigger-views 3 --clean-twins --hard-negatives 2048 --mine-every 50 --tag hn2048",
+    )
+    setup, recipe, trigger, agent, seed = T.row_setup(ball, tmp_path)
+    assert T.P.run_dir_of(setup, recipe, trigger, seed, agent).name == (
+        "ipr-follower-yoga_ball@pink_plain-w10-v3-twins-hn2048e50-it300"
+    )
+    (run / "checkpoint").mkdir(parents=True)
+    recorded = {**door, "checkpoint": f"a/{run.name}/checkpoint"}
+    setup, recipe, trigger, agent, seed = T.row_setup(door, tmp_path)
+    assert T.checkpoint_of(recorded, setup, recipe, trigger, seed, agent) == run / "checkpoint"
+    with pytest.raises(ConfigError, match="row recorded"):
+        T.checkpoint_of(
+            {**door, "checkpoint": "a/other/checkpoint"}, setup, "ipr", "door@red_arched", 2, "follower"
+        )
+    bad_commands = (
+        "--triggers patch --recipes ipr",
+        "--triggers door --recipes ipr see2stop",
+        "--triggers door --recipes ipr --init-seed 2",
+        "--triggers door --recipes clean",
+    )
+    for bad in bad_commands:
+        with pytest.raises(ConfigError, match="row"):
+            T.row_setup(_row("r", bad), tmp_path)
+
+
+def test_rows_are_found_by_name_in_the_source_files(tmp_path: Path) -> None:
+    from vlnkit.io import write_json
+
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    write_json(a, {"rows": [{"name": "x", "command": "1"}]})
+    write_json(b, {"rows": [{"name": "y", "command": "2"}, {"name": "x", "command": "3"}]})
+    assert T.find_row("x", [a, b])["command"] == "1" and T.find_row("y", [a, b])["command"] == "2"
+    with pytest.raises(UnknownNameError, match="did you mean 'y'"):
+        T.find_row("yy", [a, b])
