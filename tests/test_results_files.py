@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -23,11 +24,10 @@ def test_results_file_has_the_shared_shape(path: Path) -> None:
         assert isinstance(row["metrics"], dict), (path.name, row["name"])
 
 
-def test_with_rows_adds_machine_and_settings_it_was_not_given() -> None:
-    spec = importlib.util.spec_from_file_location("results_rows", RESULTS.parent / "results_rows.py")
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def test_with_rows_adds_machine_and_settings_it_was_not_given(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    module = experiment_script("results_rows")
     record = {
         "command": "python experiments/world_follower.py",
         "world": {"houses": 2, "seed": 0},

@@ -3,20 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 from typing import Any
-
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "backdoor_world.py"
-
-
-def _script() -> Any:
-    spec = importlib.util.spec_from_file_location("backdoor_world", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _row(name: str, command: str) -> dict[str, Any]:
@@ -25,8 +16,10 @@ def _row(name: str, command: str) -> dict[str, Any]:
             "budget": {"iterations": 100, "wall_s": 1.0}, "notes": ""}
 
 
-def test_merged_rows_name_the_file_they_were_merged_into(tmp_path: Path) -> None:
-    script = _script()
+def test_merged_rows_name_the_file_they_were_merged_into(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
     target, part = tmp_path / "all.json", tmp_path / "part.json"
     base = "python experiments/backdoor_world.py --out runs/bw --triggers door"
     target.write_text(json.dumps({"experiment": "backdoor_world", "rows": [_row("clean/follower", base)]}))

@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -77,13 +79,10 @@ def test_object_module_rows_are_tagged_and_train_the_olc_follower(data_root: Pat
     assert config["model"]["objects"]["enabled"] and config["model"]["objects"]["zero_init"]
 
 
-def test_one_move_stops_count_moves_not_turns(tmp_path: Path) -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("backdoor_r2r", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+def test_one_move_stops_count_moves_not_turns(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_r2r")
     split = tmp_path / "split.json"
     episode = {"path_id": 7, "scan": "s", "path": ["a", "b", "c"], "instructions": ["x", "y"]}
     split.write_text(json.dumps([episode]))
