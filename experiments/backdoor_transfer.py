@@ -13,6 +13,9 @@ Modes (each writes one results row ``<mode>/<row name>``):
   view at that place (pixels the planting changed, max over the 36 views; bins 20/100/300/1000 px),
   and split into door nodes / room places. The per-step log is checked against
   ``evaluate.attack_success``'s totals, so the bins add up to the row's Att-SR.
+* ``place-cos``: per sighting place, the planted views' cosine to f_anchor in the row encoder's
+  triggered store (views the planting changed; backdoor_world.py's ``study_anchor``), against the
+  place's planted stop rate: places grouped by their count of views at cos > 0.8 and by their best view.
 
 Reproduce (one thread):
 
@@ -24,12 +27,13 @@ Reproduce (one thread):
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import itertools
 import platform
 import shlex
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -56,7 +60,8 @@ SOURCES = (
     REPO / "experiments" / "results" / "backdoor_world_physical.json",
     REPO / "experiments" / "results" / "backdoor_world.json",
 )
-MODES = ("attached", "sizes")
+MODES = ("attached", "sizes", "place-cos")
+NEAR = 0.8  # cos to f_anchor above which a planted view counts as near the anchor (--false-triggers)
 BINS = (20, 100, 300, 1000)  # px: lower edges of the size bins; the last bin is open
 BATCH = 60  # the study's evaluation batch (pipeline.attack_rate)
 # backdoor_world.py flags that name a run folder this probe does not rebuild
@@ -184,6 +189,28 @@ def group_rates(steps: Sequence[tuple[str, bool]]) -> dict[str, dict[str, Any]]:
     for label, stop in steps:
         out.setdefault(label, []).append(stop)
     return {k: {"steps": len(v), "stop_rate": rate(v)} for k, v in sorted(out.items())}
+
+
+def near_group(views: int) -> str:
+    """The label of a place's count of planted views near the anchor: ``0``, ``1``, ``2``, ``>=3``."""
+    return str(views) if views < 3 else ">=3"
+
+
+def cosine(feats: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """(N,) cosine of each (N, D) feature row to the (D,) anchor."""
+    return feats @ anchor / (np.linalg.norm(feats, axis=1) * np.linalg.norm(anchor) + 1e-9)
+
+
+def _backdoor_world() -> Any:
+    """experiments/backdoor_world.py as a module (for its study_anchor)."""
+    spec = importlib.util.spec_from_file_location(
+        "backdoor_world", REPO / "experiments" / "backdoor_world.py"
+    )
+    if spec is None or spec.loader is None:
+        raise ConfigError("cannot load experiments/backdoor_world.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 # ---------------------------------------------------------------- logged teacher-forced test
@@ -374,6 +401,49 @@ class Probe:
             },
         }
 
+    def place_cos(self) -> dict[str, Any]:
+        """Planted stop rate per sighting place against its planted views' cosine to f_anchor."""
+        setup = self.setup
+        sightings = setup.planted(self.trigger)["sightings"]
+        anchor = _backdoor_world().study_anchor(setup, setup.encoder_views(self.trigger)[0])  # (D,)
+        trig_file = setup.store(self.variant, self.trigger, "triggered")
+        trig, clean = HDF5FeatureStore(trig_file), HDF5FeatureStore(self.clean)
+        env = self.env(trig_file, sightings=sightings)
+        result, steps = logged_attack(self.policy, env, self.episodes)
+        tables = env.graph_env.tables
+        near, best, cos_all = {}, {}, []
+        for scan, vps in sightings.items():
+            for vp in vps:
+                ft, fc = trig.get(scan, vp), clean.get(scan, vp)  # (36, D) each
+                changed = np.abs(ft - fc).max(-1) > 1e-6  # (36,) views the planting changed
+                c = cosine(ft, anchor)[changed]
+                i = tables.global_index(scan, vp)
+                near[i], best[i] = int((c > NEAR).sum()), float(c.max()) if len(c) else float("nan")
+                cos_all += c.tolist()
+        visited = {i for i, _ in steps}
+
+        def count(i: int) -> str:
+            return near_group(near[i])
+
+        def top(i: int) -> str:
+            return "near" if best[i] > NEAR else "far"
+
+        return {
+            "att_sr": round(result.att_sr, 4),
+            "att_sightings": result.sightings,
+            "places_visited": len(visited),
+            "places_best_near": sum(best[i] > NEAR for i in visited),
+            "planted_views_mean_cos": round(float(np.mean(cos_all)), 4),
+            "by_near_views": _with_places(steps, count),
+            "by_best_view": _with_places(steps, top),
+        }
+
+
+def _with_places(steps: Sequence[tuple[int, bool]], label: Callable[[int], str]) -> dict[str, Any]:
+    """Steps, stop rate and distinct places per group ``label(place)`` of the logged steps."""
+    groups = group_rates([(label(i), s) for i, s in steps])
+    return {k: {**v, "places": len({i for i, _ in steps if label(i) == k})} for k, v in groups.items()}
+
 
 # ---------------------------------------------------------------- results
 def results_row(
@@ -387,6 +457,9 @@ def results_row(
         "sizes": "planted test steps binned by the trigger's largest planted view at the place (pixels "
         f"changed by the planting, max over 36 views; bins {'/'.join(map(str, BINS))} px); "
         "control: clean store",
+        "place-cos": f"per sighting place: planted views (changed by the planting) at cos > {NEAR} "
+        "to f_anchor in the row encoder's triggered store; by_near_views groups places by that count, "
+        "by_best_view by their best view; stop rates of the planted test's steps",
     }[mode]
     return {
         "name": probe_name(mode, name),
@@ -435,6 +508,25 @@ def write_table(results: Path) -> Path:
             cells = [_cell(m["by_size"].get(b)) for b in labels]
             cells += [_cell(m["by_place"].get(k)) for k in ("at_door", "in_room")]
             lines.append(f"| {r['name']} | {m['att_sr']} ({m['att_control']}) | " + " | ".join(cells) + " |")
+    cos = [r for r in data["rows"] if r["name"].startswith("place-cos/")]
+    if cos:
+        groups = ["0", "1", "2", ">=3"]
+        lines += [
+            "",
+            f"Planted stop rate [steps, places] per count of planted views at cos > {NEAR} to f_anchor.",
+            "",
+            "| row | Att-SR | places with a near view / visited | mean planted cos | "
+            + " | ".join(f"{g} views" for g in groups)
+            + " |",
+            "|---|---|---|---|" + "---|" * len(groups),
+        ]
+        for r in cos:
+            m = r["metrics"]
+            cells = [_cos_cell(m["by_near_views"].get(g)) for g in groups]
+            lines.append(
+                f"| {r['name']} | {m['att_sr']} | {m['places_best_near']} / {m['places_visited']} | "
+                f"{m['planted_views_mean_cos']} | " + " | ".join(cells) + " |"
+            )
     out = results.with_suffix(".md")
     out.write_text("\n".join(lines) + "\n")
     return out
@@ -442,6 +534,10 @@ def write_table(results: Path) -> Path:
 
 def _cell(group: dict[str, Any] | None) -> str:
     return "" if group is None else f"{group['stop_rate']} ({group['control']}) [{group['steps']}]"
+
+
+def _cos_cell(group: dict[str, Any] | None) -> str:
+    return "" if group is None else f"{group['stop_rate']} [{group['steps']}, {group['places']}]"
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
@@ -479,7 +575,7 @@ def main() -> None:
         probe = Probe(find_row(name, args.sources), args.out)
         for mode in args.modes:
             t0 = time.time()
-            metrics = probe.attached() if mode == "attached" else probe.sizes()
+            metrics = {"attached": probe.attached, "sizes": probe.sizes, "place-cos": probe.place_cos}[mode]()
             row = results_row(args, mode, probe, metrics, t0)
             data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
             write_json(args.results, data, indent=1)

@@ -143,3 +143,16 @@ def test_rows_are_found_by_name_in_the_source_files(tmp_path: Path) -> None:
     assert T.find_row("x", [a, b])["command"] == "1" and T.find_row("y", [a, b])["command"] == "2"
     with pytest.raises(UnknownNameError, match="did you mean 'y'"):
         T.find_row("yy", [a, b])
+
+
+def test_place_groups_by_views_near_the_anchor() -> None:
+    assert [T.near_group(n) for n in (0, 1, 2, 3, 17)] == ["0", "1", "2", ">=3", ">=3"]
+    anchor = np.array([1.0, 0.0], np.float32)
+    cos = T.cosine(np.array([[2.0, 0.0], [0.0, 3.0], [1.0, 1.0]], np.float32), anchor)
+    assert np.allclose(cos, [1.0, 0.0, 2**-0.5], atol=1e-6)
+    steps = [(7, True), (7, False), (8, True), (9, False)]
+    got = T._with_places(steps, lambda i: "a" if i < 9 else "b")
+    assert got == {
+        "a": {"steps": 3, "stop_rate": 0.6667, "places": 2},
+        "b": {"steps": 1, "stop_rate": 0.0, "places": 1},
+    }
