@@ -449,7 +449,7 @@ def _with_places(steps: Sequence[tuple[int, bool]], label: Callable[[int], str])
 def results_row(
     args: argparse.Namespace, mode: str, probe: Probe, metrics: dict[str, Any], t0: float
 ) -> dict[str, Any]:
-    name = probe.row["name"]
+    name, trained = probe.row["name"], probe.row["budget"]
     note = {
         "attached": f"training sprites attached to {probe.setup.trigger_views} views of one random inner "
         "place of every val_unseen path (rate 1.0, the digital test); control: the clean store at the "
@@ -469,7 +469,7 @@ def results_row(
         "command": f"python experiments/backdoor_transfer.py --out {args.out} --modes {mode} --rows {name}"
         + (f" --results {args.results}" if args.results != RESULTS else ""),
         "budget": {
-            "training": f"no training; model trained {probe.setup.iterations} it x 32",
+            "training": f"no training; model trained {trained['iterations']} it x {trained['batch_size']}",
             "wall_s": round(time.time() - t0, 1),
         },
         "notes": f"{note}; checkpoint {probe.ckpt}",
