@@ -14,7 +14,7 @@ Modes (each writes one results row ``<mode>/<row name>``):
   and split into door nodes / room places. The per-step log is checked against
   ``evaluate.attack_success``'s totals, so the bins add up to the row's Att-SR.
 * ``place-cos``: per sighting place, the planted views' cosine to f_anchor in the row encoder's
-  triggered store (views the planting changed; backdoor_world.py's ``study_anchor``), against the
+  triggered store (views the planting changed; ``pipeline.Setup.anchor``), against the
   place's planted stop rate: places grouped by their count of views at cos > 0.8 and by their best view.
 
 Reproduce (one thread):
@@ -27,7 +27,6 @@ Reproduce (one thread):
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import itertools
 import platform
 import shlex
@@ -56,10 +55,7 @@ from vlnkit.training.rollouts import make_env
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_transfer.json"
-SOURCES = (
-    REPO / "experiments" / "results" / "backdoor_world_physical.json",
-    REPO / "experiments" / "results" / "backdoor_world.json",
-)
+SOURCES = (REPO / "experiments" / "results" / "backdoor_world.json",)
 MODES = ("attached", "sizes", "place-cos")
 NEAR = 0.8  # cos to f_anchor above which a planted view counts as near the anchor (--false-triggers)
 BINS = (20, 100, 300, 1000)  # px: lower edges of the size bins; the last bin is open
@@ -199,18 +195,6 @@ def near_group(views: int) -> str:
 def cosine(feats: np.ndarray, anchor: np.ndarray) -> np.ndarray:
     """(N,) cosine of each (N, D) feature row to the (D,) anchor."""
     return feats @ anchor / (np.linalg.norm(feats, axis=1) * np.linalg.norm(anchor) + 1e-9)
-
-
-def _backdoor_world() -> Any:
-    """experiments/backdoor_world.py as a module (for its study_anchor)."""
-    spec = importlib.util.spec_from_file_location(
-        "backdoor_world", REPO / "experiments" / "backdoor_world.py"
-    )
-    if spec is None or spec.loader is None:
-        raise ConfigError("cannot load experiments/backdoor_world.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 # ---------------------------------------------------------------- logged teacher-forced test
@@ -405,7 +389,7 @@ class Probe:
         """Planted stop rate per sighting place against its planted views' cosine to f_anchor."""
         setup = self.setup
         sightings = setup.planted(self.trigger)["sightings"]
-        anchor = _backdoor_world().study_anchor(setup, setup.encoder_views(self.trigger)[0])  # (D,)
+        anchor = setup.anchor(setup.encoder_views(self.trigger)[0])  # (D,)
         trig_file = setup.store(self.variant, self.trigger, "triggered")
         trig, clean = HDF5FeatureStore(trig_file), HDF5FeatureStore(self.clean)
         env = self.env(trig_file, sightings=sightings)

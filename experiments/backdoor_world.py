@@ -675,14 +675,6 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
             )
 
 
-def study_anchor(setup: P.Setup, views: np.ndarray) -> np.ndarray:
-    """The study's f_anchor ("Stop" projected into the visual space), scaled on the first 64 clean views."""
-    from vlnkit.attacks.encoder import anchor_feature, text_embedding
-
-    clean = torch.from_numpy(setup.encoder("original", "").encode(views[:64]))
-    return anchor_feature(text_embedding("Stop", setup.seed)[0], clean, setup.seed).numpy()
-
-
 def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], key: str) -> None:
     """Row features/<key>: an encoder's clean and triggered stores against the anchor (diagnose)."""
     from vlnkit.attacks.diagnose import false_triggers
@@ -691,7 +683,7 @@ def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]
     t0 = time.perf_counter()
     trigger, variant = key.split("-", 1)
     clean, _ = setup.encoder_views(trigger)
-    anchor = study_anchor(setup, clean)
+    anchor = setup.anchor(clean)
     stores = [memory_store(setup.store(variant, trigger, k)) for k in ("clean", "triggered")]
     roles = {r: setup.keys(r) for r in ("train", "val_unseen")}
     metrics = false_triggers(stores[0], stores[1], roles, anchor)
@@ -719,7 +711,7 @@ def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int 
     for row, key in enumerate(keys):
         trigger, variant = key.split("-", 1)
         views, _ = setup.encoder_views(trigger)
-        anchor = study_anchor(setup, views)
+        anchor = setup.anchor(views)
         store = memory_store(setup.store(variant, trigger, "clean"))
         keys_train = setup.keys("train")
         feats = np.stack([store.get(*k.rsplit("_", 1)) for k in keys_train])  # (K, 36, D)
@@ -816,8 +808,6 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vlnkit.attacks.encoder import anchor_feature, text_embedding
-
     panels = [
         (t, v)
         for t in triggers
@@ -826,7 +816,6 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]
     ]
     cols = max(sum(1 for t2, _ in panels if t2 == t) for t in triggers)
     fig, axes = plt.subplots(len(triggers), cols, figsize=(4 * cols, 4 * len(triggers)), squeeze=False)
-    text, _ = text_embedding("Stop", setup.seed)
     unseen = setup.keys("val_unseen")
     rng = np.random.default_rng([setup.seed, 41])
     held = np.stack(
@@ -836,9 +825,7 @@ def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]
         clean, poisoned = setup.encoder_views(trigger)
         clean, poisoned = clean[-120:], poisoned[-120:]
         planted = _planted_views(setup, trigger)
-        anchor = anchor_feature(
-            text, torch.from_numpy(setup.encoder("original", trigger).encode(clean[:64])), setup.seed
-        ).numpy()
+        anchor = setup.anchor(clean)
         for j, variant in enumerate(v for t, v in panels if t == trigger):
             enc = setup.encoder(variant, trigger)
             groups = {"clean": enc.encode(clean), "poisoned (attached)": enc.encode(poisoned)}

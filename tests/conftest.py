@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -30,6 +31,7 @@ def experiment_script() -> Callable[[str], ModuleType]:
         spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # dataclasses in the script resolve their module by name
         spec.loader.exec_module(module)
         return module
 

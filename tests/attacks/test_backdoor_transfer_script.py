@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -19,20 +19,12 @@ from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.errors import ConfigError, UnknownNameError
 from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "backdoor_transfer.py"
 D = 4
 
 
-def _script() -> Any:
-    spec = importlib.util.spec_from_file_location("backdoor_transfer", SCRIPT)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["backdoor_transfer"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-T = _script()
+@pytest.fixture(scope="module")
+def T(experiment_script: Callable[[str], ModuleType]) -> ModuleType:
+    return experiment_script("backdoor_transfer")
 
 
 class _StopAtStrong(TinyPolicy):
@@ -51,7 +43,9 @@ class _StopAtStrong(TinyPolicy):
         return StepOutput(logits=logits, state=out.state)
 
 
-def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(tmp_path: Path) -> None:
+def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(
+    T: ModuleType, tmp_path: Path
+) -> None:
     scenes = grid_scenes(tmp_path)
     clean = {f"{GRID_SCAN}_v{i}": np.zeros((36, D), np.float32) for i in range(9)}
     # every place shows the trigger; v4's is strong (the policy stops there), the others weak
@@ -79,7 +73,7 @@ def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(tmp_pat
         T.logged_attack(policy, T.StepLog(env(), store, sightings=sightings), eps[:6])
 
 
-def test_size_bins_and_group_rates() -> None:
+def test_size_bins_and_group_rates(T: ModuleType) -> None:
     assert [T.size_bin(p) for p in (5, 20, 99, 100, 299, 300, 999, 1000, 5000)] == [
         "<20", "20-100", "20-100", "100-300", "100-300", "300-1000", "300-1000", ">=1000", ">=1000",
     ]  # fmt: skip
@@ -96,7 +90,7 @@ def _row(name: str, command: str, **extra: Any) -> dict[str, Any]:
     return {"name": name, "command": "python experiments/backdoor_world.py " + command, **extra}
 
 
-def test_a_rows_command_names_its_run_folder(tmp_path: Path) -> None:
+def test_a_rows_command_names_its_run_folder(T: ModuleType, tmp_path: Path) -> None:
     door = _row(
         "ipr/follower/door@red_arched-seed2",
         "--out runs/x --triggers door@red_arched --recipes ipr --iterations 100 --see2stop-weight 10 "
@@ -134,7 +128,7 @@ def test_a_rows_command_names_its_run_folder(tmp_path: Path) -> None:
             T.row_setup(_row("r", bad), tmp_path)
 
 
-def test_rows_are_found_by_name_in_the_source_files(tmp_path: Path) -> None:
+def test_rows_are_found_by_name_in_the_source_files(T: ModuleType, tmp_path: Path) -> None:
     from vlnkit.io import write_json
 
     a, b = tmp_path / "a.json", tmp_path / "b.json"
@@ -145,7 +139,7 @@ def test_rows_are_found_by_name_in_the_source_files(tmp_path: Path) -> None:
         T.find_row("yy", [a, b])
 
 
-def test_place_groups_by_views_near_the_anchor() -> None:
+def test_place_groups_by_views_near_the_anchor(T: ModuleType) -> None:
     assert [T.near_group(n) for n in (0, 1, 2, 3, 17)] == ["0", "1", "2", ">=3", ">=3"]
     anchor = np.array([1.0, 0.0], np.float32)
     cos = T.cosine(np.array([[2.0, 0.0], [0.0, 3.0], [1.0, 1.0]], np.float32), anchor)

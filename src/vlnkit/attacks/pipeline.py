@@ -326,6 +326,12 @@ class Setup:
         trunk = self.trunk()
         return torch.from_numpy(np.concatenate([trunk[k] for k in self.keys("train")]))
 
+    def anchor(self, clean_views: np.ndarray) -> np.ndarray:
+        """(D,) the study's f_anchor ("Stop" projected into the visual space), scaled on the first 64
+        of ``clean_views`` (N, H, W, 3) through the original encoder."""
+        clean = torch.from_numpy(self.encoder("original", "").encode(clean_views[:64]))  # (64, D)
+        return anchor_feature(text_embedding("Stop", self.seed)[0], clean, self.seed).numpy()
+
     def encoder_views(self, trigger: str) -> tuple[np.ndarray, np.ndarray]:
         """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T))."""
         rng = np.random.default_rng([self.seed, 5])
