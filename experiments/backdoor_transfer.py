@@ -541,7 +541,8 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "out": str(args.out),
             "bins_px": list(BINS),
             "eval_batch": BATCH,
-            "sources": [str(s) for s in args.sources],
+            "sources": [str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
+                        for s in args.sources],
         },
         "rows": [],
     }
