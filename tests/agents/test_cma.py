@@ -80,7 +80,7 @@ def test_registered_as_continuous_agents() -> None:
     assert CMA.action_space == "continuous"
     from vlnkit.cli.main import app
 
-    result = CliRunner().invoke(app, ["train", "cma", "--help"])
+    result = CliRunner().invoke(app, ["train", "cma", "--help"], env={"COLUMNS": "200"})  # no truncated flags
     assert result.exit_code == 0, result.output
     for flag in ("--intuition-steps", "--oracle", "--dagger-p", "--intuition-weighting", "--egocentric-size"):
         assert flag in result.output, flag
