@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -315,9 +317,9 @@ def test_validation_selects_the_best_spl_checkpoint_on_a_spread_subset(
     assert (tmp_path / "run" / "checkpoint").resolve().name == f"ckpt_{best:06d}"
 
 
-def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
-    small_ce_world: Path, episodes: list, floors: dict, tmp_path: Path
-) -> None:
+@pytest.fixture
+def cma_trainer(episodes: list, floors: dict, tmp_path: Path) -> Callable[..., Any]:
+    """CMA trainers on 4 episodes of the small world (fake views), one run folder per name."""
     from vlnkit.agents import registry
     from vlnkit.agents.text import Vocabulary
     from vlnkit.training.continuous_trainer import ContinuousTrainer
@@ -327,16 +329,22 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
     text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
 
-    def trainer(run: str, hidden: int = 32, **kw) -> ContinuousTrainer:
+    def trainer(run: str, hidden: int = 32, **kw: Any) -> ContinuousTrainer:
         policy = registry.make_policy("cma", CMAConfig(hidden_size=hidden, text=text))
         config = ContinuousTrainConfig(batch_size=2, max_steps=30, progress_bar=False, **kw)
         return ContinuousTrainer(config, policy, env, eps, tmp_path / run)  # type: ignore[arg-type]
 
-    first = trainer("tf", iterations=2)
+    return trainer
+
+
+def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
+    cma_trainer: Callable[..., Any], tmp_path: Path
+) -> None:
+    first = cma_trainer("tf", iterations=2)
     first.fit()
     first.close()
     trained = {k: v.clone() for k, v in first.module.state_dict().items()}
-    tuned = trainer(
+    tuned = cma_trainer(
         "dagger",
         iterations=3,
         mode="dagger",
@@ -353,38 +361,24 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     tuned.close()
     assert any(not torch.equal(tuned.module.state_dict()[k], v) for k, v in trained.items())
     with pytest.raises(ConfigError, match="model config differs"):
-        trainer("other", hidden=16, init_from=str(tmp_path / "tf" / "checkpoint"))
+        cma_trainer("other", hidden=16, init_from=str(tmp_path / "tf" / "checkpoint"))
     stored = json.loads((tmp_path / "tf" / "config.json").read_text())
     del stored["train"]["init_from"]  # a run written before the field existed still resumes
     (tmp_path / "tf" / "config.json").write_text(json.dumps(stored))
-    assert trainer("tf", iterations=3).iteration == 2
+    assert cma_trainer("tf", iterations=3).iteration == 2
 
 
 def test_init_optimizer_carries_the_checkpoints_adam_state_with_this_runs_lr(
-    small_ce_world: Path, episodes: list, floors: dict, tmp_path: Path
+    cma_trainer: Callable[..., Any], tmp_path: Path
 ) -> None:
-    from vlnkit.agents import registry
-    from vlnkit.agents.text import Vocabulary
-    from vlnkit.training.continuous_trainer import ContinuousTrainer
-
-    eps = episodes[:4]
-    env = ContinuousEnv(floors, eps, batch_size=2, max_steps=30, builders=[FakeViews()])
-    words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
-    text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
-
-    def trainer(run: str, **kw) -> ContinuousTrainer:
-        policy = registry.make_policy("cma", CMAConfig(hidden_size=32, text=text))
-        config = ContinuousTrainConfig(batch_size=2, max_steps=30, progress_bar=False, **kw)
-        return ContinuousTrainer(config, policy, env, eps, tmp_path / run)  # type: ignore[arg-type]
-
-    first = trainer("tf", iterations=2, lr=1e-3)
+    first = cma_trainer("tf", iterations=2, lr=1e-3)
     first.fit()
     first.close()
     adam = first.optimizer.state_dict()
     source = str(tmp_path / "tf" / "checkpoint")
-    fresh = trainer("fresh", iterations=3, init_from=source, lr=5e-4)
+    fresh = cma_trainer("fresh", iterations=3, init_from=source, lr=5e-4)
     assert fresh.optimizer.state == {}  # the default: a fresh Adam, as every earlier row
-    carried = trainer("carried", iterations=3, init_from=source, init_optimizer=True, lr=5e-4)
+    carried = cma_trainer("carried", iterations=3, init_from=source, init_optimizer=True, lr=5e-4)
     state = carried.optimizer.state_dict()
     assert state["state"].keys() == adam["state"].keys() and len(adam["state"]) > 0
     for k, moments in adam["state"].items():
