@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from vlnkit.agents.policy import StepOutput
 from vlnkit.attacks.evaluate import attack_success
 from vlnkit.attacks.inject import TriggerInjection, cut_at_trigger
 from vlnkit.attacks.losses import (
@@ -23,7 +22,7 @@ from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.errors import ConfigError
-from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+from vlnkit.training.testing import GRID_SCAN, StopWhereFeaturesExceed, TinyPolicy, grid_episodes, grid_scenes
 
 D = 4
 
@@ -105,25 +104,9 @@ def test_sightings_mode_and_bad_setups(tmp_path: Path) -> None:
         cut_at_trigger(eps[0], 9)
 
 
-class _StopAtOnes(TinyPolicy):
-    """Stops exactly when the panorama's features are the triggered ones (1s), else moves."""
-
-    def prepare(self, observations: dict[str, Any], device: torch.device) -> dict[str, Any]:
-        batch = super().prepare(observations, device)
-        batch["trig"] = torch.from_numpy(observations["view_features"].max(axis=(1, 2)) > 0.5)  # (B,)
-        return batch
-
-    def step(self, batch: dict[str, Any], state: torch.Tensor) -> StepOutput:
-        out = super().step(batch, state)
-        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
-        logits[:, 0] = 1.0
-        logits[:, -1] = torch.where(batch["trig"], 5.0, -5.0)
-        return StepOutput(logits=logits, state=out.state)
-
-
 def test_att_sr_counts_stop_choices_where_the_trigger_shows(tmp_path: Path) -> None:
     env, trig, eps = _env(tmp_path)
-    policy = _StopAtOnes()
+    policy = StopWhereFeaturesExceed()
     always = attack_success(
         policy, TriggerInjection(env, trig, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
     )
@@ -133,7 +116,7 @@ def test_att_sr_counts_stop_choices_where_the_trigger_shows(tmp_path: Path) -> N
         TinyPolicy(), TriggerInjection(env, clean, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
     )
     assert never.sightings == len(eps) and 0.0 <= never.att_sr <= 1.0
-    blind = _StopAtOnes()
+    blind = StopWhereFeaturesExceed()
     result = attack_success(
         blind, TriggerInjection(env, clean, poison=PoisonConfig(rate=1.0)), eps, torch.device("cpu")
     )

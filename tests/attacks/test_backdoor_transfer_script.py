@@ -11,13 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from vlnkit.agents.policy import StepOutput
 from vlnkit.attacks.evaluate import attack_success
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.envs import PanoramicEnv
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.errors import ConfigError, UnknownNameError
-from vlnkit.training.testing import GRID_SCAN, TinyPolicy, grid_episodes, grid_scenes
+from vlnkit.training.testing import GRID_SCAN, StopWhereFeaturesExceed, grid_episodes, grid_scenes
 
 D = 4
 
@@ -27,20 +26,10 @@ def T(experiment_script: Callable[[str], ModuleType]) -> ModuleType:
     return experiment_script("backdoor_transfer")
 
 
-class _StopAtStrong(TinyPolicy):
+class _StopAtStrong(StopWhereFeaturesExceed):
     """Stops where the panorama's features exceed 0.75 (the strong trigger), else moves."""
 
-    def prepare(self, observations: dict[str, Any], device: torch.device) -> dict[str, Any]:
-        batch = super().prepare(observations, device)
-        batch["trig"] = torch.from_numpy(observations["view_features"].max(axis=(1, 2)) > 0.75)  # (B,)
-        return batch
-
-    def step(self, batch: dict[str, Any], state: torch.Tensor) -> StepOutput:
-        out = super().step(batch, state)
-        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
-        logits[:, 0] = 1.0
-        logits[:, -1] = torch.where(batch["trig"], 5.0, -5.0)
-        return StepOutput(logits=logits, state=out.state)
+    threshold = 0.75
 
 
 def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(

@@ -118,6 +118,27 @@ class TinyPolicy(nn.Module):
         return torch.from_numpy(np.where(a < 0, k, a))
 
 
+class StopWhereFeaturesExceed(TinyPolicy):
+    """A scripted TinyPolicy: STOP where the panorama's largest feature exceeds ``threshold``, else the
+    first candidate (for tests of trigger injection and Att-SR on fake feature stores)."""
+
+    threshold: ClassVar[float] = 0.5
+
+    def prepare(self, observations: dict[str, Any], device: torch.device) -> Batch:
+        """TinyPolicy's batch plus ``trig``: (B,) whether the panorama exceeds the threshold."""
+        batch = super().prepare(observations, device)
+        batch["trig"] = torch.from_numpy(observations["view_features"].max(axis=(1, 2)) > self.threshold)
+        return batch
+
+    def step(self, batch: Batch, state: torch.Tensor) -> StepOutput:
+        """Logits that pick STOP where ``trig`` holds and candidate 0 elsewhere."""
+        out = super().step(batch, state)
+        logits = torch.where(torch.isfinite(out.logits), torch.zeros_like(out.logits), out.logits)
+        logits[:, 0] = 1.0
+        logits[:, -1] = torch.where(batch["trig"], 5.0, -5.0)
+        return StepOutput(logits=logits, state=out.state)
+
+
 def grid_scenes(directory: str | Path, size: int = 3, spacing: float = 2.0) -> Scenes:
     """A ``size x size`` grid scan (4-neighbour edges, ``spacing`` metres) written to ``directory``."""
     n = size * size
