@@ -2,22 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "intuit_world.py"
-
 
 @pytest.fixture(scope="module")
-def intuit() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("intuit_world", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def intuit(experiment_script: Callable[[str], ModuleType]) -> ModuleType:
+    return experiment_script("intuit_world")
 
 
 def _row(name: str, world: str, sr: float, collisions: float = 1.0) -> dict:
