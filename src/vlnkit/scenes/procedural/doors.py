@@ -87,8 +87,3 @@ def door_boxes(house: House, door: Door) -> list[Box]:
             pieces += [(left, mid - half, z_lo, top), (mid + half, right, z_lo, top)]
     corners = [_oriented(door, a0, a1, c0, c1, z0, z1) for a0, a1, z0, z1 in pieces]
     return [(lo, hi, color, texture) for lo, hi in corners]
-
-
-def door_trims(house: House) -> list[Box]:
-    """Render-only boxes (lo, hi, colour, texture) of every door's casing and arch."""
-    return [box for door in house.doors for box in door_boxes(house, door)]

@@ -91,7 +91,7 @@ def _solid_rows(house: House) -> list[dict]:
     for s in house.solids:
         cat, surf = (STAIRS, OWN) if s.kind == "stairs" else (WALL, ROOM_WALL)
         rows.append(_row(BOX, (s.x0, s.y0, s.z0), (s.x1, s.y1, s.z1), cat, 0, s.color, s.texture, surf))
-    for door in house.doors:  # the order of doors.door_trims, so every render stays the same
+    for door in house.doors:  # doors in house order: the primitive order (and every render) as before
         for lo, hi, color, tex in door_boxes(house, door):
             rows.append(_row(BOX, lo, hi, category_index("door"), 0, color, tex, OWN, door.door_id + 1))
     return rows
