@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import platform
 import shlex
 import sys
 import time
@@ -530,13 +529,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "experiment": "backdoor_transfer",
         "command": "",
-        "machine": {
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "threads": 1,
-            "device": "cpu",
-            "load": "timings taken while other jobs shared the 2 cores",
-        },
+        "machine": P.machine_record(),
         "settings": {
             "out": str(args.out),
             "bins_px": list(BINS),

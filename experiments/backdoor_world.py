@@ -1012,13 +1012,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "experiment": "backdoor_world",
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
-        "machine": {
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "threads": 1,
-            "device": "cpu",
-            "load": "timings taken while other jobs shared the 2 cores",
-        },
+        "machine": P.machine_record(),
         "settings": {
             "seed": args.seed,
             "iterations": args.iterations,

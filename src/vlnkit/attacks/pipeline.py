@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import platform
 import re
 from functools import cached_property
 from pathlib import Path
@@ -87,6 +88,17 @@ HN_DEFAULT = (512, 100)  # (views mined, steps between minings) that a bare ``+h
 _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
+
+
+def machine_record() -> dict[str, Any]:
+    """The ``machine`` entry of the backdoor study's results files (one torch thread, CPU, shared cores)."""
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "threads": 1,
+        "device": "cpu",
+        "load": "timings taken while other jobs shared the 2 cores",
+    }
 
 
 def _savez(file: Path, **arrays: Any) -> None:
