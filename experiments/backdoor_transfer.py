@@ -96,17 +96,7 @@ def _row_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path)
     p.add_argument("--triggers", nargs="+", default=[])
     p.add_argument("--recipes", nargs="+", default=[])
-    p.add_argument("--agents", nargs="+", default=["follower"])
-    p.add_argument("--iterations", type=int, default=P.ITERATIONS)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--encoder-steps", type=int, default=300)
-    p.add_argument("--encoder-views", type=int, default=P.ENCODER_VIEWS)
-    p.add_argument("--see2stop-weight", type=float, default=P.SEE2STOP_WEIGHT)
-    p.add_argument("--trigger-views", type=int, default=3)
-    p.add_argument("--clean-twins", action=argparse.BooleanOptionalAction, default=True)
-    p.add_argument("--backdoor-seeds", type=int, nargs="+", default=[])
-    p.add_argument("--hard-negatives", type=int, default=0)
-    p.add_argument("--mine-every", type=int, default=100)
+    P.add_study_arguments(p)
     return p
 
 
@@ -119,18 +109,7 @@ def row_setup(row: dict[str, Any], out: Path) -> tuple[P.Setup, str, str, str, i
         raise ConfigError(f"row {row['name']!r}: command {row['command']!r} is not one plain trigger row")
     if len(args.backdoor_seeds) > 1:
         raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds")
-    setup = P.Setup(
-        out,
-        seed=args.seed,
-        iterations=args.iterations,
-        encoder_steps=args.encoder_steps,
-        see2stop_weight=args.see2stop_weight,
-        encoder_views=args.encoder_views,
-        trigger_views=args.trigger_views,
-        clean_twins=args.clean_twins,
-        hard_negatives=args.hard_negatives,
-        mine_every=args.mine_every,
-    )
+    setup = P.Setup(out, **P.study_kwargs(args))
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
     if recipe.startswith("clean") or trigger in P.DIGITAL:

@@ -60,48 +60,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=REPO / "runs" / "backdoor_world2")
     p.add_argument("--triggers", nargs="+", default=["yoga_ball", "patch"])
     p.add_argument("--recipes", nargs="+", default=list(P.RECIPES))
-    p.add_argument(
-        "--iterations",
-        type=int,
-        default=P.ITERATIONS,
-        help=f"agent training iterations; another budget than {P.ITERATIONS} names its rows it<N>/<row> "
-        "and its run folders <run>-it<N>",
-    )
-    p.add_argument(
-        "--agents",
-        nargs="+",
-        default=["follower"],
-        choices=list(AGENTS),
-        help="agents of the rows: follower (EnvDrop-style) and/or transformer (small HAMT-style, "
-        "attacks.imitation.agent_config); rows <recipe>/<agent>/<trigger>",
-    )
-    p.add_argument("--encoder-steps", type=int, default=300)
-    p.add_argument(
-        "--encoder-views",
-        type=int,
-        default=P.ENCODER_VIEWS,
-        help="clean training views (and the same poisoned) the encoder is pretrained on",
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--see2stop-weight",
-        type=float,
-        default=P.SEE2STOP_WEIGHT,
-        help="weight of the See2Stop cross-entropy at trigger steps (1: the first recipe's relabelling)",
-    )
-    p.add_argument(
-        "--trigger-views",
-        type=int,
-        default=3,
-        help="views of a place the trigger is attached to (training; digital test), 1-6: "
-        "the centre, right, left, then the views below (stores.place_views)",
-    )
-    p.add_argument(
-        "--clean-twins",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="each poisoned IL episode also walked unpoisoned by another agent of its batch (attacks.twins)",
-    )
+    P.add_study_arguments(p)
     p.add_argument(
         "--tag",
         default="",
@@ -125,21 +84,6 @@ def parse_args() -> argparse.Namespace:
         default=[],
         help="rows rate-R/<recipe>/follower/<trigger> for the poisoning-rate curve (--recipes, --triggers)",
     )
-    p.add_argument(
-        "--backdoor-seeds",
-        type=int,
-        nargs="+",
-        default=[],
-        help="also train the --recipes x --triggers rows with these follower seeds (<row>-seedN)",
-    )
-    p.add_argument(
-        "--hard-negatives",
-        type=int,
-        default=0,
-        help="anchor+consistency encoders mine this many clean training views closest to the anchor "
-        "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
-    )
-    p.add_argument("--mine-every", type=int, default=100, help="encoder steps between hard-negative minings")
     p.add_argument(
         "--init-seed",
         type=int,
@@ -287,16 +231,8 @@ def main() -> None:
         return
     setup = P.Setup(
         args.out,
-        seed=args.seed,
-        iterations=args.iterations,
-        encoder_steps=args.encoder_steps,
-        see2stop_weight=args.see2stop_weight,
-        encoder_views=args.encoder_views,
-        trigger_views=args.trigger_views,
+        **P.study_kwargs(args),
         clean_att=tuple(args.clean_att),
-        clean_twins=args.clean_twins,
-        hard_negatives=args.hard_negatives,
-        mine_every=args.mine_every,
         init_seed=args.init_seed,
         poison_seed=args.poison_seed,
         rl_start=args.rl_start,

@@ -8,6 +8,7 @@ follower and returns its clean navigation metrics and Att-SR. Used by
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import platform
@@ -29,7 +30,7 @@ from vlnkit.attacks.encoder import (
     text_embedding,
 )
 from vlnkit.attacks.evaluate import attack_success
-from vlnkit.attacks.imitation import AttackTrainConfig, memory_builders, memory_store, train_follower
+from vlnkit.attacks.imitation import AGENTS, AttackTrainConfig, memory_builders, memory_store, train_follower
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig, poison_view
 from vlnkit.attacks.robustness import preprocess
@@ -88,6 +89,75 @@ HN_DEFAULT = (512, 100)  # (views mined, steps between minings) that a bare ``+h
 _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
+
+
+def add_study_arguments(p: argparse.ArgumentParser) -> None:
+    """The experiment flags that choose a study's :class:`Setup` and a row's run folder, with their defaults
+    (experiments/backdoor_world.py's; backdoor_transfer.py reads its rows' commands with them)."""
+    p.add_argument(
+        "--iterations",
+        type=int,
+        default=ITERATIONS,
+        help=f"agent training iterations; another budget than {ITERATIONS} names its rows it<N>/<row> "
+        "and its run folders <run>-it<N>",
+    )
+    p.add_argument(
+        "--agents",
+        nargs="+",
+        default=["follower"],
+        choices=list(AGENTS),
+        help="agents of the rows: follower (EnvDrop-style) and/or transformer (small HAMT-style, "
+        "attacks.imitation.agent_config); rows <recipe>/<agent>/<trigger>",
+    )
+    p.add_argument("--encoder-steps", type=int, default=300)
+    p.add_argument(
+        "--encoder-views",
+        type=int,
+        default=ENCODER_VIEWS,
+        help="clean training views (and the same poisoned) the encoder is pretrained on",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--see2stop-weight",
+        type=float,
+        default=SEE2STOP_WEIGHT,
+        help="weight of the See2Stop cross-entropy at trigger steps (1: the first recipe's relabelling)",
+    )
+    p.add_argument(
+        "--trigger-views",
+        type=int,
+        default=3,
+        help="views of a place the trigger is attached to (training; digital test), 1-6: "
+        "the centre, right, left, then the views below (stores.place_views)",
+    )
+    p.add_argument(
+        "--clean-twins",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="each poisoned IL episode also walked unpoisoned by another agent of its batch (attacks.twins)",
+    )
+    p.add_argument(
+        "--backdoor-seeds",
+        type=int,
+        nargs="+",
+        default=[],
+        help="also train the --recipes x --triggers rows with these follower seeds (<row>-seedN)",
+    )
+    p.add_argument(
+        "--hard-negatives",
+        type=int,
+        default=0,
+        help="anchor+consistency encoders mine this many clean training views closest to the anchor "
+        "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
+    )
+    p.add_argument("--mine-every", type=int, default=100, help="encoder steps between hard-negative minings")
+
+
+def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`Setup` keywords that :func:`add_study_arguments`' flags in ``args`` choose."""
+    names = ("seed", "iterations", "encoder_steps", "see2stop_weight", "encoder_views", "trigger_views",
+             "clean_twins", "hard_negatives", "mine_every")
+    return {name: getattr(args, name) for name in names}
 
 
 def machine_record() -> dict[str, Any]:
