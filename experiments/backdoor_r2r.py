@@ -58,12 +58,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 from typing import Any
 
 import torch
+from results_rows import machine_record
 
 from vlnkit.attacks.object_trigger import ObjectTrigger, object_poisoning, object_scan
 from vlnkit.attacks.poison import PoisonConfig
@@ -1014,13 +1014,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
         "experiment": "backdoor_r2r",
         "command": f"python experiments/backdoor_r2r.py --data ../shared/data --out runs/backdoor_r2r "
         f"--iterations {args.iterations}",
-        "machine": {
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "threads": 1,
-            "device": "cpu",
-            "note": "wall times taken under load (4 helpers on 2 cores): not figures",
-        },
+        "machine": machine_record(note="wall times taken under load (4 helpers on 2 cores): not figures"),
         "settings": {
             "iterations": args.iterations,
             "batch_size": args.batch_size,

@@ -68,7 +68,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import shlex
 import sys
 import time
@@ -78,6 +77,7 @@ from typing import Any
 
 import torch
 from objects_plots import bar_png, line_png
+from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.datasets.heldout import HELDOUT_TRAIN_SCANS, write_heldout_files
 
@@ -469,8 +469,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]],
     out = {"experiment": "objects_r2r",
            "command": "python experiments/objects_r2r.py --data ../shared/data --out runs/objects_r2r "
                       f"--iterations {args.iterations}",
-           "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
-                       "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
+           "machine": machine_record(note=LOAD_NOTE),
            "settings": {"iterations": args.iterations, "evals": args.evals,
                         "eval_episodes": args.eval_episodes,
                         "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed, "mode": "teacher",

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from typing import Any
 import torch
 from objects_plots import bar_png
 from objects_r2r import METRICS, OLC, Row, _flag
+from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.agents.follower import FollowerConfig
 from vlnkit.io import atomic_open, write_json
@@ -127,8 +127,7 @@ def write_results(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
     write_json(args.results, {
         "experiment": "objects_world",
         "command": f"python experiments/objects_world.py --out {args.out} --iterations {args.iterations}",
-        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
-                    "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
+        "machine": machine_record(note=LOAD_NOTE),
         "settings": train_values(args) | {"world": "demo: 16 houses, seed 0, 60 paths per house, no images"},
         "seen_unseen_sr_gap_points": gaps, "rows": rows}, indent=1)
     lines = ["| row | val_seen SR | SPL | NE | val_unseen SR | SPL | NE | OSR | TL | SR gap (pts) |",

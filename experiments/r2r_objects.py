@@ -49,7 +49,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import shlex
 import sys
 import tempfile
@@ -60,7 +59,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from results_rows import with_rows
+from results_rows import machine_record, with_rows
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data"
@@ -343,8 +342,7 @@ def write_results(args: argparse.Namespace, records: list[dict[str, Any]], grid_
                      "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size, "mode": "teacher",
                      "rl_weight_il_rl": 1.0, "optimizer": "adamw", "hidden_size": 256, "select_metric": "spl",
                      "max_steps": MAX_STEPS, "train_episodes": n_train, "data": str(args.data)},
-        "machine": {"python": platform.python_version(), "torch": torch.__version__,
-                    "platform": platform.platform(), "threads": 1},
+        "machine": machine_record(full_platform=True),
         "reference_anderson_2018_resnet": ANDERSON_2018,
         "cells": records,
     }

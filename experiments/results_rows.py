@@ -73,6 +73,21 @@ def shared_settings(data: dict[str, Any]) -> dict[str, Any]:
     return {"speaker_iterations": data["speaker"]["iterations"], "follower": data["follower_train_values"]}
 
 
+LOAD_NOTE = "timings taken while other jobs shared the 2 cores"
+
+
+def machine_record(*, full_platform: bool = False, threads: int = 1, **extra: str) -> dict[str, Any]:
+    """RESULTS.md's ``machine`` entry of a CPU run: python, torch (and the OS with ``full_platform``),
+    threads, device, then ``extra`` (a load note, an LLM server)."""
+    import platform
+
+    import torch
+
+    os_entry = {"platform": platform.platform()} if full_platform else {}
+    return {"python": platform.python_version(), "torch": torch.__version__, **os_entry,
+            "threads": threads, "device": "cpu", **extra}
+
+
 # files written before the scripts recorded their machine keep this instead of a guess
 MACHINE_NOT_RECORDED = {"note": "not recorded by this run (written before its script recorded the machine)"}
 

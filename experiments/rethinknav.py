@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch
+from results_rows import machine_record
 
 from vlnkit.agents.llm_navigator.configuration_llm_navigator import LLMNavigatorConfig
 from vlnkit.agents.llm_navigator.evaluate import evaluate
@@ -202,13 +202,7 @@ def write_results(args: argparse.Namespace, new: dict[str, dict[str, Any]]) -> d
             "command": "python experiments/rethinknav.py --out runs/rethinknav --episodes 3 --max-steps 8 "
             "&& python experiments/rethinknav.py --out runs/rethinknav --rows sweep "
             "&& python experiments/rethinknav.py --out runs/rethinknav --rows waypoints",
-            "machine": {
-                "python": platform.python_version(),
-                "torch": torch.__version__,
-                "threads": 1,
-                "device": "cpu",
-                "llm_server": "xllamacpp, 1 thread",
-            },
+            "machine": machine_record(llm_server="xllamacpp, 1 thread"),
             "settings": {
                 "episodes_per_row": "3, or N for a row named NAME@Nep (its budget says)",
                 "max_decisions": args.max_steps,

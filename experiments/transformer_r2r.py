@@ -61,7 +61,6 @@ import contextlib
 import fcntl
 import hashlib
 import json
-import platform
 import shlex
 import statistics
 import tempfile
@@ -73,6 +72,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from results_rows import machine_record
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data"
@@ -465,8 +465,7 @@ def read_file(args: argparse.Namespace) -> dict[str, Any]:
 def new_file(args: argparse.Namespace) -> dict[str, Any]:
     return {"experiment": "transformer_r2r",
             "command": "python experiments/transformer_r2r.py --worlds procedural real" + common_flags(args),
-            "machine": {"python": platform.python_version(), "torch": torch.__version__,
-                        "platform": platform.platform(), "threads": 1, "device": "cpu"},
+            "machine": machine_record(full_platform=True),
             "settings": settings(args), "timing": {}, "rows": []}
 
 

@@ -50,7 +50,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import shlex
 import sys
 import time
@@ -59,6 +58,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from results_rows import LOAD_NOTE, machine_record
 from vimnet_plot import plot_backtrack
 
 from vlnkit.agents.follower import FollowerConfig
@@ -328,8 +328,7 @@ def save(args: argparse.Namespace, rows: list[dict[str, Any]], extra: dict[str, 
         "experiment": "vimnet",
         "command": FULL_COMMAND,
         "last_invocation": "python " + " ".join(shlex.quote(a) for a in sys.argv),
-        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": 1,
-                    "device": "cpu", "note": "timings taken while other jobs shared the 2 cores"},
+        "machine": machine_record(note=LOAD_NOTE),
         "settings": {"iterations": args.iterations, "batch_size": args.batch_size,
                      "eval_every": args.eval_every,
                      "matcher_iterations_of_pretrain_rows": args.matcher_iterations, "signal": args.signal,

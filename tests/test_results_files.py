@@ -41,3 +41,24 @@ def test_with_rows_adds_machine_and_settings_it_was_not_given(
     assert out["machine"] == module.MACHINE_NOT_RECORDED
     given = module.with_rows("world_follower", {**record, "machine": {"threads": 1}})
     assert given["machine"] == {"threads": 1}
+
+
+def test_machine_record_names_the_interpreter_torch_and_the_cpu_then_the_extras(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    import platform
+
+    import torch
+
+    module = experiment_script("results_rows")
+    record = module.machine_record(full_platform=True, note=module.LOAD_NOTE)
+    assert record == {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "platform": platform.platform(),
+        "threads": 1,
+        "device": "cpu",
+        "note": module.LOAD_NOTE,
+    }
+    assert "platform" not in module.machine_record(llm_server="xllamacpp")
+    assert module.machine_record(threads=2)["threads"] == 2
