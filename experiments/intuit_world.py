@@ -18,6 +18,10 @@ resumable: a row already in the results file is skipped, a run folder is resumed
   own TF@N checkpoint with a fresh Adam (rows ``NAME/freshadam@tfN+ITERATIONS``; ``NAME@2N`` resumed
   the run, Adam included); ``--carry-adam`` loads the checkpoint's Adam state in any fine-tune
   (rows ``.../carryadam...``).
+- ``--no-instruction``: the no-instruction ablation of any trained row (rows ``NAME/no-instruction``):
+  every instruction is replaced by the one token ``<UNK>`` at training and evaluation time (the
+  model config's ``instruction_ablation``, stored with the checkpoint); the vocabulary, the initial
+  weights and everything else are the row's own, so it pairs with the row of the same seed.
 
 Every trained row gets the same budget: ``--iterations`` optimizer updates of ``--batch-size``
 episodes (DAgger rows also spend rollouts collecting their aggregate, which makes no update).
@@ -165,6 +169,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         help="with --dagger-from-tf: the fine-tune loads the checkpoint's Adam state "
         "(rows .../carryadam...); default a fresh Adam",
     )
+    p.add_argument(
+        "--no-instruction",
+        action="store_true",
+        help="trained rows see the one token <UNK> instead of every instruction, in training and "
+        "evaluation (rows NAME/no-instruction; the ablation pairs with NAME of the same seed)",
+    )
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
     p.add_argument("--results", type=Path, default=RESULTS)
@@ -219,6 +229,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--dagger-rounds and --dagger-episodes take an integer >= 1, --dagger-from-tf >= 0")
     if args.dagger_from_tf and (args.tag_iterations or args.select_every or args.score_runs_of):
         p.error("--dagger-from-tf trains its own run from a teacher-forced checkpoint")
+    if args.no_instruction and (args.dagger_from_tf or args.tag_iterations or args.score_runs_of):
+        p.error("--no-instruction trains its own run from scratch (it continues, fine-tunes or scores none)")
     if (args.teacher_fine_tune or args.carry_adam) and not args.dagger_from_tf:
         p.error("--teacher-fine-tune and --carry-adam fine-tune a checkpoint: give --dagger-from-tf N")
     if args.world is None:
@@ -278,7 +290,7 @@ def eval_policy(
 def train_row(
     args: argparse.Namespace, spec: tuple[str, str, str, str, int, str], val: list[Any], row: str
 ) -> tuple[dict[str, float], dict[str, Any]]:
-    name, agent, oracle, mode, steps, weighting = spec
+    name, agent, oracle, mode, _steps, weighting = spec
     ego = EgocentricConfig(
         cache_dir=str(args.out / "features"), depth_weights=str(args.out / "depth_encoder.safetensors")
     )
@@ -305,7 +317,6 @@ def train_row(
         config = dataclasses.replace(
             config, init_from=str(tf_checkpoint(args, spec)), init_optimizer=args.carry_adam
         )
-    model_cls = CMAConfig if agent == "cma" else Seq2SeqCEConfig
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = grid_run_dir(args.out, name, args.seed)
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
@@ -317,7 +328,7 @@ def train_row(
         args.world / "r2r_ce/train/train.json.gz",
         run,
         config=config,
-        model=model_cls(intuition_steps=steps),
+        model=model_config(args, spec),
         val_episodes=args.world / VAL_SEEN if args.select_every else None,
     )
     wall = time.time() - start
@@ -328,6 +339,8 @@ def train_row(
         "wall_s": round(wall, 1),
         "eval_wall_s": round(time.time() - start - wall, 1),
     }
+    if args.no_instruction:
+        budget["instruction_ablation"] = "unk: every instruction is <UNK> in training and evaluation"
     if fine_tunes(args, spec):
         budget.update(
             init_from=config.init_from,
@@ -352,6 +365,12 @@ def train_row(
 
 
 VAL_SEEN = "r2r_ce/val_seen/val_seen.json.gz"
+
+
+def model_config(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str]) -> CMAConfig:
+    """The model config of a trained row: its agent and I; ``<UNK>`` instructions with --no-instruction."""
+    model_cls = CMAConfig if spec[1] == "cma" else Seq2SeqCEConfig
+    return model_cls(intuition_steps=spec[4], instruction_ablation="unk" if args.no_instruction else "none")
 
 
 def fine_tunes(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str] | None) -> bool:
@@ -448,6 +467,7 @@ def random_row(args: argparse.Namespace, val: list[Any]) -> tuple[dict[str, floa
 
 def row_command(args: argparse.Namespace, name: str) -> str:
     extra = " --tag-iterations" if args.tag_iterations else ""
+    extra += " --no-instruction" if args.no_instruction and name != "random" else ""
     if args.select_every:
         extra += f" --select-every {args.select_every} --select-episodes {args.select_episodes}"
     if args.depth_encoder is not None:
@@ -527,7 +547,7 @@ def main(argv: list[str] | None = None) -> None:
             f"every {args.select_every} updates); val_unseen scored once, on that checkpoint"
         )
     worlds = data.setdefault("worlds", {})
-    extra = args.tag_iterations or args.seed or args.select_every or args.score_runs_of
+    extra = args.tag_iterations or args.seed or args.select_every or args.score_runs_of or args.no_instruction
     if not (extra and world in worlds):  # extra rows leave them alone
         worlds[world] = settings
     data["settings"] = worlds[world]
@@ -581,6 +601,8 @@ def run_rows(
                 f"; fine-tunes the teacher-forced row's checkpoint at {args.dagger_from_tf} updates "
                 f"({adam}): {args.dagger_from_tf + args.iterations} updates in all"
             )
+        if args.no_instruction and spec is not None:
+            note += "; no-instruction ablation: every instruction is <UNK> in training and evaluation"
         if args.tag_iterations:
             note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
         if args.score_runs_of is not None and spec is not None:
@@ -611,13 +633,13 @@ def run_rows(
 
 
 def row_tag(args: argparse.Namespace, name: str = "") -> str:
-    """What follows a row's grid name: /relabelR (DAgger STOP relabelling), /RxE (a DAgger row's
-    aggregate, when not the default 3 x 15),
+    """What follows a row's grid name: /no-instruction (the ablation), /relabelR (DAgger STOP
+    relabelling), /RxE (a DAgger row's aggregate, when not the default 3 x 15),
     @N (a longer budget), +valseen (selected), [trained on W], /seedN."""
     spec = next((g for g in GRID if g[0] == name), None)
     aggregate = (args.dagger_rounds, args.dagger_episodes)
     dagger = spec is not None and spec[3] == "dagger" and aggregate != (DAGGER_ROUNDS, DAGGER_EPISODES)
-    tag = ""
+    tag = "/no-instruction" if spec is not None and args.no_instruction else ""
     if spec is not None and spec[3] == "dagger" and args.dagger_relabel:
         tag += f"/relabel{args.dagger_relabel:g}"
     tag += "/carryadam" if fine_tunes(args, spec) and args.carry_adam else ""

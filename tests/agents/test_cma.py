@@ -63,6 +63,32 @@ def test_previous_action_is_read_from_the_pose_change() -> None:
         assert policy.previous_actions(later, state).tolist() == [want] * 3
 
 
+@pytest.mark.parametrize("cls,config_cls", [(CMA, CMAConfig), (Seq2SeqCE, Seq2SeqCEConfig)])
+def test_no_instruction_ablation_keeps_every_instruction_from_the_policy(cls, config_cls) -> None:
+    """Under instruction_ablation='unk' two batches that differ only in their instructions give the same
+    logits and progress over several steps; with the instruction (the default) they differ."""
+    dev = torch.device("cpu")
+    other = {"instructions": ["stop stop sofa", "walk walk left and walk", "left"]}  # unlike _obs()'s
+    for ablation in ("none", "unk"):
+        torch.manual_seed(0)
+        policy = cls(_config(config_cls, instruction_ablation=ablation)).eval()
+        outs = []
+        for obs in (_obs(), {**_obs(), **other}):
+            batch = policy.prepare(obs, dev)
+            state, steps = policy.start(batch), []
+            for t in range(3):
+                out = policy.step(policy.prepare({**obs, "step": np.full(3, t)}, dev), state)
+                state = out.state
+                steps.append(torch.cat([out.logits, out.progress[:, None]], -1))  # (B, 5)
+            outs.append(torch.stack(steps))  # (T, B, 5)
+        same = torch.equal(outs[0], outs[1])
+        assert same == (ablation == "unk"), ablation
+    assert batch["instruction"].tolist() == [[1, 2]] * 3  # <UNK> <EOS> for every episode
+    assert batch["instruction_mask"].all() and batch["instruction_length"].tolist() == [2, 2, 2]
+    with pytest.raises(ConfigError, match="instruction_ablation"):
+        _config(instruction_ablation="shuffle")
+
+
 def test_env_actions_round_trip_and_bad_ones_are_refused() -> None:
     policy = CMA(_config())
     a = np.array([0, 1, 2, 3])

@@ -145,3 +145,24 @@ def test_fine_tune_levers_carry_their_optimizer_in_name_command_and_budget(
     for bad in (["--teacher-fine-tune"], ["--carry-adam"]):
         with pytest.raises(SystemExit):
             intuit.parse(["--out", str(tmp_path), *bad])  # nothing to fine-tune from
+
+
+def test_no_instruction_rows_carry_the_ablation_in_name_command_and_model(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    argv = ["--out", str(tmp_path), "--seed", "2"]
+    args = intuit.parse([*argv, "--no-instruction"])
+    assert intuit.row_tag(args, "cma/law/tf/i1") == "/no-instruction/seed2"
+    assert intuit.row_tag(args, "seq2seq") == "/no-instruction/seed2"
+    assert " --no-instruction " in intuit.row_command(args, "seq2seq")
+    assert intuit.parse([*intuit.row_command(args, "seq2seq").split()[2:]]).no_instruction  # reruns it
+    for name in ("cma/law/tf/i1", "seq2seq"):
+        spec = next(g for g in intuit.GRID if g[0] == name)
+        assert intuit.model_config(args, spec).instruction_ablation == "unk"
+        plain = intuit.parse(argv)  # the existing rows keep their names, commands and models
+        assert intuit.model_config(plain, spec).instruction_ablation == "none"
+        assert intuit.row_tag(plain, name) == "/seed2"
+        assert "--no-instruction" not in intuit.row_command(plain, name)
+    for bad in (["--dagger-from-tf", "150"], ["--tag-iterations"]):
+        with pytest.raises(SystemExit):
+            intuit.parse([*argv, "--no-instruction", *bad])

@@ -329,10 +329,15 @@ def cma_trainer(episodes: list, floors: dict, tmp_path: Path) -> Callable[..., A
     words = Vocabulary.build([e.instruction for e in eps], min_count=1).words[4:]
     text = dataclasses.replace(CMAConfig().text, vocabulary=tuple(words), glove_init=False)
 
-    def trainer(run: str, hidden: int = 32, **kw: Any) -> ContinuousTrainer:
-        policy = registry.make_policy("cma", CMAConfig(hidden_size=hidden, text=text))
+    def trainer(
+        run: str, hidden: int = 32, model: dict[str, Any] | None = None, train: list | None = None, **kw: Any
+    ) -> ContinuousTrainer:
+        torch.manual_seed(0)  # the same initial weights for every trainer of one model config
+        config_cls = registry.agent_spec(str((model or {}).get("agent", "cma"))).config
+        fields = {k: v for k, v in (model or {}).items() if k != "agent"}
+        policy = registry.make_policy(config_cls.name, config_cls(hidden_size=hidden, text=text, **fields))
         config = ContinuousTrainConfig(batch_size=2, max_steps=30, progress_bar=False, **kw)
-        return ContinuousTrainer(config, policy, env, eps, tmp_path / run)  # type: ignore[arg-type]
+        return ContinuousTrainer(config, policy, env, train or eps, tmp_path / run)  # type: ignore[arg-type]
 
     return trainer
 
@@ -366,6 +371,32 @@ def test_a_fresh_run_starts_from_another_runs_weights_and_refuses_another_model(
     del stored["train"]["init_from"]  # a run written before the field existed still resumes
     (tmp_path / "tf" / "config.json").write_text(json.dumps(stored))
     assert cma_trainer("tf", iterations=3).iteration == 2
+
+
+@pytest.mark.parametrize("agent", ["cma", "seq2seq_ce"])
+@pytest.mark.parametrize("mode", ["teacher", "dagger"])
+def test_no_instruction_ablation_trains_the_same_weights_whatever_the_instructions(
+    cma_trainer: Callable[..., Any], episodes: list, agent: str, mode: str
+) -> None:
+    """Trained on the same episodes with every instruction rewritten (same length, other words), a
+    no-instruction run ends with bit-identical weights and losses: no instruction reaches the model in
+    training or in the DAgger aggregate. With the instruction (the default) they differ."""
+    eps = episodes[:4]
+    rewritten = [
+        dataclasses.replace(e, instruction=" ".join(["stop"] * len(e.instruction.split()))) for e in eps
+    ]
+    kw = {"iterations": 2, "mode": mode, "dagger_rounds": 2, "dagger_episodes": 2}
+    for ablation in ("none", "unk"):
+        runs = []
+        for name, train in (("real", eps), ("rewritten", rewritten)):
+            model = {"agent": agent, "instruction_ablation": ablation}
+            trainer = cma_trainer(f"{agent}_{mode}_{ablation}_{name}", model=model, train=train, **kw)
+            trainer.fit()
+            trainer.close()
+            runs.append(trainer)
+        weights = [r.module.state_dict() for r in runs]
+        same = all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+        assert same == (ablation == "unk"), ablation
 
 
 def test_init_optimizer_carries_the_checkpoints_adam_state_with_this_runs_lr(

@@ -10,6 +10,8 @@ from vlnkit.config import ConfigBase, option
 from vlnkit.envs.depth_encoder import DEPTH_CHANNELS
 from vlnkit.envs.egocentric import RGB_DIM
 
+INSTRUCTION_ABLATIONS = ("none", "unk")
+
 
 @dataclass(frozen=True)
 class CMAConfig(ConfigBase):
@@ -28,6 +30,11 @@ class CMAConfig(ConfigBase):
     )
     progress_head: bool = option(True, help="a progress-monitor head (Ma et al. 2019), as VLN-CE's CMA+PM")
     dropout: float = option(0.1, help="dropout on the instruction encoding and the GRU states")
+    instruction_ablation: str = option(
+        "none",
+        help="'unk': every instruction is replaced, in training and evaluation, by the one token <UNK> "
+        "(a no-instruction ablation; the vocabulary and weights are unchanged); 'none': the instruction",
+    )
 
     def validate(self) -> None:
         self.check_positive(
@@ -36,6 +43,7 @@ class CMAConfig(ConfigBase):
         if not isinstance(self.intuition_steps, int) or self.intuition_steps < 1:
             self.fail("intuition_steps", "I >= 1 (1: no intuition heads)", self.intuition_steps)
         self.check_fraction("dropout")
+        self.check_choice("instruction_ablation", INSTRUCTION_ABLATIONS)
 
 
 @dataclass(frozen=True)

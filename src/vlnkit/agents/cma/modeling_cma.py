@@ -11,6 +11,13 @@ the previous action into one GRU, one head.
 Actions are Habitat's (ContinuousEnv's): STOP 0, FORWARD 1, LEFT 2, RIGHT 3. The previous
 action is read from the change of pose between two observations (heading +-15 deg: right/left,
 any other step: forward), so ``step`` needs observations only, whichever action was executed.
+
+``instruction_ablation="unk"`` (a no-instruction ablation) replaces every instruction by ``<UNK>
+<EOS>`` in ``prepare``, the one place any instruction enters the policy, so training (teacher
+forcing and the DAgger aggregate) and evaluation both see it. A constant token, not another
+episode's instruction: the policy then has vision and the previous action only, and cannot be
+hurt (or helped) by a misleading instruction, so the SR it keeps is what it reaches without
+language (Thomason et al. 2019's unimodal ablations remove the language input the same way).
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from vlnkit.agents.cma.configuration_cma import CMAConfig, Seq2SeqCEConfig
 from vlnkit.agents.encoders import instruction_arrays, to_batch
 from vlnkit.agents.layers import InstructionEncoder, SoftDotAttention, word_embedding
 from vlnkit.agents.policy import Batch, StepOutput
-from vlnkit.agents.text import Vocabulary
+from vlnkit.agents.text import EOS, UNK, Vocabulary
 from vlnkit.errors import ConfigError
 
 NUM_ACTIONS = 4  # STOP, FORWARD, LEFT, RIGHT
@@ -87,7 +94,7 @@ class _ContinuousPolicy(nn.Module):
                     "vlnkit.envs.egocentric.EgocentricObservation)"
                 )
         arrays = {
-            **instruction_arrays(self.vocab, obs["instructions"], self.config.text.max_instruction_length),
+            **self._instruction_arrays(obs["instructions"]),
             "heading": obs["heading"],
             "step": obs["step"],
             "done": obs["done"],
@@ -98,6 +105,17 @@ class _ContinuousPolicy(nn.Module):
             device
         )  # (B, Dd, M)
         return batch
+
+    def _instruction_arrays(self, texts: list[str]) -> dict[str, np.ndarray]:
+        """The encoded instructions, or ``<UNK> <EOS>`` for every one under the no-instruction ablation."""
+        if self.config.instruction_ablation == "none":
+            return instruction_arrays(self.vocab, texts, self.config.text.max_instruction_length)
+        ids = np.tile(np.array([[UNK, EOS]], np.int64), (len(texts), 1))  # (B, 2)
+        return {
+            "instruction": ids,
+            "instruction_length": np.full(len(texts), 2, np.int64),  # (B,)
+            "instruction_mask": np.ones(ids.shape, bool),  # (B, 2)
+        }
 
     def previous_actions(self, batch: Batch, state: CMAState) -> torch.Tensor:
         """(B,) long: the action between the last observation and this one (START on the first step)."""
