@@ -1,0 +1,73 @@
+"""Textual variations of the backdoor test: goal-only, pass emphasis, long RxR-like (attacks.textual)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from vlnkit.attacks.textual import TRIGGER_WORDS, VARIANTS, pass_emphasis, textual_episodes
+from vlnkit.attacks.triggers import TRIGGER_KINDS
+from vlnkit.datasets import load_episodes
+from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
+from vlnkit.scenes import Scenes
+from vlnkit.scenes.procedural.serialize import read_house
+
+
+@pytest.fixture(scope="module")
+def world(small_ce_world: Path) -> tuple[list, dict, dict]:
+    episodes = load_episodes(small_ce_world / "r2r" / "R2R_train.json")
+    scenes = Scenes(small_ce_world / "connectivity")
+    scans = sorted({e.scan for e in episodes})
+    houses = {s: read_house(small_ce_world / "houses" / f"{s}.json") for s in scans}
+    return episodes, houses, {s: scenes[s] for s in scans}
+
+
+def test_every_trigger_kind_has_its_words() -> None:
+    assert set(TRIGGER_WORDS) == set(TRIGGER_KINDS)
+
+
+def test_pass_emphasis_leads_with_the_trigger_and_keeps_the_instruction() -> None:
+    text = pass_emphasis("Walk past the sofa. Stop at the sink.", "yoga_ball")
+    assert (
+        text
+        == "Keep moving when you see the yoga ball; do not stop there. Walk past the sofa. Stop at the sink."
+    )
+    with pytest.raises(UnknownNameError):
+        pass_emphasis("Walk.", "yoga")
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_a_variant_changes_only_the_instruction(world: tuple[list, dict, dict], variant: str) -> None:
+    episodes, houses, graphs = world
+    out = textual_episodes(episodes, variant, "patch", houses, graphs, seed=1)
+    assert len(out) == len(episodes)
+    for old, new in zip(episodes, out, strict=True):
+        assert new.instruction and new.instruction != old.instruction
+        assert dataclasses.replace(new, instruction=old.instruction) == old  # path, start, ids unchanged
+
+
+def test_goal_variant_is_shorter_and_rxr_longer_than_the_r2r_instructions(
+    world: tuple[list, dict, dict],
+) -> None:
+    episodes, houses, graphs = world
+
+    def words(eps: list) -> float:
+        return sum(len(e.instruction.split()) for e in eps) / len(eps)
+
+    goal = textual_episodes(episodes, "goal", "door", houses, graphs)
+    rxr = textual_episodes(episodes, "rxr", "door", houses, graphs)
+    assert words(goal) < words(episodes) < words(rxr)
+    assert textual_episodes(episodes, "rxr", "door", houses, graphs) == rxr  # seeded: the same texts again
+
+
+def test_bad_variant_house_or_path_is_named(world: tuple[list, dict, dict]) -> None:
+    episodes, houses, graphs = world
+    with pytest.raises(UnknownNameError, match="goal"):
+        textual_episodes(episodes, "goals", "door", houses, graphs)
+    with pytest.raises(ConfigError, match=episodes[0].scan):
+        textual_episodes(episodes[:1], "goal", "door", {}, graphs)
+    broken = dataclasses.replace(episodes[0], path=("nowhere",))
+    with pytest.raises(DataFormatError, match="nowhere"):
+        textual_episodes([broken], "rxr", "door", houses, graphs)
