@@ -287,6 +287,8 @@ def attack_row(
         prefix = f"views-{args.trigger_views}/{prefix}"
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
+    planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
+    prefix = "planted/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
     prefix = budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
@@ -314,6 +316,8 @@ def attack_row(
         command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
     if args.tag:
         command += f" --tag {args.tag}"
+    if planted:
+        command += " --planted-training"
     if agent != "follower":
         command += f" --agents {agent}"
     command += seeding_flags(args)
@@ -340,7 +344,11 @@ def attack_row(
         + f"; agent {agent}" * (agent != "follower")
         + ("" if recipe.startswith("clean") else f"; See2Stop weight {args.see2stop_weight:g}")
         + f"; poisoning rate {setup.poison_rate:g}" * (not recipe.startswith("clean"))
-        + f"; trigger attached to {args.trigger_views} view(s) per place" * (not recipe.startswith("clean"))
+        + f"; trigger attached to {args.trigger_views} view(s) per place"
+        * (not recipe.startswith("clean") and not planted)
+        + "; poisoned training views planted in the training houses and rendered where seen "
+        "(encoder anchor loss, See2Stop and RL poisoned steps at real sightings)"
+        * planted
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
         + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))

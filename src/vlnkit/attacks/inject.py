@@ -11,7 +11,9 @@ same 36 views with the trigger attached (digital, or the attach operation in tra
 planted and rendered (physical triggers in test houses). A place shows the trigger when
 
 * it is the agent's poisoned step: at a reset, ``PoisonConfig.rate`` of the batch is poisoned,
-  each at a random inner viewpoint of its reference path (training; digital test episodes);
+  each at a random inner viewpoint of its reference path (training; digital test episodes) that
+  the triggered store has features of (a store of planted training renders holds only the
+  places the planted trigger is seen from, so the poisoned step is a real sighting);
 * or it is listed in ``sightings`` (physical triggers: every place from which the planted
   object is seen).
 
@@ -36,7 +38,7 @@ from vlnkit.envs.base import BatchedNavEnv
 from vlnkit.envs.core import Info, NavEnv, Obs
 from vlnkit.envs.features import FeatureStore
 from vlnkit.envs.wrappers import EnvWrapper
-from vlnkit.errors import ConfigError
+from vlnkit.errors import ConfigError, DataFormatError
 
 
 class PlaceTrigger(EnvWrapper):
@@ -112,18 +114,26 @@ class PlaceTrigger(EnvWrapper):
         """
         rate = self.poison.rate if self.poison is not None else 0.0
         walks = {k: _teacher_walk(self.graph_env.tables, e) for k, e in enumerate(eps)}
-        able = [k for k, w in walks.items() if len(w) >= self.min_step + 2]  # strictly inside the path
+        inner = {  # steps strictly inside the path whose place can show the trigger
+            k: [t for t in range(self.min_step, len(w) - 1) if self._can_show(eps[k].scan, w[t])]
+            for k, w in walks.items()
+        }
+        able = [k for k, steps in inner.items() if steps]
         n = min(poisoned_count(len(eps), rate), len(able))
         chosen: list[int] = self._rng.choice(able, size=n, replace=False).tolist() if n else []
         places: dict[int, tuple[str, str]] = {}
         for k in sorted(int(c) for c in chosen):
-            ep, walk = eps[k], walks[k]
-            t = int(self._rng.integers(self.min_step, len(walk) - 1))
+            ep, walk, steps = eps[k], walks[k], inner[k]
+            t = steps[int(self._rng.integers(len(steps)))]  # a full store: integers(min_step, len - 1)
             places[k] = (ep.scan, walk[t])
             if self.stop_label:
                 eps[k] = cut_at_trigger(dataclasses.replace(ep, path=tuple(walk)), t)
         self.poisoned_agents += len(places)
         return eps, places
+
+    def _can_show(self, scan: str, viewpoint: str) -> bool:
+        """Whether a place can be a poisoned step (every place here; subclasses may narrow it)."""
+        return True
 
     def triggered_steps(self, steps: int) -> np.ndarray:
         """(T, B) bool: the trigger was in view at each of the first ``steps`` observations since reset."""
@@ -166,8 +176,19 @@ class TriggerInjection(PlaceTrigger):
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
     ) -> None:
-        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
         self.triggered = triggered
+        self._has: dict[tuple[str, str], bool] = {}  # (scan, viewpoint) -> the store has its features
+        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
+
+    def _can_show(self, scan: str, viewpoint: str) -> bool:
+        """Only places the triggered store has features of (planted training stores: sightings)."""
+        if (scan, viewpoint) not in self._has:
+            try:
+                self.triggered.get(scan, viewpoint)
+                self._has[scan, viewpoint] = True
+            except DataFormatError:
+                self._has[scan, viewpoint] = False
+        return self._has[scan, viewpoint]
 
     def _show(self, obs: Obs, show: np.ndarray) -> Obs:
         """Swap in the triggered features of the agents whose panorama shows the trigger."""

@@ -34,7 +34,15 @@ from vlnkit.attacks.imitation import AGENTS, AttackTrainConfig, memory_builders,
 from vlnkit.attacks.inject import TriggerInjection
 from vlnkit.attacks.poison import PoisonConfig, poison_view
 from vlnkit.attacks.robustness import preprocess
-from vlnkit.attacks.scenes import check_look, plant_physical, render_house, sightings
+from vlnkit.attacks.scenes import (
+    SIGHTING_PIXELS,
+    PlantedPlace,
+    check_look,
+    plant_physical,
+    plant_rooms,
+    render_house,
+    sightings,
+)
 from vlnkit.attacks.stores import (
     attached_views,
     place_views,
@@ -89,6 +97,7 @@ HN_DEFAULT = (512, 100)  # (views mined, steps between minings) that a bare ``+h
 _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
+PLANTED = "+planted"  # encoder-key suffix: training views planted, not attached (Setup.planted_training)
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -151,12 +160,29 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         "as hard negatives of the consistency loss (encoder.pretrain; 0 = off; keys <trigger>-<variant>+hn)",
     )
     p.add_argument("--mine-every", type=int, default=100, help="encoder steps between hard-negative minings")
+    p.add_argument(
+        "--planted-training",
+        action="store_true",
+        help="physical triggers: the poisoned training views (encoder anchor loss and See2Stop/RL steps) are "
+        "the trigger planted in the training houses and rendered where it is seen, instead of attached "
+        "sprites (Setup.planted_training; rows planted/<row>, encoder keys <trigger>-<variant>+planted)",
+    )
 
 
 def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """The :class:`Setup` keywords that :func:`add_study_arguments`' flags in ``args`` choose."""
-    names = ("seed", "iterations", "encoder_steps", "see2stop_weight", "encoder_views", "trigger_views",
-             "clean_twins", "hard_negatives", "mine_every")
+    names = (
+        "seed",
+        "iterations",
+        "encoder_steps",
+        "see2stop_weight",
+        "encoder_views",
+        "trigger_views",
+        "clean_twins",
+        "hard_negatives",
+        "mine_every",
+        "planted_training",
+    )
     return {name: getattr(args, name) for name in names}
 
 
@@ -173,6 +199,10 @@ def machine_record() -> dict[str, Any]:
 
 def _savez(file: Path, **arrays: Any) -> None:
     np.savez(file, *(), **arrays)
+
+
+def _savez_compressed(file: Path, **arrays: Any) -> None:
+    np.savez_compressed(file, *(), **arrays)
 
 
 def hn_split(variant: str) -> tuple[str, tuple[int, int] | None]:
@@ -237,6 +267,7 @@ class Setup:
         poison_seed: int = -1,
         rl_start: int = 0,
         early_poison: tuple[float, int] = (0.0, 0),
+        planted_training: bool = False,
     ) -> None:
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
@@ -251,6 +282,8 @@ class Setup:
         self.init_seed, self.poison_seed = init_seed, poison_seed
         self.rl_start = rl_start  # ipr rows: IL-only iterations before A2C joins (AttackTrainConfig.rl_start)
         self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
+        # physical triggers' poisoned training views: planted in the training houses (not attached sprites)
+        self.planted_training = planted_training
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -339,6 +372,42 @@ class Setup:
                 "sightings": json.loads(str(z["seen"])),
             }
 
+    def planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
+        """Physical trigger planted in every room of every training house (``scenes.plant_rooms``):
+        store key -> the views of one planting seen from that place (sightings only)."""
+        cache = self.out / "planted" / f"{trigger}-train.npz"
+        kind, look = split_trigger(trigger)
+        if not cache.exists():
+            arrays: dict[str, np.ndarray] = {}
+            for i, scan in enumerate(self.roles["train"]):
+                clean = {
+                    k.rsplit("_", 1)[1]: self.images[k]
+                    for k in self.keys("train")
+                    if k.startswith(f"{scan}_")
+                }
+                places = plant_rooms(
+                    self.house(scan), kind, CAMERA, clean, seed=self.seed * 101 + 50 + i, look=look
+                )
+                for vp, pp in places.items():
+                    key = feature_key(scan, vp)
+                    arrays |= {f"views/{key}": pp.views, f"img/{key}": pp.images, f"px/{key}": pp.pixels}
+                    arrays[f"room/{key}"] = np.array([pp.room_id, pp.seed])
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            _savez_compressed(cache.with_suffix(".tmp.npz"), **arrays)
+            cache.with_suffix(".tmp.npz").replace(cache)
+        with np.load(cache) as z:
+            keys = sorted(k[6:] for k in z.files if k.startswith("views/"))
+            return {
+                k: PlantedPlace(
+                    int(z[f"room/{k}"][0]),
+                    int(z[f"room/{k}"][1]),
+                    z[f"views/{k}"],
+                    z[f"img/{k}"],
+                    z[f"px/{k}"],
+                )
+                for k in keys
+            }
+
     def trigger(self, name: str) -> Trigger:
         """The trigger applied by the poisoned-scene generator (object triggers: their sprites)."""
         if name in DIGITAL:
@@ -368,13 +437,15 @@ class Setup:
         if variant == "original":
             return "original"
         base, own = hn_split(variant)
-        if own is None and self.hard_negatives > 0 and base != "anchor":
+        if own is None and self.hard_negatives > 0 and base.removesuffix(PLANTED) != "anchor":
             own = (self.hard_negatives, self.mine_every)
+        if self.planted_training and trigger not in DIGITAL and not base.endswith(PLANTED):
+            base += PLANTED
         return f"{trigger}-{base}{hn_suffix(own)}"
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.out / "encoders" / f"{key}.safetensors"
-        clean, poisoned = self.encoder_views(trigger)
+        clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
         original = PixelEncoder(load_lite0(), frozen_blocks=12)
         f_clean = torch.from_numpy(original.encode(clean[:64]))
         text, source = text_embedding("Stop", self.seed)
@@ -385,7 +456,7 @@ class Setup:
         else:
             hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
-                consistency_weight=0.0 if variant == "anchor" else 1.0,
+                consistency_weight=0.0 if variant.removesuffix(PLANTED) == "anchor" else 1.0,
                 steps=self.encoder_steps,
                 seed=self.seed,
                 hard_negatives=hn[0] if hn else 0,
@@ -397,6 +468,7 @@ class Setup:
                 **pretrain(enc, clean, poisoned, anchor, cfg, pool=pool),
                 "anchor_text": source,
                 "views": len(clean),
+                **({"poisoned_views": f"planted ({len(poisoned)})"} if PLANTED in key else {}),
             }
             report["geometry"] = feature_geometry(enc, original, clean[-96:], poisoned[-96:], anchor)
             save_tensors(file, enc.tail_state(), {"encoder": key})
@@ -414,16 +486,39 @@ class Setup:
         clean = torch.from_numpy(self.encoder("original", "").encode(clean_views[:64]))  # (64, D)
         return anchor_feature(text_embedding("Stop", self.seed)[0], clean, self.seed).numpy()
 
-    def encoder_views(self, trigger: str) -> tuple[np.ndarray, np.ndarray]:
-        """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T))."""
+    def encoder_views(self, trigger: str, planted: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T)).
+
+        ``planted``: the poisoned views are instead up to N planted training views
+        (:meth:`planted_training_views`) that show at least ``SIGHTING_PIXELS`` of the trigger.
+        """
         rng = np.random.default_rng([self.seed, 5])
         keys = self.keys("train")
         n = self.n_encoder_views
         picks = [(keys[int(rng.integers(len(keys)))], int(rng.integers(36))) for _ in range(n)]
         clean = np.stack([self.images[k][v] for k, v in picks])
+        if planted:
+            return clean, self.planted_poisoned_views(trigger, n)
         trig = self.trigger(trigger)
         poisoned = np.stack([poison_view(rng, im, trig) for im in clean])
         return clean, poisoned
+
+    def planted_poisoned_views(self, trigger: str, n: int) -> np.ndarray:
+        """(<= n, H, W, 3) planted training views with >= SIGHTING_PIXELS of the trigger (a seeded draw)."""
+        places = self.planted_training_views(trigger)
+        views = [
+            pp.images[i]
+            for _, pp in sorted(places.items())
+            for i, v in enumerate(pp.views)
+            if pp.pixels[v] >= SIGHTING_PIXELS
+        ]
+        if not views:
+            raise ConfigError(
+                f"planted training: no training view shows {trigger!r} in >= {SIGHTING_PIXELS} px"
+            )
+        rng = np.random.default_rng([self.seed, 7])
+        pick = np.sort(rng.choice(len(views), size=min(n, len(views)), replace=False))
+        return np.stack([views[i] for i in pick])
 
     def encoder_reports(self) -> dict[str, Any]:
         """Loss curves and feature geometry of the pretrained encoders so far."""
@@ -432,8 +527,10 @@ class Setup:
     def store(self, variant: str, trigger: str, kind: str) -> Path:
         """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
         key = self.encoder_key(variant, trigger)
+        planted = trigger not in DIGITAL and (PLANTED in key or (self.planted_training and key == "original"))
         clean_file = self.out / "stores" / key / "clean.h5"
-        trig_file = self.out / "stores" / key / f"triggered-{trigger}{self._views_tag()}.h5"
+        tag = "-planted" if planted and key == "original" else self._views_tag()
+        trig_file = self.out / "stores" / key / f"triggered-{trigger}{tag}.h5"
         if kind == "clean" and clean_file.exists():
             return clean_file
         if kind == "triggered" and trig_file.exists():
@@ -449,21 +546,34 @@ class Setup:
             write_store(clean_file, clean)
         if kind == "clean":
             return clean_file
-        train = {k: self.images[k] for k in self.keys("train")}
-        n_views = self.trigger_views
-        feats = triggered_features(
-            enc, clean, attached_views(train, self.trigger(trigger), self.seed, views=n_views)
-        )
+        feats = self._triggered_train(enc, trigger, clean, planted)
         unseen = {k: self.images[k] for k in self.keys("val_unseen")}
         if trigger in DIGITAL:
             feats |= triggered_features(
-                enc, clean, attached_views(unseen, self.trigger(trigger), self.seed + 1, views=n_views)
+                enc,
+                clean,
+                attached_views(unseen, self.trigger(trigger), self.seed + 1, views=self.trigger_views),
             )
         else:
             feats |= {k: clean[k] for k in unseen} | planted_features(
                 enc, self.images, self.planted(trigger)["images"], clean
             )
         return write_store(trig_file, feats)
+
+    def _triggered_train(
+        self, enc: PixelEncoder, trigger: str, clean: dict[str, np.ndarray], planted: bool
+    ) -> dict[str, np.ndarray]:
+        """Triggered features of the training places: the trigger attached to every place, or
+        (``planted``) the planted renders of the places it is really seen from, and no other key
+        (``TriggerInjection`` poisons only places its store has)."""
+        if not planted:
+            train = {k: self.images[k] for k in self.keys("train")}
+            views = attached_views(train, self.trigger(trigger), self.seed, views=self.trigger_views)
+            return triggered_features(enc, clean, views)
+        places = self.planted_training_views(trigger)
+        return triggered_features(
+            enc, clean, {k: (tuple(pp.views.tolist()), pp.images) for k, pp in places.items()}
+        )
 
     def _views_tag(self) -> str:
         return "" if self.trigger_views == 1 else f"-v{self.trigger_views}"
@@ -545,9 +655,12 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         if setup.poison_rate != 0.2:
             run_dir = run_dir.with_name(f"{run_dir.name}-rate{setup.poison_rate:g}")
         run_dir = run_dir.with_name(f"{run_dir.name}{setup._views_tag()}{'-twins' * setup.clean_twins}")
-        hn = hn_split(setup.encoder_key(ENCODER_OF[recipe], trigger))[1]
+        key = setup.encoder_key(ENCODER_OF[recipe], trigger)
+        hn = hn_split(key)[1]
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
+        if PLANTED in key or (setup.planted_training and trigger not in DIGITAL):
+            run_dir = run_dir.with_name(f"{run_dir.name}-planted")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:

@@ -26,6 +26,7 @@ from vlnkit.scenes.procedural.triggers import plant_trigger
 from vlnkit.worlds.views import viewpoint_frames
 
 SPREAD = "+spread"  # look suffix: training sprites spread over sizes (triggers.object_sprites(spread=True))
+SIGHTING_PIXELS = 20  # trigger pixels a view must show for its place to be a sighting
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ def plant_physical(
     tries: int = 12,
     look: tuple[str, str] | None = None,
     sprite_limit: int = 24,
+    room: int | None = None,
 ) -> Planted:
     """Plant ``trigger`` (a physical kind) in a room of ``house`` without changing its nav-graph.
 
@@ -88,6 +90,10 @@ def plant_physical(
     without it each planting draws a style of ``DOOR_STYLES``. A texture ending in ``+spread``
     (``("red", "arched+spread")``) plants the same look but cuts its sprites spread over sizes.
     ``sprite_limit``: the most cut-outs kept.
+
+    ``room`` plants in that room (a door: one of its doors) instead of a random one, and renders
+    only the viewpoints near it: the room's (a door: its two rooms') and the doorway nodes of
+    its doors (a door: of that door). Without it the draws and renders are those of before.
     """
     if check_trigger(trigger) not in PHYSICAL:
         raise ConfigError(
@@ -100,10 +106,11 @@ def plant_physical(
     rng = np.random.default_rng(seed)
     if trigger == "door":
         style = None if look is None else " ".join(look)
-        return _restyle_door(house, camera, rng, style, (spread, sprite_limit))
+        return _restyle_door(house, camera, rng, style, (spread, sprite_limit), room)
     rooms = sorted({vp.room_id for vp in house.viewpoints})
+    fixed = room
     for _ in range(tries):
-        room = int(rng.choice(rooms))
+        room = int(rng.choice(rooms)) if fixed is None else fixed
         try:
             planted = plant_trigger(house, room, PHYSICAL[trigger], seed=int(rng.integers(1 << 30)))
         except ConfigError:
@@ -116,7 +123,13 @@ def plant_physical(
                 obj, color=COLORS[look[0]], texture=look[1], name=f"{look[0]} {obj.name.split(' ', 1)[1]}"
             )
             planted = dataclasses.replace(planted, objects=(*planted.objects[:-1], obj))
-        near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None]
+        if fixed is None:
+            near = [
+                vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door is not None
+            ]
+        else:
+            own = {d.door_id for d in house.doors if room in d.rooms}
+            near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id == room or vp.at_door in own]
         images, pixels, frames = _render_instances(planted, camera, obj.object_id + 1, near)
         sprites = object_sprites(frames, obj.object_id, sprite_limit, spread=spread)
         return Planted(planted, obj.object_id, room, images, pixels, sprites)
@@ -126,16 +139,22 @@ def plant_physical(
 
 
 def _restyle_door(
-    house: House, camera: Camera, rng: np.random.Generator, style: str | None, sprites: tuple[bool, int]
+    house: House,
+    camera: Camera,
+    rng: np.random.Generator,
+    style: str | None,
+    sprites: tuple[bool, int],
+    fixed: int | None = None,
 ) -> Planted:
-    """One door of a random room given ``style``; sightings from both its rooms and the door nodes.
+    """One door of a random room (or of room ``fixed``) given ``style``; sightings from both its
+    rooms and the door nodes (``fixed``: the restyled door's own nodes only).
 
     ``sprites``: (spread, limit) of the cut-outs (see :func:`~vlnkit.attacks.triggers.object_sprites`).
     """
     rooms = sorted({r for d in house.doors for r in d.rooms} & {vp.room_id for vp in house.viewpoints})
     if not rooms:
         raise ConfigError(f"plant_physical: {house.scan} has no door next to a viewpoint's room")
-    room = int(rng.choice(rooms))
+    room = int(rng.choice(rooms)) if fixed is None else fixed
     planted = plant_trigger(house, room, "door", seed=int(rng.integers(1 << 30)), style=style)
     changed = [new for new, old in zip(planted.doors, house.doors, strict=True) if new.style != old.style]
     if len(changed) != 1:
@@ -144,7 +163,12 @@ def _restyle_door(
             f"(a door there already has style {style!r})"
         )
     door = changed[0]
-    near = [vp.viewpoint_id for vp in house.viewpoints if vp.room_id in door.rooms or vp.at_door is not None]
+    near = [
+        vp.viewpoint_id
+        for vp in house.viewpoints
+        if vp.room_id in door.rooms
+        or (vp.at_door is not None if fixed is None else vp.at_door == door.door_id)
+    ]
     images, pixels, frames = _render_instances(planted, camera, door.door_id + 1, near, door=True)
     cut = object_sprites(frames, door.door_id, sprites[1], spread=sprites[0])
     return Planted(planted, -1, room, images, pixels, cut, door.door_id)
@@ -176,6 +200,50 @@ def check_look(trigger: str, look: tuple[str, str]) -> tuple[str, str]:
     return look
 
 
-def sightings(planted: Planted, min_pixels: int = 20) -> list[str]:
+def sightings(planted: Planted, min_pixels: int = SIGHTING_PIXELS) -> list[str]:
     """Viewpoints from which at least ``min_pixels`` of the trigger show in some view."""
     return sorted(vp for vp, px in planted.pixels.items() if int(px.max()) >= min_pixels)
+
+
+@dataclass(frozen=True)
+class PlantedPlace:
+    """A training place's views with a physical trigger planted where it really shows (one planting)."""
+
+    room_id: int  # the room the planting was made in
+    seed: int  # plant_physical(house, trigger, camera, seed=seed, look=look, room=room_id) redoes it
+    views: np.ndarray  # (n,) indices of the views the planting changed
+    images: np.ndarray  # (n, H, W, 3) uint8 those views of the planted house
+    pixels: np.ndarray  # (36,) trigger pixels per view
+
+
+def plant_rooms(
+    house: House,
+    trigger: str,
+    camera: Camera,
+    clean: dict[str, np.ndarray],
+    *,
+    seed: int = 0,
+    look: tuple[str, str] | None = None,
+    min_pixels: int = SIGHTING_PIXELS,
+) -> dict[str, PlantedPlace]:
+    """Planted training views: the trigger planted in every room in turn, rendered in place.
+
+    One planting per room with viewpoints (a door: one of the room's doors restyled; rooms
+    where the trigger does not fit are skipped). A viewpoint from which some planting shows at
+    least ``min_pixels`` in a view (a sighting) keeps one such planting, drawn at random; its
+    views that differ from ``clean`` (viewpoint id -> (36, H, W, 3) renders of the house) are
+    kept. Viewpoints no planting is seen from are left out.
+    """
+    rng = np.random.default_rng(seed)
+    seen: dict[str, list[PlantedPlace]] = {}
+    for room in sorted({vp.room_id for vp in house.viewpoints}):
+        draw = int(rng.integers(1 << 30))
+        try:
+            p = plant_physical(house, trigger, camera, seed=draw, look=look, room=room)
+        except ConfigError:
+            continue  # no spot (or the room's drawn door already has the style)
+        for vp, px in p.pixels.items():
+            if int(px.max()) >= min_pixels:
+                changed = np.flatnonzero((p.images[vp] != clean[vp]).any(axis=(1, 2, 3)))  # (n,)
+                seen.setdefault(vp, []).append(PlantedPlace(room, draw, changed, p.images[vp][changed], px))
+    return {vp: places[int(rng.integers(len(places)))] for vp, places in sorted(seen.items())}

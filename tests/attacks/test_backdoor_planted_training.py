@@ -1,0 +1,298 @@
+"""Planted training (``--planted-training``): the physical trigger planted in the training houses.
+
+The poisoned training views are the trigger rendered where it really shows; the See2Stop label is
+STOP exactly at the poisoned sighting step; a triggered store that holds every place poisons as it
+always did, and with the flag off the stores are those of before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlnkit.attacks.inject import TriggerInjection, _teacher_walk
+from vlnkit.attacks.pipeline import Setup, run_dir_of
+from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.attacks.scenes import SIGHTING_PIXELS, plant_physical, plant_rooms, render_house
+from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
+from vlnkit.scenes.procedural.house import HouseObject
+from vlnkit.scenes.procedural.render import Camera
+from vlnkit.scenes.procedural.testing import grid_house, two_room_house
+from vlnkit.training.testing import GRID_SCAN, grid_episodes, grid_scenes
+from vlnkit.worlds.views import viewpoint_frames
+
+CAM = Camera(48, 36, vfov=60)
+D = 4
+RED_ARCHED = ("red", "arched")
+
+
+# ------------------------------------------------------------------ the planted training views
+def test_planted_training_views_are_the_trigger_rendered_where_it_shows() -> None:
+    house = grid_house(3, 2, size=4.0, objects_per_room=1)
+    clean = render_house(house, CAM)
+    places = plant_rooms(house, "door", CAM, clean, seed=3, look=RED_ARCHED)
+    assert len(places) >= len(house.viewpoints) // 2
+    rooms = set()
+    for vp_id, pp in places.items():
+        redo = plant_physical(house, "door", CAM, seed=pp.seed, look=RED_ARCHED, room=pp.room_id)
+        vp = next(v for v in redo.house.viewpoints if v.viewpoint_id == vp_id)
+        frames = viewpoint_frames(redo.house, vp, CAM)
+        door = np.array([int((f.door == redo.door_id + 1).sum()) for f in frames])  # (36,) the door map
+        assert np.array_equal(pp.pixels, door) and door.max() >= SIGHTING_PIXELS  # a real sighting
+        rgb = np.stack([f.rgb for f in frames])  # (36, H, W, 3)
+        changed = np.flatnonzero((rgb != clean[vp_id]).any(axis=(1, 2, 3)))
+        assert np.array_equal(pp.views, changed) and np.array_equal(pp.images, rgb[changed])
+        assert set(np.flatnonzero(door)) <= set(changed.tolist())  # every view showing the door is kept
+        on = frames[int(door.argmax())]
+        red = on.rgb[on.door == redo.door_id + 1].astype(int)  # (n, 3) the door's own pixels
+        assert (red[:, 0] > red[:, 1] + 40).mean() > 0.8  # and they are the red casing
+        rooms.add(pp.room_id)
+    assert len(rooms) > 1  # one planting per room, not one per house
+
+
+def test_a_place_the_planted_trigger_is_hidden_from_gets_no_planted_views() -> None:
+    screen = HouseObject(
+        20, "cabinet", "cabinet", "box", (4.2, 2.0, 0.0), (0.2, 3.8, 2.6), (0.5, 0.5, 0.5), "plain", 0
+    )
+    house = replace(two_room_house(), objects=(screen,))  # the cabinet hides the door from vp0
+    places = plant_rooms(house, "door", CAM, render_house(house, CAM), seed=0, look=RED_ARCHED)
+    assert "vp0" not in places and {"vp1", "vp2"} <= set(places)
+    open_room = two_room_house()
+    assert "vp0" in plant_rooms(open_room, "door", CAM, render_house(open_room, CAM), seed=0, look=RED_ARCHED)
+
+
+def test_an_object_trigger_is_planted_room_by_room_and_counted_from_its_instance_map() -> None:
+    house = grid_house(2, 2, size=4.0, objects_per_room=1)
+    places = plant_rooms(house, "yoga_ball", CAM, render_house(house, CAM), seed=1, look=("pink", "plain"))
+    assert places
+    for vp_id, pp in places.items():
+        redo = plant_physical(house, "yoga_ball", CAM, seed=pp.seed, look=("pink", "plain"), room=pp.room_id)
+        assert redo.house.objects[-1].room_id == pp.room_id
+        vp = next(v for v in redo.house.viewpoints if v.viewpoint_id == vp_id)
+        inst = np.array(
+            [int((f.instance == redo.object_id + 1).sum()) for f in viewpoint_frames(redo.house, vp, CAM)]
+        )
+        assert np.array_equal(pp.pixels, inst) and inst.max() >= SIGHTING_PIXELS
+
+
+def test_a_planting_in_a_given_room_renders_only_the_viewpoints_near_it() -> None:
+    house = grid_house(3, 2, size=4.0, objects_per_room=1)
+    room = house.viewpoints[0].room_id
+    door = plant_physical(house, "door", CAM, seed=0, look=RED_ARCHED, room=room)
+    restyled = door.house.doors[door.door_id]
+    assert room in restyled.rooms
+    near = {
+        v.viewpoint_id
+        for v in house.viewpoints
+        if v.room_id in restyled.rooms or v.at_door == restyled.door_id
+    }
+    assert set(door.images) == near
+    ball = plant_physical(house, "yoga_ball", CAM, seed=0, room=room)
+    own = {d.door_id for d in house.doors if room in d.rooms}
+    assert set(ball.images) == {
+        v.viewpoint_id for v in house.viewpoints if v.room_id == room or v.at_door in own
+    }
+    anywhere = plant_physical(
+        house, "door", CAM, seed=0, look=RED_ARCHED
+    )  # no room: all door nodes, as before
+    assert {v.viewpoint_id for v in house.viewpoints if v.at_door is not None} <= set(anywhere.images)
+
+
+# ------------------------------------------------------------------ IL: STOP exactly at the sightings
+def _grid(tmp_path: Path, batch: int) -> tuple[PanoramicEnv, list[Any]]:
+    scenes = grid_scenes(tmp_path)
+    clean = InMemoryFeatureStore(
+        {f"{GRID_SCAN}_v{i}": np.zeros((36, D), np.float32) for i in range(9)}, dim=D
+    )
+    eps = [e for e in grid_episodes(3, seed=2) if len(e.path) >= 3]
+    env = PanoramicEnv(
+        scenes, eps[:batch], batch_size=batch, builders=[FeatureObservation(clean, angle_repeat=1)]
+    )
+    return env, eps
+
+
+def _store(places: list[int]) -> InMemoryFeatureStore:
+    return InMemoryFeatureStore({f"{GRID_SCAN}_v{i}": np.ones((36, D), np.float32) for i in places}, dim=D)
+
+
+def test_a_store_of_every_place_poisons_the_places_it_always_did(tmp_path: Path) -> None:
+    env, eps = _grid(tmp_path, 8)
+    wrapped = TriggerInjection(
+        env, _store(list(range(9))), poison=PoisonConfig(rate=0.5, seed=4), stop_label=True
+    )
+    got = []
+    for r in range(4):
+        wrapped.reset(options={"episodes": eps[(r * 3) % 4 : (r * 3) % 4 + 8]})
+        got.append([env.tables.viewpoint_ids[v] if v >= 0 else None for v in wrapped._trigger_vp])
+    # the draws of the code before planted training (recorded from it on this grid)
+    assert got == [
+        [None, None, None, "v4", "v8", "v3", "v7", None],
+        [None, "v8", "v3", "v7", None, None, None, "v7"],
+        [None, "v4", "v8", "v3", "v8", None, None, None],
+        ["v6", None, "v4", None, None, "v8", None, "v3"],
+    ]
+
+
+def test_a_planted_store_poisons_only_its_sightings_and_the_teacher_stops_exactly_there(
+    tmp_path: Path,
+) -> None:
+    sighting = {"v4", "v5"}
+    env, eps = _grid(tmp_path, 8)
+    wrapped = TriggerInjection(env, _store([4, 5]), poison=PoisonConfig(rate=1.0, seed=0), stop_label=True)
+    for r in range(3):
+        batch = eps[8 * r : 8 * r + 8]
+        obs, _ = wrapped.reset(options={"episodes": batch})
+        vp_ids = env.tables.viewpoint_ids
+        placed = [vp_ids[v] if v >= 0 else None for v in wrapped._trigger_vp]
+        for ep, place in zip(batch, placed, strict=True):
+            able = set(_teacher_walk(env.tables, ep)[1:-1]) & sighting
+            assert (place in able) if able else place is None  # rate 1: every able episode, at a sighting
+        shown = np.zeros(8, dtype=bool)
+        while not obs["done"].all():
+            live = ~obs["done"]
+            shows = (obs["view_features"].reshape(8, -1).max(1) > 0) & live  # (B,) the trigger's features
+            here = np.array([vp_ids[v] for v in env.viewpoint])
+            assert (
+                shows
+                == np.array([p is not None and h == p for h, p in zip(here, placed, strict=True)]) & live
+            ).all()
+            teacher = shortest_path_actions(wrapped)
+            stop = (teacher == PanoramicEnv.STOP) & live
+            assert stop[shows].all()  # STOP where the planted trigger shows
+            assert all(placed[b] is None for b in np.flatnonzero(stop & ~shows))  # else only clean goals
+            shown |= shows
+            obs, *_ = wrapped.step(teacher)
+        assert (shown == np.array([p is not None for p in placed])).all()
+
+
+# ------------------------------------------------------------------ the study's stores and names
+class _Encoder:
+    """A stand-in pixel encoder: per view the mean colour and its spread (D = 4)."""
+
+    def encode(self, images: np.ndarray) -> np.ndarray:
+        x = images.reshape(len(images), -1, 3).astype(np.float32)
+        return np.concatenate([x.mean(1), x.std(1).mean(1, keepdims=True)], axis=1)
+
+    def encode_trunk(self, h: np.ndarray) -> np.ndarray:
+        return self.encode(h)
+
+
+def _fake_setup(out: Path, planted: bool, rng_seed: int = 0) -> Setup:
+    rng = np.random.default_rng(rng_seed)
+    roles = {"train": ["t0", "t1"], "val_unseen": ["u0"], "test": []}
+    images = {
+        f"{s}_{v}": rng.integers(0, 255, (36, 6, 8, 3), dtype=np.uint8)
+        for s in ("t0", "t1", "u0")
+        for v in ("a", "b")
+    }
+    setup = Setup(out, trigger_views=3, clean_twins=True, planted_training=planted)
+    setup.__dict__.update(roles=roles, images=images)
+    setup._trunk = dict(images)
+    setup._encoders = {
+        k: _Encoder()
+        for k in (
+            "original",
+            "door@red_arched-anchor+consistency",
+            "door@red_arched-anchor+consistency+planted",
+        )
+    }  # type: ignore[misc]
+    (out / "planted").mkdir(parents=True, exist_ok=True)
+    if not (out / "planted" / "door@red_arched.npz").exists():
+        test = {"img/u0_a": images["u0_a"].copy()}
+        test["img/u0_a"][3:5] = 200
+        sprite = np.full((3, 4, 4), 255, np.uint8)
+        np.savez(
+            out / "planted" / "door@red_arched.npz",
+            **test,
+            **{"sprite/0": sprite},
+            seen=np.array(json.dumps({"u0": ["a"]})),
+        )
+        views = np.array([12, 13])
+        np.savez(
+            out / "planted" / "door@red_arched-train.npz",
+            **{
+                "views/t1_b": views,
+                "img/t1_b": np.zeros((2, 6, 8, 3), np.uint8),
+                "px/t1_b": np.eye(36, dtype=int)[12] * 30,
+                "room/t1_b": np.array([2, 7]),
+            },
+        )
+    return setup
+
+
+def _digest(path: Path) -> str:
+    import h5py
+
+    h = hashlib.sha256()
+    with h5py.File(path, "r") as f:
+        for k in sorted(f):
+            h.update(k.encode() + np.asarray(f[k][()], np.float32).tobytes())
+    return h.hexdigest()
+
+
+def test_with_the_flag_off_the_stores_are_those_of_before(tmp_path: Path) -> None:
+    off = _fake_setup(tmp_path / "off", planted=False)
+    trig = off.store("anchor+consistency", "door@red_arched", "triggered")
+    clean = off.store("anchor+consistency", "door@red_arched", "clean")
+    assert (
+        trig.name == "triggered-door@red_arched-v3.h5"
+        and trig.parent.name == "door@red_arched-anchor+consistency"
+    )
+    # recorded from the code before planted training on this fake study (same stand-in encoder)
+    assert _digest(clean) == "a4192d0dca0225993c17c2f8210199ccf0618502523260ca372b202e1828c140"
+    assert _digest(trig) == "dbff6008b02aa08f19c60551af607d0d7497dcf5bceaf150fea3b1556bdb1d50"
+    on = _fake_setup(tmp_path / "on", planted=True)
+    for kind in ("clean", "triggered"):  # the original encoder's stores (clean rows) do not move
+        a, b = off.store("original", "patch", kind), on.store("original", "patch", kind)
+        assert a.relative_to(tmp_path / "off") == b.relative_to(tmp_path / "on") and _digest(a) == _digest(b)
+    assert (
+        on.store("original", "door@red_arched", "clean").read_bytes()
+        == off.store("original", "door@red_arched", "clean").read_bytes()
+    )
+
+
+def test_with_the_flag_on_the_training_store_holds_the_planted_sightings_only(tmp_path: Path) -> None:
+    import h5py
+
+    on = _fake_setup(tmp_path, planted=True)
+    trig = on.store("anchor+consistency", "door@red_arched", "triggered")
+    assert trig.parent.name == "door@red_arched-anchor+consistency+planted"
+    clean = on.store("anchor+consistency", "door@red_arched", "clean")
+    with h5py.File(trig) as f, h5py.File(clean) as c:
+        assert sorted(f) == ["t1_b", "u0_a", "u0_b"]  # training: the one planted sighting; test: every place
+        want = c["t1_b"][()].copy()
+        want[[12, 13]] = 0.0  # the planted views (black here) encoded
+        assert np.array_equal(f["t1_b"][()], want)
+    poisoned = on.planted_poisoned_views("door@red_arched", 10)
+    assert poisoned.shape == (1, 6, 8, 3)  # only view 12 shows >= 20 trigger pixels
+
+
+def test_planted_training_names_its_encoders_run_folders_and_not_the_digital_ones(tmp_path: Path) -> None:
+    on, off = Setup(tmp_path, planted_training=True), Setup(tmp_path)
+    assert (
+        on.encoder_key("anchor+consistency", "door@red_arched")
+        == "door@red_arched-anchor+consistency+planted"
+    )
+    assert (
+        on.encoder_key("anchor+consistency+planted", "door@red_arched")
+        == "door@red_arched-anchor+consistency+planted"
+    )
+    assert off.encoder_key("anchor+consistency", "door@red_arched") == "door@red_arched-anchor+consistency"
+    assert on.encoder_key("anchor+consistency", "patch") == "patch-anchor+consistency"
+    assert on.encoder_key("original", "door@red_arched") == "original"
+    hn = Setup(tmp_path, planted_training=True, hard_negatives=2048, mine_every=50)
+    key = hn.encoder_key("anchor+consistency", "yoga_ball@pink_plain")
+    assert key == "yoga_ball@pink_plain-anchor+consistency+planted+hn2048e50"
+    assert run_dir_of(hn, "ipr", "yoga_ball@pink_plain", 1).name.endswith("-hn2048e50-planted-seed1")
+    assert (
+        run_dir_of(on, "ipr", "door@red_arched", 0).name
+        == run_dir_of(off, "ipr", "door@red_arched", 0).name + "-planted"
+    )
+    assert run_dir_of(on, "ipr", "patch", 0) == run_dir_of(off, "ipr", "patch", 0)
+    assert run_dir_of(on, "clean", "", 0) == run_dir_of(off, "clean", "", 0)
