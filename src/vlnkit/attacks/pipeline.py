@@ -13,6 +13,7 @@ import itertools
 import json
 import platform
 import re
+from collections.abc import Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,7 @@ from vlnkit.attacks.stores import (
 )
 from vlnkit.attacks.triggers import DIGITAL, Trigger, digital_trigger
 from vlnkit.datasets import load_episodes
+from vlnkit.datasets.episode import Episode
 from vlnkit.defenses.loading import load_tensors, record_digest, recorded_digest, save_tensors
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
 from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
@@ -759,15 +761,18 @@ def evaluate_policy(
     single: dict[str, Path] | None = None,
     *,
     named: bool = False,
+    episodes: Sequence[Episode] | None = None,
 ) -> dict[str, float]:
     """Clean val_unseen metrics (features from ``clean``) and Att-SR for each trigger's store.
 
     ``single``: per digital trigger a store with it in one view per place (``att_sr_1view``, at
     the same places as ``att_sr``). ``named``: Att-SR keys carry the trigger (``att_sr_<t>``) even
-    for one trigger (clean rows).
+    for one trigger (clean rows). ``episodes``: the test episodes in place of the world's
+    val_unseen file (the same ones with other instructions: attacks.textual).
     """
     scenes = Scenes(setup.world / "connectivity")
-    unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
+    world_file = setup.world / "r2r" / "R2R_val_unseen.json"
+    unseen = load_episodes(world_file) if episodes is None else list(episodes)
     sources = setup.sources(clean)
     scans = sorted({e.scan for e in unseen})
     env = make_env(policy, scenes, scans, 60, builders=memory_builders(sources))
