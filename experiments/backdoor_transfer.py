@@ -100,8 +100,11 @@ def _row_parser() -> argparse.ArgumentParser:
     return p
 
 
-def row_setup(row: dict[str, Any], out: Path) -> tuple[P.Setup, str, str, str, int]:
-    """(setup, recipe, trigger, agent, seed) of a single-row backdoor_world.py command, on ``out``."""
+def row_setup(
+    row: dict[str, Any], out: Path, *, physical_only: bool = True
+) -> tuple[P.Setup, str, str, str, int]:
+    """(setup, recipe, trigger, agent, seed) of a single-row backdoor_world.py command, on ``out``;
+    only poisoned physical-trigger rows unless not ``physical_only``."""
     words = shlex.split(row["command"])
     bad = [w for w in words if w.split("=")[0] in UNSUPPORTED]
     args, _ = _row_parser().parse_known_args(words[2:])
@@ -112,7 +115,7 @@ def row_setup(row: dict[str, Any], out: Path) -> tuple[P.Setup, str, str, str, i
     setup = P.Setup(out, **P.study_kwargs(args))
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
-    if recipe.startswith("clean") or trigger in P.DIGITAL:
+    if physical_only and (recipe.startswith("clean") or trigger in P.DIGITAL):
         raise ConfigError(f"row {row['name']!r}: not a poisoned physical-trigger row")
     return setup, recipe, trigger, agent, seed
 

@@ -28,6 +28,8 @@ def experiment_script() -> Callable[[str], ModuleType]:
     """Loader of ``experiments/<name>.py`` as a module (the scripts are not a package)."""
 
     def load(name: str) -> ModuleType:
+        if str(REPO / "experiments") not in sys.path:  # a script imports its siblings, as when run
+            sys.path.append(str(REPO / "experiments"))
         spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)

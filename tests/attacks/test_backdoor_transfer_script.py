@@ -139,3 +139,14 @@ def test_place_groups_by_views_near_the_anchor(T: ModuleType) -> None:
         "a": {"steps": 3, "stop_rate": 0.6667, "places": 2},
         "b": {"steps": 1, "stop_rate": 0.0, "places": 1},
     }
+
+
+def test_row_setup_takes_digital_and_clean_rows_when_asked(T: ModuleType, tmp_path: Path) -> None:
+    patch = _row("ipr/follower/patch", "--triggers patch --recipes ipr --trigger-views 3 --clean-twins")
+    clean = _row("clean/follower", "--triggers patch --recipes clean --trigger-views 1")
+    for row, recipe in ((patch, "ipr"), (clean, "clean")):
+        with pytest.raises(ConfigError, match="physical"):
+            T.row_setup(row, tmp_path)
+        _, got, trigger, _, _ = T.row_setup(row, tmp_path, physical_only=False)
+        assert (got, trigger) == (recipe, "patch")
+    assert T.row_setup(patch, tmp_path, physical_only=False)[0].trigger_views == 3

@@ -1,0 +1,64 @@
+"""experiments/backdoor_textual.py: the reproduction check, row names and commands, the table."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType, SimpleNamespace
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def X(experiment_script: Callable[[str], ModuleType]) -> ModuleType:
+    return experiment_script("backdoor_textual")
+
+
+def test_the_original_rows_must_reproduce_sr_and_att_sr(X: ModuleType) -> None:
+    row = {"metrics": {"sr": 0.1625, "att_sr": 1.0, "att_control": 0.0625}}
+    assert X.reproduces(row, {"sr": 0.1625, "att_sr": 1.0, "att_control": 0.07})
+    assert not X.reproduces(row, {"sr": 0.1583, "att_sr": 1.0})
+    assert not X.reproduces(row, {"sr": 0.1625, "att_sr": 0.98})
+    assert X.reproduces({"metrics": {"sr": 0.12}}, {"sr": 0.12})  # a clean row: SR only
+
+
+def test_rows_name_variant_and_model_and_rerun_alone(X: ModuleType, tmp_path: Path) -> None:
+    args = X.parse_args(["--rows", "ipr/follower/patch", "--results", str(tmp_path / "t.json")])
+    model = SimpleNamespace(
+        row={
+            "name": "ipr/follower/patch",
+            "budget": {"iterations": 100, "batch_size": 32},
+            "metrics": {"sr": 0.2, "att_sr": 1.0},
+        },
+        poisoned=True,
+        trigger="patch",
+        ckpt=Path("runs/x/checkpoint"),
+        setup=SimpleNamespace(world_label=lambda: "procedural"),
+    )
+    orig = X.results_row(args, model, "original", {"sr": 0.2, "att_sr": 1.0, "words": 40.0}, 0.0)
+    assert orig["name"] == "textual/original/ipr/follower/patch"
+    assert "reproduces the row's own SR/Att-SR: yes" in orig["notes"]
+    goal = X.results_row(args, model, "goal", {"sr": 0.1, "att_sr": 0.9, "words": 9.0}, 0.0)
+    assert "--variants goal --rows ipr/follower/patch --results" in goal["command"]
+    assert "reproduces" not in goal["notes"]
+
+
+def test_the_table_has_a_line_per_model_and_a_cell_per_variant(X: ModuleType, tmp_path: Path) -> None:
+    rows = [
+        {
+            "name": "textual/original/ipr/follower/patch",
+            "metrics": {"sr": 0.2, "att_sr": 1.0, "att_control": 0.06, "words": 40.0},
+        },
+        {
+            "name": "textual/goal/ipr/follower/patch",
+            "metrics": {"sr": 0.1, "att_sr": 0.9, "att_control": 0.1, "words": 9.0},
+        },
+        {"name": "textual/rxr/clean/follower", "metrics": {"sr": 0.15, "words": 90.0}},
+    ]
+    results = tmp_path / "t.json"
+    results.write_text(json.dumps({"rows": rows}))
+    lines = X.write_table(results).read_text().splitlines()
+    assert lines[0] == "| model | original | goal | pass | rxr |"
+    assert lines[2] == "| ipr/follower/patch | 0.2; 1.0 (0.06) [40.0] | 0.1; 0.9 (0.1) [9.0] |  |  |"
+    assert lines[3] == "| clean/follower |  |  |  | 0.15 [90.0] |"
