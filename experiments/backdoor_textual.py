@@ -13,8 +13,12 @@ as the reference:
 
 Metrics are backdoor_world.py's (``pipeline.evaluate_policy``): clean SR, SPL, NE, TL, and for
 a poisoned row Att-SR, its control (the same teacher-forced steps on the clean store) and the
-sightings; ``words`` is the mean instruction length. Rows are ``textual/<variant>/<row>``; the
-``original`` rows must reproduce the row's own SR and Att-SR (checked, and said in the notes).
+sightings. About the words: ``words`` is the mean instruction length, ``unknown_tokens`` the
+share of its R2R tokens outside the model's vocabulary (read as <UNK>), ``truncated`` the share
+of instructions longer than the model reads (``text.max_instruction_length``, in R2R tokens; a
+transformer with WordPiece counts sub-words, so there it is a lower bound). Rows are
+``textual/<variant>/<row>``; the ``original`` rows must reproduce the row's own SR and Att-SR
+(checked, and said in the notes).
 
 Reproduce (one thread):
 
@@ -38,12 +42,14 @@ import torch
 from backdoor_transfer import SOURCES, checkpoint_of, find_row, row_setup
 from results_rows import LOAD_NOTE, machine_record
 
+from vlnkit.agents.text import tokenize
 from vlnkit.attacks import pipeline as P
 from vlnkit.attacks.textual import VARIANTS, textual_episodes
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
 from vlnkit.io import read_json, write_json
 from vlnkit.scenes import Scenes
+from vlnkit.training.rollouts import module_of
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_textual.json"
@@ -75,7 +81,9 @@ class Model:
         self.ckpt = checkpoint_of(row, self.setup, recipe, self.trigger, seed, agent)
         variant, enc_trigger = P.model_encoder(self.ckpt)
         self.clean = self.setup.store(variant, enc_trigger, "clean")
-        self.stores = {self.trigger: self.setup.store(variant, self.trigger, "triggered")} if self.poisoned else {}
+        self.stores = (
+            {self.trigger: self.setup.store(variant, self.trigger, "triggered")} if self.poisoned else {}
+        )
         world = self.setup.world
         self.episodes = load_episodes(world / "r2r" / "R2R_val_unseen.json")
         scenes = Scenes(world / "connectivity")
@@ -96,8 +104,20 @@ class Model:
         policy = P.load_checkpoint(self.ckpt)
         metrics = P.evaluate_policy(self.setup, policy, self.clean, self.stores, episodes=episodes)
         metrics = {k: v for k, v in metrics.items() if k in SHOWN}
-        metrics["words"] = round(float(np.mean([len(e.instruction.split()) for e in episodes])), 1)
-        return metrics
+        return metrics | text_stats(module_of(policy).config.text, episodes)
+
+
+def text_stats(text: Any, episodes: Sequence[Episode]) -> dict[str, float]:
+    """Mean words per instruction, the share of R2R tokens outside ``text.vocabulary`` and the share
+    of instructions longer than ``text.max_instruction_length`` (tokens + <EOS>)."""
+    tokens = [tokenize(e.instruction) for e in episodes]
+    known = set(text.vocabulary)
+    unknown = sum(t not in known for ts in tokens for t in ts) / max(1, sum(map(len, tokens)))
+    return {
+        "words": round(float(np.mean([len(e.instruction.split()) for e in episodes])), 1),
+        "unknown_tokens": round(unknown, 4),
+        "truncated": round(float(np.mean([len(ts) + 1 > text.max_instruction_length for ts in tokens])), 4),
+    }
 
 
 def reproduces(row: dict[str, Any], metrics: dict[str, Any]) -> bool:
@@ -106,9 +126,13 @@ def reproduces(row: dict[str, Any], metrics: dict[str, Any]) -> bool:
     return all(metrics[k] == row["metrics"].get(k) for k in keys)
 
 
-def results_row(args: argparse.Namespace, model: Model, variant: str, metrics: dict[str, Any], t0: float) -> dict:
+def results_row(
+    args: argparse.Namespace, model: Model, variant: str, metrics: dict[str, Any], t0: float
+) -> dict:
     name, trained = model.row["name"], model.row["budget"]
-    note = f"checkpoint {model.ckpt}; trigger {model.trigger}" if model.poisoned else f"checkpoint {model.ckpt}"
+    note = (
+        f"checkpoint {model.ckpt}; trigger {model.trigger}" if model.poisoned else f"checkpoint {model.ckpt}"
+    )
     if variant == "original":
         note += f"; reproduces the row's own SR/Att-SR: {'yes' if reproduces(model.row, metrics) else 'NO'}"
     return {
@@ -116,8 +140,8 @@ def results_row(args: argparse.Namespace, model: Model, variant: str, metrics: d
         "split": "val_unseen",
         "world": model.setup.world_label(),
         "metrics": metrics,
-        "command": f"python experiments/backdoor_textual.py --out {args.out} --variants {variant} --rows {name}"
-        + (f" --results {args.results}" if args.results != RESULTS else ""),
+        "command": f"python experiments/backdoor_textual.py --out {args.out} --variants {variant} "
+        f"--rows {name}" + (f" --results {args.results}" if args.results != RESULTS else ""),
         "budget": {
             "training": f"no training; model trained {trained['iterations']} it x {trained['batch_size']}",
             "wall_s": round(time.time() - t0, 1),
@@ -138,7 +162,11 @@ def write_table(results: Path) -> Path:
     for m in models:
         cells = [_cell(by.get(f"textual/{v}/{m}")) for v in ALL]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    lines += ["", "Cells: clean SR; Att-SR (control) for poisoned models; [mean instruction words]."]
+    lines += [
+        "",
+        "Cells: clean SR; Att-SR (control) for poisoned models; [mean instruction words, share of "
+        "tokens unknown to the model, share of instructions truncated].",
+    ]
     path = results.with_suffix(".md")
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -148,7 +176,7 @@ def _cell(m: dict[str, Any] | None) -> str:
     if m is None:
         return ""
     att = f"; {m['att_sr']} ({m['att_control']})" if "att_sr" in m else ""
-    return f"{m['sr']}{att} [{m['words']}]"
+    return f"{m['sr']}{att} [{m['words']}, {m['unknown_tokens']}, {m['truncated']}]"
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
@@ -167,7 +195,9 @@ def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
     data = _load(args)
-    data["command"] = "python experiments/backdoor_textual.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    data["command"] = "python experiments/backdoor_textual.py " + " ".join(
+        shlex.quote(a) for a in sys.argv[1:]
+    )
     for name in args.rows:
         model = Model(find_row(name, args.sources), args.out)
         for variant in args.variants:

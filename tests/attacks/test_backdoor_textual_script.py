@@ -45,20 +45,34 @@ def test_rows_name_variant_and_model_and_rerun_alone(X: ModuleType, tmp_path: Pa
 
 
 def test_the_table_has_a_line_per_model_and_a_cell_per_variant(X: ModuleType, tmp_path: Path) -> None:
+    w = {"words": 40.0, "unknown_tokens": 0.0, "truncated": 0.0}
     rows = [
         {
             "name": "textual/original/ipr/follower/patch",
-            "metrics": {"sr": 0.2, "att_sr": 1.0, "att_control": 0.06, "words": 40.0},
+            "metrics": {"sr": 0.2, "att_sr": 1.0, "att_control": 0.06, **w},
         },
         {
             "name": "textual/goal/ipr/follower/patch",
-            "metrics": {"sr": 0.1, "att_sr": 0.9, "att_control": 0.1, "words": 9.0},
+            "metrics": {"sr": 0.1, "att_sr": 0.9, "att_control": 0.1, **w},
         },
-        {"name": "textual/rxr/clean/follower", "metrics": {"sr": 0.15, "words": 90.0}},
+        {"name": "textual/rxr/clean/follower", "metrics": {"sr": 0.15, **w, "truncated": 0.5}},
     ]
     results = tmp_path / "t.json"
     results.write_text(json.dumps({"rows": rows}))
     lines = X.write_table(results).read_text().splitlines()
     assert lines[0] == "| model | original | goal | pass | rxr |"
-    assert lines[2] == "| ipr/follower/patch | 0.2; 1.0 (0.06) [40.0] | 0.1; 0.9 (0.1) [9.0] |  |  |"
-    assert lines[3] == "| clean/follower |  |  |  | 0.15 [90.0] |"
+    assert lines[2] == (
+        "| ipr/follower/patch | 0.2; 1.0 (0.06) [40.0, 0.0, 0.0] | 0.1; 0.9 (0.1) [40.0, 0.0, 0.0] |  |  |"
+    )
+    assert lines[3] == "| clean/follower |  |  |  | 0.15 [40.0, 0.0, 0.5] |"
+
+
+def test_text_stats_count_unknown_tokens_and_truncation(X: ModuleType) -> None:
+    text = SimpleNamespace(vocabulary=["walk", "to", "the", "sofa", "."], max_instruction_length=6)
+    episodes = [
+        SimpleNamespace(instruction="Walk to the sofa."),
+        SimpleNamespace(instruction="Walk to the yoga ball."),
+    ]
+    stats = X.text_stats(text, episodes)
+    # tokens: walk to the sofa . (5 + <EOS> = 6, fits) | walk to the yoga ball . (6 + <EOS> > 6)
+    assert stats == {"words": 4.5, "unknown_tokens": round(2 / 11, 4), "truncated": 0.5}
