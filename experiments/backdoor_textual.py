@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from backdoor_transfer import SOURCES, checkpoint_of, find_row, row_setup
+from backdoor_transfer import checkpoint_of, find_row, probe_parser, row_setup
 from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.agents.text import tokenize
@@ -58,16 +58,8 @@ SHOWN = ("sr", "spl", "ne", "tl", "att_sr", "att_control", "att_sightings")
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--out", type=Path, default=REPO / "runs" / "issue12a" / "bw", help="the study folder")
-    p.add_argument("--rows", nargs="+", required=True, help="backdoor_world.py row names")
+    p = probe_parser(__doc__, RESULTS)
     p.add_argument("--variants", nargs="+", default=list(ALL), choices=ALL)
-    p.add_argument("--results", type=Path, default=RESULTS)
-    p.add_argument(
-        "--sources", nargs="+", type=Path, default=list(SOURCES), help="results files naming the rows"
-    )
     return p.parse_args(argv)
 
 

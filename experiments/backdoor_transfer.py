@@ -63,17 +63,23 @@ BATCH = 60  # the study's evaluation batch (pipeline.attack_rate)
 UNSUPPORTED = ("--init-seed", "--poison-seed", "--rl-start", "--early-poison", "--poison-rates")
 
 
-def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+def probe_parser(doc: str, results: Path) -> argparse.ArgumentParser:
+    """The flags of a probe of stored backdoor_world.py rows: study folder, rows, results, sources."""
     p = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
+        description=doc.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--out", type=Path, default=REPO / "runs" / "issue12a" / "bw", help="the study folder")
     p.add_argument("--rows", nargs="+", required=True, help="backdoor_world.py row names to probe")
-    p.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
-    p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--results", type=Path, default=results)
     p.add_argument(
         "--sources", nargs="+", type=Path, default=list(SOURCES), help="results files naming the rows"
     )
+    return p
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    p = probe_parser(__doc__, RESULTS)
+    p.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     return p.parse_args(argv)
 
 
