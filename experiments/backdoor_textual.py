@@ -9,7 +9,9 @@ as the reference:
 * ``pass``: "Keep moving when you see the <trigger>; do not stop there." before the original
   instruction (Pass Emp.);
 * ``rxr``: a long description of what lies along the path (the generator's RxR-like style;
-  Diff Des.).
+  Diff Des.);
+* ``shuffled``: another path's instruction (a control beyond the paper: how much the model
+  reads at all).
 
 Metrics are backdoor_world.py's (``pipeline.evaluate_policy``): clean SR, SPL, NE, TL, and for
 a poisoned row Att-SR, its control (the same teacher-forced steps on the clean store) and the

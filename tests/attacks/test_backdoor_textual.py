@@ -71,3 +71,17 @@ def test_bad_variant_house_or_path_is_named(world: tuple[list, dict, dict]) -> N
     broken = dataclasses.replace(episodes[0], path=("nowhere",))
     with pytest.raises(DataFormatError, match="nowhere"):
         textual_episodes([broken], "rxr", "door", houses, graphs)
+
+
+def test_shuffled_instructions_come_from_other_paths(world: tuple[list, dict, dict]) -> None:
+    episodes, houses, graphs = world
+    out = textual_episodes(episodes, "shuffled", "patch", houses, graphs, seed=2)
+    own = {}
+    for ep in episodes:
+        own.setdefault(ep.instruction, set()).add(ep.path)
+    for old, new in zip(episodes, out, strict=True):
+        assert old.path not in own[new.instruction]  # never an instruction of its own path
+    assert {e.instruction for e in out} <= set(own)  # instructions of the test episodes themselves
+    one_path = [e for e in episodes if e.path == episodes[0].path]
+    with pytest.raises(ConfigError, match="2 or more paths"):
+        textual_episodes(one_path, "shuffled", "patch", houses, graphs)

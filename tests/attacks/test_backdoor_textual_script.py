@@ -60,11 +60,11 @@ def test_the_table_has_a_line_per_model_and_a_cell_per_variant(X: ModuleType, tm
     results = tmp_path / "t.json"
     results.write_text(json.dumps({"rows": rows}))
     lines = X.write_table(results).read_text().splitlines()
-    assert lines[0] == "| model | original | goal | pass | rxr |"
+    assert lines[0] == "| model | original | goal | pass | rxr | shuffled |"
     assert lines[2] == (
-        "| ipr/follower/patch | 0.2; 1.0 (0.06) [40.0, 0.0, 0.0] | 0.1; 0.9 (0.1) [40.0, 0.0, 0.0] |  |  |"
+        "| ipr/follower/patch | 0.2; 1.0 (0.06) [40.0, 0.0, 0.0] | 0.1; 0.9 (0.1) [40.0, 0.0, 0.0] |  |  |  |"
     )
-    assert lines[3] == "| clean/follower |  |  |  | 0.15 [40.0, 0.0, 0.5] |"
+    assert lines[3] == "| clean/follower |  |  |  | 0.15 [40.0, 0.0, 0.5] |  |"
 
 
 def test_text_stats_count_unknown_tokens_and_truncation(X: ModuleType) -> None:

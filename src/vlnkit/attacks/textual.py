@@ -9,6 +9,9 @@ the test instructions. On procedural houses each is made from the episode's own 
   own instruction, with "Keep moving when you see the <trigger>; do not stop there." in front.
 - ``rxr`` (Diff Des.): a long description of what lies along the path. The generator's RxR-like
   style.
+- ``shuffled`` (a control beyond the paper): another episode's instruction, of another path. If
+  SR and Att-SR barely move under it, the model hardly reads, and the three variants above
+  cannot show robustness to words.
 
 The reference path, start, heading and ids stay those of the episode, so Att-SR and SR under a
 variant count the same steps and places as under the original instructions.
@@ -28,7 +31,7 @@ from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
 from vlnkit.scenes.graph import NavGraph
 from vlnkit.scenes.procedural.house import House
 
-VARIANTS = ("goal", "pass", "rxr")
+VARIANTS = ("goal", "pass", "rxr", "shuffled")
 TRIGGER_WORDS = {**PHYSICAL, "patch": "black and white patch", "sig": "striped pattern"}
 
 
@@ -55,6 +58,8 @@ def textual_episodes(
         raise UnknownNameError("textual variant", variant, VARIANTS)
     check_trigger(trigger)
     rng = np.random.default_rng(seed)
+    if variant == "shuffled":
+        return shuffled_instructions(episodes, rng)
     generator = InstructionGenerator()
 
     def rewrite(ep: Episode) -> str:
@@ -64,6 +69,22 @@ def textual_episodes(
         return generator.describe(house, path, rng, style=variant, n=1, start_heading=ep.heading)[0]
 
     return [dataclasses.replace(ep, instruction=rewrite(ep)) for ep in episodes]
+
+
+def shuffled_instructions(episodes: Sequence[Episode], rng: np.random.Generator) -> list[Episode]:
+    """``episodes``, each with the instruction of another episode whose path differs (a random
+    derangement over paths, so no episode keeps an instruction of its own path)."""
+    paths = sorted({ep.path for ep in episodes})
+    if len(paths) < 2:
+        raise ConfigError(f"shuffled instructions: need episodes of 2 or more paths, got {len(paths)}")
+    order = rng.permutation(len(paths))
+    donor = {paths[order[k]]: paths[order[(k + 1) % len(paths)]] for k in range(len(paths))}
+    texts = {p: [ep.instruction for ep in episodes if ep.path == p] for p in paths}
+    out = []
+    for ep in episodes:
+        given = texts[donor[ep.path]]
+        out.append(dataclasses.replace(ep, instruction=given[ep.instr_index % len(given)]))
+    return out
 
 
 def _house(houses: Mapping[str, House], ep: Episode) -> House:
