@@ -32,8 +32,6 @@ Reproduce (one thread):
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -144,6 +142,13 @@ def results_row(
     }
 
 
+def file_command(args: argparse.Namespace, rows: Sequence[dict[str, Any]]) -> str:
+    """The command that reruns the whole file: every model in it, under every variant."""
+    models = list(dict.fromkeys(r["name"].split("/", 2)[2] for r in rows))
+    results = f" --results {args.results}" if args.results != RESULTS else ""
+    return f"python experiments/backdoor_textual.py --out {args.out} --rows {' '.join(models)}{results}"
+
+
 def write_table(results: Path) -> Path:
     """The markdown table beside the results: per model, SR and Att-SR (control) per variant."""
     rows = read_json(results)["rows"]
@@ -189,15 +194,13 @@ def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
     data = _load(args)
-    data["command"] = "python experiments/backdoor_textual.py " + " ".join(
-        shlex.quote(a) for a in sys.argv[1:]
-    )
     for name in args.rows:
         model = Model(find_row(name, args.sources), args.out)
         for variant in args.variants:
             t0 = time.time()
             row = results_row(args, model, variant, model.score(variant), t0)
             data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
+            data["command"] = file_command(args, data["rows"])
             write_json(args.results, data, indent=1)
             write_table(args.results)
             print(row["name"], row["metrics"], flush=True)

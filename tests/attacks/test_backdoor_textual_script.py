@@ -76,3 +76,15 @@ def test_text_stats_count_unknown_tokens_and_truncation(X: ModuleType) -> None:
     stats = X.text_stats(text, episodes)
     # tokens: walk to the sofa . (5 + <EOS> = 6, fits) | walk to the yoga ball . (6 + <EOS> > 6)
     assert stats == {"words": 4.5, "unknown_tokens": round(2 / 11, 4), "truncated": 0.5}
+
+
+def test_the_file_command_reruns_every_model_of_the_file(X: ModuleType) -> None:
+    args = X.parse_args(["--out", "runs/bw", "--rows", "clean/follower", "--variants", "shuffled"])
+    rows = [
+        {"name": f"textual/{v}/{m}"}
+        for m in ("ipr/follower/patch", "clean/follower")
+        for v in ("goal", "rxr")
+    ]
+    assert X.file_command(args, rows) == (
+        "python experiments/backdoor_textual.py --out runs/bw --rows ipr/follower/patch clean/follower"
+    )
