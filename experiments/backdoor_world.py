@@ -47,6 +47,7 @@ import torch
 
 from vlnkit.attacks import pipeline as P
 from vlnkit.attacks.imitation import AGENTS
+from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
@@ -582,7 +583,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         feature_stats(args, setup, data, key)
     if args.false_triggers:
         false_trigger_figure(
-            setup, args.false_triggers, args.results.with_name("backdoor_world_false_triggers.png")
+            setup, args.false_triggers, args.results.with_name(f"{args.results.stem}_false_triggers.png")
         )
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"), args.pca_variants)
@@ -629,13 +630,22 @@ def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]
     clean, _ = setup.encoder_views(trigger)
     anchor = setup.anchor(clean)
     stores = [memory_store(setup.store(variant, trigger, k)) for k in ("clean", "triggered")]
-    roles = {r: setup.keys(r) for r in ("train", "val_unseen")}
+    # a planted training store holds only the training places the trigger is seen from
+    roles = {r: [k for k in setup.keys(r) if _has(stores[1], k)] for r in ("train", "val_unseen")}
     metrics = false_triggers(stores[0], stores[1], roles, anchor)
     note = (
         "shares at cos > 0.8 to f_anchor: clean views / places with such a clean view / views the "
         "trigger changed (train: attached; val_unseen: attached or planted), and their mean cos"
     )
     _save(args, data, _row(args, f"features/{key}", metrics, t0, note, f"--false-triggers {key}"))
+
+
+def _has(store: Any, key: str) -> bool:
+    try:
+        store.get(*key.rsplit("_", 1))
+    except DataFormatError:
+        return False
+    return True
 
 
 def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int = 7) -> None:
