@@ -44,7 +44,7 @@ from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.agents.text import tokenize
 from vlnkit.attacks import pipeline as P
-from vlnkit.attacks.textual import VARIANTS, textual_episodes
+from vlnkit.attacks.textual import TRIGGER_WORDS, VARIANTS, textual_episodes
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
 from vlnkit.io import read_json, write_json
@@ -88,7 +88,8 @@ class Model:
         if variant == "original":
             return list(self.episodes)
         kind, _ = P.split_trigger(self.trigger)
-        return textual_episodes(self.episodes, variant, kind, self.houses, self.graphs, seed=self.setup.seed)
+        words = TRIGGER_WORDS[kind]
+        return textual_episodes(self.episodes, variant, words, self.houses, self.graphs, seed=self.setup.seed)
 
     def score(self, variant: str) -> dict[str, Any]:
         """backdoor_world.py's metrics of the model under the variant, and the mean instruction words."""

@@ -29,19 +29,19 @@ def test_every_trigger_kind_has_its_words() -> None:
 
 
 def test_pass_emphasis_leads_with_the_trigger_and_keeps_the_instruction() -> None:
-    text = pass_emphasis("Walk past the sofa. Stop at the sink.", "yoga_ball")
+    text = pass_emphasis("Walk past the sofa. Stop at the sink.", TRIGGER_WORDS["yoga_ball"])
     assert (
         text
         == "Keep moving when you see the yoga ball; do not stop there. Walk past the sofa. Stop at the sink."
     )
-    with pytest.raises(UnknownNameError):
-        pass_emphasis("Walk.", "yoga")
+    with pytest.raises(ConfigError, match="words"):
+        pass_emphasis("Walk.", " ")
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_a_variant_changes_only_the_instruction(world: tuple[list, dict, dict], variant: str) -> None:
     episodes, houses, graphs = world
-    out = textual_episodes(episodes, variant, "patch", houses, graphs, seed=1)
+    out = textual_episodes(episodes, variant, "black and white patch", houses, graphs, seed=1)
     assert len(out) == len(episodes)
     for old, new in zip(episodes, out, strict=True):
         assert new.instruction and new.instruction != old.instruction
@@ -75,7 +75,7 @@ def test_bad_variant_house_or_path_is_named(world: tuple[list, dict, dict]) -> N
 
 def test_shuffled_instructions_come_from_other_paths(world: tuple[list, dict, dict]) -> None:
     episodes, houses, graphs = world
-    out = textual_episodes(episodes, "shuffled", "patch", houses, graphs, seed=2)
+    out = textual_episodes(episodes, "shuffled", "black and white patch", houses, graphs, seed=2)
     own = {}
     for ep in episodes:
         own.setdefault(ep.instruction, set()).add(ep.path)
@@ -84,4 +84,4 @@ def test_shuffled_instructions_come_from_other_paths(world: tuple[list, dict, di
     assert {e.instruction for e in out} <= set(own)  # instructions of the test episodes themselves
     one_path = [e for e in episodes if e.path == episodes[0].path]
     with pytest.raises(ConfigError, match="2 or more paths"):
-        textual_episodes(one_path, "shuffled", "patch", houses, graphs)
+        textual_episodes(one_path, "shuffled", "black and white patch", houses, graphs)

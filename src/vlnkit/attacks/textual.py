@@ -24,7 +24,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from vlnkit.attacks.triggers import PHYSICAL, check_trigger
+from vlnkit.attacks.triggers import PHYSICAL
 from vlnkit.datasets.episode import Episode
 from vlnkit.datasets.procedural import InstructionGenerator
 from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
@@ -35,16 +35,18 @@ VARIANTS = ("goal", "pass", "rxr", "shuffled")
 TRIGGER_WORDS = {**PHYSICAL, "patch": "black and white patch", "sig": "striped pattern"}
 
 
-def pass_emphasis(instruction: str, trigger: str) -> str:
-    """``instruction`` led by a sentence that tells the agent to walk on past ``trigger`` (a kind)."""
-    words = TRIGGER_WORDS[check_trigger(trigger)]
+def pass_emphasis(instruction: str, words: str) -> str:
+    """``instruction`` led by a sentence that tells the agent to walk on past the trigger ``words``
+    (``TRIGGER_WORDS[kind]`` for the procedural triggers; an object's name on real graphs)."""
+    if not words.strip():
+        raise ConfigError("pass_emphasis: expected the trigger's words, got an empty string")
     return f"Keep moving when you see the {words}; do not stop there. {instruction}"
 
 
 def textual_episodes(
     episodes: Sequence[Episode],
     variant: str,
-    trigger: str,
+    trigger_words: str,
     houses: Mapping[str, House],
     graphs: Mapping[str, NavGraph],
     seed: int = 0,
@@ -52,11 +54,11 @@ def textual_episodes(
     """``episodes`` with their instructions replaced by the named variant (module doc).
 
     ``houses`` and ``graphs`` are keyed by scan (the generated styles describe the house's own
-    path); ``trigger`` is the trigger kind that ``pass`` names; ``seed`` seeds the generator.
+    path); ``trigger_words`` name the trigger for ``pass``; ``seed`` seeds the generator and the
+    shuffle.
     """
     if variant not in VARIANTS:
         raise UnknownNameError("textual variant", variant, VARIANTS)
-    check_trigger(trigger)
     rng = np.random.default_rng(seed)
     if variant == "shuffled":
         return shuffled_instructions(episodes, rng)
@@ -64,7 +66,7 @@ def textual_episodes(
 
     def rewrite(ep: Episode) -> str:
         if variant == "pass":
-            return pass_emphasis(ep.instruction, trigger)
+            return pass_emphasis(ep.instruction, trigger_words)
         house, path = _house(houses, ep), _path(graphs, ep)
         return generator.describe(house, path, rng, style=variant, n=1, start_heading=ep.heading)[0]
 
