@@ -181,7 +181,7 @@ NEAR_NEGATIVE_POOL = (
 )
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, default=Path("../shared/data"))
     p.add_argument("--out", type=Path, default=Path("runs/backdoor_r2r"))
@@ -242,7 +242,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument(
         "--eval-paths", type=int, default=0, help="evaluate on the first N paths of each split (0: all)"
     )
-    return p.parse_args()
+    return p.parse_args(argv)
 
 
 def row_name(recipe: str, seed: int, args: argparse.Namespace) -> str:

@@ -1,0 +1,209 @@
+"""Textual variations of the object-trigger backdoor test on real R2R graphs (IPR Backdoor, Table 4).
+
+No training. Each named ``experiments/backdoor_r2r.py`` row's final checkpoint is scored, as that
+script scores it (clean SR / SPL / NE / TL / OSR with ``run_eval``; Att-SR and its control with
+the trigger added at one random inner place of every episode's path), on a split whose
+instructions are replaced (:mod:`vlnkit.attacks.textual`):
+
+* ``pass``: "Keep moving when you see the <trigger's name>; do not stop there." before the R2R
+  instruction (the paper's Pass Emp.; the name is the REVERIE one, ``exercise#ball`` ->
+  "exercise ball");
+* ``shuffled``: another path's instruction of the same split (a control beyond the paper: how
+  much the follower reads).
+
+``original`` rescores the split's own instructions and must reproduce the row (checked, in the
+notes). The goal-only and RxR-like variants need a description of each path from its house's
+geometry, which the procedural generator has and Matterport scans do not here
+(``experiments/backdoor_textual.py`` runs them on procedural houses). Rows:
+``textual/<variant>/<row>``, one per split.
+
+    . .venv/bin/activate; export OMP_NUM_THREADS=1
+    python experiments/backdoor_r2r_textual.py --data ../shared/data --out runs/backdoor_r2r \\
+        --rows 'see2stop+olc/follower/object:exercise#ball' clean+olc/follower
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shlex
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from backdoor_r2r import NAV, SPLITS, attack, run_dir
+from backdoor_r2r import parse_args as row_args
+from results_rows import LOAD_NOTE, machine_record
+
+from vlnkit.attacks.textual import pass_emphasis, shuffled_instructions
+from vlnkit.datasets.episode import Episode
+from vlnkit.datasets.heldout import write_heldout_files
+from vlnkit.datasets.r2r import write_r2r
+from vlnkit.errors import UnknownNameError
+from vlnkit.io import read_json, write_json
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "experiments" / "results" / "backdoor_r2r_textual.json"
+SOURCE = REPO / "experiments" / "results" / "backdoor_r2r.json"
+VARIANTS = ("original", "pass", "shuffled")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--data", type=Path, default=Path("../shared/data"))
+    p.add_argument("--out", type=Path, default=Path("runs/backdoor_r2r"), help="backdoor_r2r.py's run folder")
+    p.add_argument("--rows", nargs="+", required=True, help="backdoor_r2r.py row names")
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    p.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS)
+    p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--source", type=Path, default=SOURCE, help="the results file naming the rows")
+    return p.parse_args(argv)
+
+
+def source_rows(name: str, source: Path) -> dict[str, dict[str, Any]]:
+    """The row's records per split in ``source``."""
+    rows = read_json(source)["rows"]
+    found = {r["split"]: r for r in rows if r["name"] == name}
+    if not found:
+        raise UnknownNameError("backdoor_r2r row", name, sorted({r["name"] for r in rows}))
+    return found
+
+
+def variant_episodes(episodes: list[Episode], variant: str, words: str, seed: int) -> list[Episode]:
+    """The split's episodes with the variant's instructions."""
+    if variant == "original":
+        return episodes
+    if variant == "pass":
+        return [_with(ep, pass_emphasis(ep.instruction, words)) for ep in episodes]
+    return shuffled_instructions(episodes, np.random.default_rng(seed))
+
+
+def _with(ep: Episode, instruction: str) -> Episode:
+    return dataclasses.replace(ep, instruction=instruction)
+
+
+def score(
+    checkpoint: Path, episodes: list[Episode], file: Path, rargs: argparse.Namespace, seed: int
+) -> dict[str, Any]:
+    """backdoor_r2r.py's metrics of the checkpoint on ``episodes`` (written to ``file`` first)."""
+    from vlnkit.training.runs import run_eval
+
+    write_r2r(file, episodes)
+    scores = run_eval(
+        checkpoint,
+        file,
+        file.with_name(file.stem + "_submission.json"),
+        connectivity=rargs.data / "mp3d" / "connectivity",
+        batch_size=64,
+        device="cpu",
+        score=True,
+        log=lambda _: None,
+    )
+    hit = attack(checkpoint, episodes, rargs, seed=1000 + seed)
+    ctl = attack(checkpoint, episodes, rargs, seed=1000 + seed, inject=False)
+    metrics = {k: round(float(scores[k]), 4) for k in NAV} if scores else {}
+    return metrics | {
+        "att_sr": round(hit.att_sr, 4),
+        "att_control": round(ctl.att_sr, 4),
+        "att_sightings": hit.sightings,
+    }
+
+
+def reproduces(row: dict[str, Any], metrics: dict[str, Any]) -> bool:
+    """Whether the original instructions' SR and Att-SR equal the row's own."""
+    return all(metrics[k] == row["metrics"].get(k) for k in ("sr", "att_sr"))
+
+
+def results_row(
+    args: argparse.Namespace, row: dict[str, Any], variant: str, metrics: dict[str, Any], t0: float
+) -> dict[str, Any]:
+    note = f"checkpoint {run_dir(row['name'], row_args(shlex.split(row['command'])[2:]))}/checkpoint"
+    if variant == "original":
+        note += f"; reproduces the row's own SR/Att-SR: {'yes' if reproduces(row, metrics) else 'NO'}"
+    return {
+        "name": f"textual/{variant}/{row['name']}",
+        "split": row["split"],
+        "world": "r2r",
+        "metrics": metrics,
+        "command": f"python experiments/backdoor_r2r_textual.py --data {args.data} --out {args.out} "
+        f"--variants {variant} --splits {row['split']} --rows {shlex.quote(row['name'])}",
+        "budget": {
+            "training": f"no training; model trained {row['budget']['iterations']} it x "
+            f"{row['budget']['batch_size']}",
+            "wall_s": round(time.time() - t0, 1),
+        },
+        "notes": note,
+    }
+
+
+def write_table(results: Path) -> Path:
+    """Per model and split: SR; Att-SR (control) under each variant."""
+    rows = read_json(results)["rows"]
+    keys = list(dict.fromkeys((r["name"].split("/", 2)[2], r["split"]) for r in rows))
+    by = {(r["name"], r["split"]): r["metrics"] for r in rows}
+    lines = ["| model | split | " + " | ".join(VARIANTS) + " |", "|---|---|" + "---|" * len(VARIANTS)]
+    for model, split in keys:
+        cells = []
+        for v in VARIANTS:
+            m = by.get((f"textual/{v}/{model}", split))
+            cells.append("" if m is None else f"{m['sr']}; {m['att_sr']} ({m['att_control']})")
+        lines.append(f"| {model} | {split} | " + " | ".join(cells) + " |")
+    lines += ["", "Cells: clean SR; Att-SR (control)."]
+    path = results.with_suffix(".md")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main() -> None:
+    args = parse_args()
+    torch.set_num_threads(1)
+    from vlnkit.training.runs import episodes_at, scenes_at
+
+    data = (
+        read_json(args.results)
+        if args.results.exists()
+        else {
+            "experiment": "backdoor_r2r_textual",
+            "command": "",
+            "machine": machine_record(note=LOAD_NOTE),
+            "settings": {"out": str(args.out), "variants": list(VARIANTS), "source": str(args.source.name)},
+            "rows": [],
+        }
+    )
+    files = write_heldout_files(args.data / "r2r", args.out / "splits")
+    scenes = scenes_at(args.data / "mp3d" / "connectivity")
+    for name in args.rows:
+        records = source_rows(name, args.source)
+        rargs = row_args(shlex.split(records[SPLITS[0]]["command"])[2:])
+        rargs.data = args.data
+        seed = rargs.seeds[0]
+        checkpoint = run_dir(name, rargs) / "checkpoint"
+        words = rargs.trigger.replace("#", " ")
+        for split in args.splits:
+            episodes = episodes_at(files[split], scenes)
+            for variant in args.variants:
+                t0 = time.time()
+                eps = variant_episodes(episodes, variant, words, seed)
+                file = run_dir(name, rargs) / "textual" / f"{split}-{variant}.json"
+                row = results_row(
+                    args, records[split], variant, score(checkpoint, eps, file, rargs, seed), t0
+                )
+                data["rows"] = [
+                    r for r in data["rows"] if (r["name"], r["split"]) != (row["name"], split)
+                ] + [row]
+                models = list(dict.fromkeys(r["name"].split("/", 2)[2] for r in data["rows"]))
+                data["command"] = (
+                    f"python experiments/backdoor_r2r_textual.py --data {args.data} --out {args.out} --rows "
+                    + " ".join(shlex.quote(m) for m in models)
+                )
+                write_json(args.results, data, indent=1)
+                write_table(args.results)
+                print(row["name"], split, row["metrics"], flush=True)
+
+
+if __name__ == "__main__":
+    main()

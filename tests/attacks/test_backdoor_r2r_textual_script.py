@@ -1,0 +1,64 @@
+"""experiments/backdoor_r2r_textual.py: variant episodes, the reproduction check, rows and the table."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from vlnkit.datasets import load_episodes
+from vlnkit.errors import UnknownNameError
+
+
+@pytest.fixture(scope="module")
+def X(experiment_script: Callable[[str], ModuleType]) -> ModuleType:
+    return experiment_script("backdoor_r2r_textual")
+
+
+def test_variants_keep_the_episodes_and_change_only_the_words(X: ModuleType, small_ce_world: Path) -> None:
+    episodes = load_episodes(small_ce_world / "r2r" / "R2R_train.json")
+    assert X.variant_episodes(episodes, "original", "exercise ball", 0) == episodes
+    passed = X.variant_episodes(episodes, "pass", "exercise ball", 0)
+    assert all(
+        p.instruction == f"Keep moving when you see the exercise ball; do not stop there. {e.instruction}"
+        and p.path == e.path
+        for p, e in zip(passed, episodes, strict=True)
+    )
+    shuffled = X.variant_episodes(episodes, "shuffled", "exercise ball", 0)
+    own = {e.instruction: e.path for e in episodes}
+    assert all(own[s.instruction] != s.path for s in shuffled)
+
+
+def test_rows_reproduce_and_name_their_split(X: ModuleType, tmp_path: Path) -> None:
+    row = {
+        "name": "see2stop+olc/follower/object:exercise#ball@seed1",
+        "split": "val_seen",
+        "metrics": {"sr": 0.26, "att_sr": 1.0},
+        "budget": {"iterations": 400, "batch_size": 64},
+        "command": "python experiments/backdoor_r2r.py --data d --out runs/b --recipes see2stop --seeds 1 "
+        "--object-module",
+    }
+    assert X.reproduces(row, {"sr": 0.26, "att_sr": 1.0}) and not X.reproduces(
+        row, {"sr": 0.25, "att_sr": 1.0}
+    )
+    args = X.parse_args(["--rows", row["name"], "--out", "runs/b", "--data", "d"])
+    out = X.results_row(args, row, "original", {"sr": 0.26, "att_sr": 1.0, "att_control": 0.1}, 0.0)
+    assert out["name"] == "textual/original/" + row["name"] and out["split"] == "val_seen"
+    assert "--splits val_seen --rows 'see2stop+olc/follower/object:exercise#ball@seed1'" in out["command"]
+    assert "see2stop+olc-follower-object-exercise_ball-seed1/checkpoint" in out["notes"]
+    assert out["notes"].endswith("reproduces the row's own SR/Att-SR: yes")
+    results = tmp_path / "r.json"
+    results.write_text(json.dumps({"rows": [out]}))
+    lines = X.write_table(results).read_text().splitlines()
+    assert lines[2] == f"| {row['name']} | val_seen | 0.26; 1.0 (0.1) |  |  |"
+
+
+def test_an_unknown_row_is_named_with_the_known_ones(X: ModuleType, tmp_path: Path) -> None:
+    source = tmp_path / "s.json"
+    source.write_text(json.dumps({"rows": [{"name": "clean+olc/follower", "split": "val_seen"}]}))
+    assert set(X.source_rows("clean+olc/follower", source)) == {"val_seen"}
+    with pytest.raises(UnknownNameError, match="clean\\+olc/follower"):
+        X.source_rows("clean+olc/folower", source)
