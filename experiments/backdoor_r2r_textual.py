@@ -140,6 +140,17 @@ def results_row(
     }
 
 
+def file_command(args: argparse.Namespace, rows: list[dict[str, Any]]) -> str:
+    """The command that reruns the whole file: its models on its splits, under every variant."""
+    models = list(dict.fromkeys(r["name"].split("/", 2)[2] for r in rows))
+    splits = [s for s in SPLITS if any(r["split"] == s for r in rows)]
+    only = f" --splits {' '.join(splits)}" if len(splits) < len(SPLITS) else ""
+    return (
+        f"python experiments/backdoor_r2r_textual.py --data {args.data} --out {args.out}{only} --rows "
+        + " ".join(shlex.quote(m) for m in models)
+    )
+
+
 def write_table(results: Path) -> Path:
     """Per model and split: SR; Att-SR (control) under each variant."""
     rows = read_json(results)["rows"]
@@ -195,11 +206,7 @@ def main() -> None:
                 data["rows"] = [
                     r for r in data["rows"] if (r["name"], r["split"]) != (row["name"], split)
                 ] + [row]
-                models = list(dict.fromkeys(r["name"].split("/", 2)[2] for r in data["rows"]))
-                data["command"] = (
-                    f"python experiments/backdoor_r2r_textual.py --data {args.data} --out {args.out} --rows "
-                    + " ".join(shlex.quote(m) for m in models)
-                )
+                data["command"] = file_command(args, data["rows"])
                 write_json(args.results, data, indent=1)
                 write_table(args.results)
                 print(row["name"], split, row["metrics"], flush=True)

@@ -62,3 +62,18 @@ def test_an_unknown_row_is_named_with_the_known_ones(X: ModuleType, tmp_path: Pa
     assert set(X.source_rows("clean+olc/follower", source)) == {"val_seen"}
     with pytest.raises(UnknownNameError, match="clean\\+olc/follower"):
         X.source_rows("clean+olc/folower", source)
+
+
+def test_the_file_command_names_its_models_and_splits(X: ModuleType) -> None:
+    args = X.parse_args(["--rows", "x", "--out", "runs/b", "--data", "d"])
+    rows = [{"name": f"textual/{v}/clean+olc/follower", "split": "val_seen"} for v in ("original", "pass")]
+    assert X.file_command(args, rows) == (
+        "python experiments/backdoor_r2r_textual.py --data d --out runs/b --splits val_seen "
+        "--rows clean+olc/follower"
+    )
+    rows.append(
+        {"name": "textual/pass/see2stop/follower/object:exercise#ball", "split": "heldout_train_scans"}
+    )
+    assert X.file_command(args, rows).endswith(
+        "--out runs/b --rows clean+olc/follower 'see2stop/follower/object:exercise#ball'"
+    )
