@@ -132,6 +132,9 @@ def test_an_early_poisoning_rate_holds_for_its_iterations_only(
         AttackTrainConfig(poison_rate=0.2, early_poison_rate=0.4)
     with pytest.raises(ConfigError, match="early_poison_rate"):
         AttackTrainConfig(poison_rate=0.2, early_poison_rate=1.5, early_iterations=3)
+    assert AttackTrainConfig(iterations=10, early_poison_rate=0.4, early_iterations=10).early_iterations == 10
+    with pytest.raises(ConfigError, match="early_iterations"):
+        AttackTrainConfig(iterations=10, early_poison_rate=0.4, early_iterations=11)
 
 
 def test_the_lock_curve_averages_p_stop_per_ten_iterations(tmp_path: Path) -> None:

@@ -117,6 +117,8 @@ class AttackTrainConfig(ConfigBase):
             self.fail("early_poison_rate", "0 (off) or a poisoning rate in (0, 1]", self.early_poison_rate)
         if bool(self.early_poison_rate) != bool(self.early_iterations) or self.early_iterations < 0:
             self.fail("early_iterations", "> 0 exactly when early_poison_rate is set", self.early_iterations)
+        if self.early_iterations > self.iterations:  # = iterations: the early rate for the whole run
+            self.fail("early_iterations", f"at most iterations ({self.iterations})", self.early_iterations)
         if self.early_poison_rate and self.poison_rate == 0:
             self.fail("early_poison_rate", "poison_rate > 0 (a poisoned recipe)", self.early_poison_rate)
         if not 0 <= self.rl_start < self.iterations:
