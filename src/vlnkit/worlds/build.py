@@ -52,7 +52,14 @@ from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.serialize import house_digest, write_house
 from vlnkit.scenes.regions import house_regions, write_regions
 from vlnkit.worlds.config import WORLD_VERSION, WorldConfig
-from vlnkit.worlds.episodes import continuous_episode, first_path_ids, r2r_episodes, reverie_episodes
+from vlnkit.worlds.episodes import (
+    GOAL_RADIUS,
+    continuous_episode,
+    first_path_ids,
+    r2r_episodes,
+    reverie_episodes,
+)
+from vlnkit.worlds.groups import sample_path_groups
 from vlnkit.worlds.views import FEATURE_DIM, FEATURE_NAME, ViewEncoder, bbox_record, viewpoint_frames
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
@@ -152,17 +159,28 @@ def _graph(out: Path, house: House) -> NavGraph:
 def _house_episodes(config: WorldConfig, house: House, graph: NavGraph, first_id: int
                     ) -> tuple[list[Episode], dict[int, list[int]]]:
     rng = np.random.default_rng([config.seed, house.seed])
-    paths = sample_paths(graph, rng, config.paths_per_house, min_edges=config.min_edges,
-                         max_edges=config.max_edges, min_length=config.min_length,
-                         max_length=config.max_length)
-    eps = r2r_episodes(house, graph, paths, first_id, rng, config.instructions_per_path)
-    return eps, {first_id + k: p for k, p in enumerate(paths)}
+    c, k = config, config.goals_per_start
+    if k == 1:
+        paths = sample_paths(graph, rng, c.paths_per_house, min_edges=c.min_edges, max_edges=c.max_edges,
+                             min_length=c.min_length, max_length=c.max_length)
+    else:  # groups of k paths from one start, goals > 2 x the success radius apart
+        storeys = np.array([storey_of(vp.z, CAMERA_HEIGHT) for vp in house.viewpoints])
+        paths = sample_path_groups(graph, rng, c.paths_per_house // k, k, min_separation=2 * GOAL_RADIUS,
+                                   storeys=storeys, min_edges=c.min_edges, max_edges=c.max_edges,
+                                   min_length=c.min_length, max_length=c.max_length)
+    eps = r2r_episodes(house, graph, paths, first_id, rng, config.instructions_per_path, goals_per_start=k)
+    return eps, {first_id + j: p for j, p in enumerate(paths)}
 
 
 def _split_seen(config: WorldConfig, eps: list[Episode]) -> tuple[list[Episode], list[Episode]]:
-    """Hold out a share of a training house's paths (all their instructions) for val_seen."""
+    """Hold out a share of a training house's paths (all their instructions) for val_seen.
+
+    Whole groups of ``goals_per_start`` paths (consecutive ids) are held out, so a start of val_seen
+    keeps all its goals and none of them is trained on.
+    """
+    k = config.goals_per_start
     ids = sorted({e.path_id for e in eps if e.path_id is not None})
-    n_val = round(config.val_seen_fraction * len(ids))
+    n_val = k * round(config.val_seen_fraction * (len(ids) // k))
     held = set(ids[len(ids) - n_val:]) if n_val else set()
     return [e for e in eps if e.path_id not in held], [e for e in eps if e.path_id in held]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from vlnkit.config import ConfigBase, option
 from vlnkit.scenes.procedural.generator import GeneratorConfig
@@ -23,6 +24,13 @@ class WorldConfig(ConfigBase):
     paths_per_house: int = option(12, help="R2R-style reference paths sampled per house")
     val_seen_fraction: float = option(0.15, help="share of a training house's paths kept for val_seen")
     instructions_per_path: int = option(3, help="paraphrases per path (R2R has 3)")
+    goals_per_start: int = option(1, help=(
+        "K > 1: reference paths come in groups of K that share a start viewpoint and start heading and "
+        "end at goals more than 2 x the 3 m success radius apart (straight line, so under any path "
+        "distance); without the instruction an agent can pick the goal only by chance (1 in K). "
+        "paths_per_house counts paths (a multiple of K); starts with fewer than K such goals are skipped "
+        "(seeded); paths stay on their start's storey. 1: paths drawn independently (R2R, and every "
+        "world built before this option)"))
     min_edges: int = option(4, help="fewest edges of a reference path (R2R paths have 4-7)")
     max_edges: int = option(7, help="most edges of a reference path")
     min_length: float = option(5.0, help="shortest reference path in metres (R2R paths are 5-20 m long)")
@@ -35,7 +43,7 @@ class WorldConfig(ConfigBase):
     generator: GeneratorConfig = option(factory=GeneratorConfig, help="how each house is generated")
 
     def validate(self) -> None:
-        for name in ("houses", "paths_per_house", "instructions_per_path", "min_edges"):
+        for name in ("houses", "paths_per_house", "instructions_per_path", "min_edges", "goals_per_start"):
             if getattr(self, name) < 1:
                 self.fail(name, "a positive integer", getattr(self, name))
         if self.seed < 0:
@@ -51,3 +59,13 @@ class WorldConfig(ConfigBase):
             w, h = getattr(self, name)
             if w < lo_w or h < lo_h:
                 self.fail(name, f"(width, height) of at least ({lo_w}, {lo_h}) pixels", (w, h))
+        if self.paths_per_house % self.goals_per_start:
+            self.fail("paths_per_house", f"a multiple of goals_per_start ({self.goals_per_start})",
+                      self.paths_per_house)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields, less ``goals_per_start`` at its default: worlds built before it keep their digest."""
+        out = super().to_dict()
+        if self.goals_per_start == 1:
+            del out["goals_per_start"]
+        return out

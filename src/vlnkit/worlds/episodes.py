@@ -48,13 +48,19 @@ def first_path_ids(houses: int, paths_per_house: int, instructions_per_path: int
 
 def r2r_episodes(
     house: House, graph: NavGraph, paths: Sequence[list[int]], first_path_id: int,
-    rng: np.random.Generator, n: int,
+    rng: np.random.Generator, n: int, *, goals_per_start: int = 1,
 ) -> list[Episode]:
-    """``n`` instructions per path (one Episode each), start headings drawn at random."""
+    """``n`` instructions per path (one Episode each), start headings drawn at random.
+
+    With ``goals_per_start`` K > 1 the paths come in groups of K with one start; a group shares
+    one heading, so its episodes begin at the same pose and differ in the instruction only.
+    """
     gen = InstructionGenerator()
     out = []
+    heading = 0.0
     for k, path in enumerate(paths):
-        heading = float(rng.random() * 2 * math.pi)
+        if k % goals_per_start == 0:
+            heading = float(rng.random() * 2 * math.pi)
         texts = gen.describe(house, path, rng, style="r2r", n=n, start_heading=heading)
         out += [path_episode(graph, path, path_id=first_path_id + k, instruction=text, heading=heading,
                              instr_index=j) for j, text in enumerate(texts)]
