@@ -438,7 +438,8 @@ def results_row(
         "world": probe.setup.world_label(),
         "metrics": metrics,
         "command": f"python experiments/backdoor_transfer.py --out {args.out} --modes {mode} --rows {name}"
-        + (f" --results {args.results}" if args.results != RESULTS else ""),
+        + (f" --results {args.results}" if args.results != RESULTS else "")
+        + (f" --sources {' '.join(map(str, args.sources))}" if list(args.sources) != list(SOURCES) else ""),
         "budget": {
             "training": f"no training; model trained {trained['iterations']} it x {trained['batch_size']}",
             "wall_s": round(time.time() - t0, 1),
@@ -522,8 +523,10 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "out": str(args.out),
             "bins_px": list(BINS),
             "eval_batch": BATCH,
-            "sources": [str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
-                        for s in args.sources],
+            "sources": [
+                str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
+                for s in args.sources
+            ],
         },
         "rows": [],
     }
