@@ -37,6 +37,9 @@ with 6 reference paths each of 2-3 edges and 4-8 m; ``r2r`` is the earlier 10-ho
 training episodes) but reaches SR 0.04 on its 2 unseen houses: too few houses and too long paths
 for the budget two cores allow, so the grid moved to ``short`` (more houses, shorter paths). The
 issue fixes the env and agent, not the world size. Rows carry their world in ``world``.
+``short80`` is ``short`` with 80 houses (56 train, 16 val_unseen); ``short80k3`` is ``short80`` with
+``WorldConfig.goals_per_start`` 3 (each start pose has 3 goals more than 6 m apart, so that without
+the instruction an agent finds its goal only by chance; world ``procedural-80-seed1-short-k3``).
 
 Rows of training seed N > 0 are ``NAME/seedN``; ``seed_means`` (and a table in the markdown)
 gives each row's mean and sample sd over its seeds, derived from the rows. ``--tag-iterations``
@@ -77,7 +80,7 @@ from vlnkit.training.continuous_runs import (
     run_train_continuous,
 )
 
-WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
+WORLDS: dict[str, dict[str, Any]] = {  # --paths: the WorldConfig of each world the grid was run on
     "short": {
         "houses": 40,
         "seed": 1,
@@ -90,6 +93,9 @@ WORLDS = {  # --paths: the WorldConfig of each world the grid was run on
     "r2r": {"houses": 10, "seed": 0, "paths_per_house": 12},
 }
 WORLDS["short80"] = {**WORLDS["short"], "houses": 80}  # twice the houses: 56 train, 16 val_unseen
+# The same 80 houses and splits (same seed and generator), but the 6 paths of a house are 2 groups of 3
+# that share a start pose and end > 6 m apart: without the instruction the goal is a 1-in-3 guess.
+WORLDS["short80k3"] = {**WORLDS["short80"], "goals_per_start": 3}
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
 CHECKPOINT_EVERY = 25
 DAGGER_ROUNDS, DAGGER_EPISODES = 3, 15  # the defaults the 40-house DAgger rows ran with
@@ -242,9 +248,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def world_name(paths: str) -> str:
-    """The ``world`` of a row: procedural-10-seed0 (r2r), procedural-{40,80}-seed1-short."""
+    """The ``world`` of a row: procedural-10-seed0 (r2r), procedural-{40,80}-seed1-short[-k3]."""
     w = WORLDS[paths]
-    return f"procedural-{w['houses']}-seed{w['seed']}" + ("-short" if paths.startswith("short") else "")
+    name = f"procedural-{w['houses']}-seed{w['seed']}" + ("-short" if paths.startswith("short") else "")
+    return name + (f"-k{w['goals_per_start']}" if "goals_per_start" in w else "")
 
 
 def ensure_world(world: Path, paths: str) -> None:
@@ -253,7 +260,7 @@ def ensure_world(world: Path, paths: str) -> None:
     from vlnkit.worlds.build import build_world
     from vlnkit.worlds.config import WorldConfig
 
-    build_world(WorldConfig(features=False, **WORLDS[paths]), world)  # type: ignore[arg-type]
+    build_world(WorldConfig(features=False, **WORLDS[paths]), world)
 
 
 def load_results(args: argparse.Namespace) -> dict[str, Any]:
@@ -474,6 +481,8 @@ def row_command(args: argparse.Namespace, name: str) -> str:
         extra += f" --depth-encoder {args.depth_encoder}"
     if args.encoder_world is not None:
         extra += f" --encoder-world {args.encoder_world}"
+    if args.results != RESULTS:
+        extra += f" --results {args.results}"
     if args.score_runs_of is not None:
         extra += f" --score-runs-of {args.score_runs_of} --score-runs-paths {args.score_runs_paths}"
     spec = next((g for g in GRID if g[0] == name), None)
