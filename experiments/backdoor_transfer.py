@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.attacks import pipeline as P
 from vlnkit.attacks.evaluate import AttackResult, attack_success
@@ -518,7 +519,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "experiment": "backdoor_transfer",
         "command": "",
-        "machine": P.machine_record(),
+        "machine": machine_record(load=LOAD_NOTE),
         "settings": {
             "out": str(args.out),
             "bins_px": list(BINS),

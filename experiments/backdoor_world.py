@@ -44,8 +44,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.attacks import pipeline as P
+from vlnkit.attacks import study_results as R
 from vlnkit.attacks.imitation import AGENTS
 from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, write_json
@@ -221,7 +223,7 @@ def merge(args: argparse.Namespace) -> None:
         )
     )
     write_json(args.results, data, indent=1)
-    P.write_table(args.results)
+    R.write_table(args.results)
 
 
 def main() -> None:
@@ -254,7 +256,7 @@ def main() -> None:
     if args.seed_summary:
         for family in args.seed_summary:
             seed_means(args, data, family)
-        P.write_table(args.results)
+        R.write_table(args.results)
         return
     if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories or args.false_triggers:
         extra_modes(args, setup, data)
@@ -269,7 +271,7 @@ def main() -> None:
                 for prefix, rate, seed in runs:
                     attack_row(args, setup, data, recipe, trigger, prefix, rate, seed, agent)
     write_json(args.results, data, indent=1)
-    P.write_table(args.results)
+    R.write_table(args.results)
 
 
 def attack_row(
@@ -366,26 +368,26 @@ def attack_row(
         row["budget"]["encoder_steps"] = report["config"]["steps"]
         row["budget"]["encoder_views"] = report.get("views")
     row.update(extra)
-    curve = P.lock_curve(Path(extra["checkpoint"]).parent / "log.jsonl")
+    curve = R.lock_curve(Path(extra["checkpoint"]).parent / "log.jsonl")
     if curve:
         row["train_p_stop_per10"] = curve
     data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
     data["encoders"] = setup.encoder_reports()
     write_json(args.results, data, indent=1)
-    P.write_table(args.results)
+    R.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
 
 
 def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> None:
-    """Row seeds/<family>: the family's SR over seeds against its clean reference (pipeline.seed_summary)."""
+    """Row seeds/<family>: the family's SR over seeds against its clean reference (study_results.seed_summary)."""
     t0 = time.perf_counter()
     budget = re.match(r"it\d+/", family)
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")
     reference = f"{budget.group(0) if budget else ''}clean/{agent}"
-    metrics = P.seed_summary(data["rows"], family, reference)
-    members = [r["name"] for r in P.seed_rows(data["rows"], family)]
-    refs = [r["name"] for r in P.seed_rows(data["rows"], reference)]
-    iterations = {r["budget"]["iterations"] for r in P.seed_rows(data["rows"], family)}
+    metrics = R.seed_summary(data["rows"], family, reference)
+    members = [r["name"] for r in R.seed_rows(data["rows"], family)]
+    refs = [r["name"] for r in R.seed_rows(data["rows"], reference)]
+    iterations = {r["budget"]["iterations"] for r in R.seed_rows(data["rows"], family)}
     note = (
         f"SR over {len(members)} seeds ({', '.join(members)}) against {len(refs)} clean seeds "
         f"({', '.join(refs)}); sample sds; SE of the difference sqrt(sd_a^2/n_a + sd_b^2/n_b)"
@@ -588,7 +590,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     if args.pca:
         plot_pca(setup, args.triggers, args.results.with_name("backdoor_world_pca.png"), args.pca_variants)
     if args.results.exists():
-        P.write_table(args.results)
+        R.write_table(args.results)
 
 
 def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
@@ -966,7 +968,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "experiment": "backdoor_world",
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
-        "machine": P.machine_record(),
+        "machine": machine_record(load=LOAD_NOTE),
         "settings": {
             "seed": args.seed,
             "iterations": args.iterations,

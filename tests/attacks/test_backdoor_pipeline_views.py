@@ -53,7 +53,7 @@ def test_hard_negative_encoders_get_their_own_keys_and_run_folders(tmp_path: Pat
 
 
 def test_the_table_has_walk_and_feature_sections_only_when_such_rows_exist(tmp_path: Path) -> None:
-    from vlnkit.attacks.pipeline import write_table
+    from vlnkit.attacks.study_results import write_table
     from vlnkit.io import write_json
 
     nav = {"sr": 0.1, "spl": 0.1, "ne": 9.0, "tl": 8.0, "att_sr": 1.0, "att_control": 0.1, "att_sightings": 9}
@@ -80,7 +80,7 @@ def _nav(name: str, sr: float, att: float | None = None, iterations: int = 100) 
 
 
 def test_seed_summary_pairs_a_family_with_its_clean_seeds(tmp_path: Path) -> None:
-    from vlnkit.attacks.pipeline import seed_rows, seed_summary, write_table
+    from vlnkit.attacks.study_results import seed_rows, seed_summary, write_table
     from vlnkit.io import write_json
 
     rows = [

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from vlnkit.attacks.imitation import AttackTrainConfig, agent_config, initial_policy, train_follower
-from vlnkit.attacks.pipeline import Setup, paired_difference, run_dir_of, seed_of, train_config
+from vlnkit.attacks.pipeline import Setup, run_dir_of, train_config
+from vlnkit.attacks.study_results import paired_difference, seed_of
 from vlnkit.datasets import load_episodes
 from vlnkit.errors import ConfigError
 from vlnkit.training.agents import DataSources
@@ -138,7 +139,7 @@ def test_an_early_poisoning_rate_holds_for_its_iterations_only(
 
 
 def test_the_lock_curve_averages_p_stop_per_ten_iterations(tmp_path: Path) -> None:
-    from vlnkit.attacks.pipeline import lock_curve
+    from vlnkit.attacks.study_results import lock_curve
 
     log = tmp_path / "log.jsonl"
     rows = [{"iteration": i, "s2s_p_stop": 0.3 if i <= 10 else 0.9} for i in range(1, 16)]
