@@ -276,3 +276,16 @@ def test_ctrl_c_on_a_resumable_verb_says_rerunning_resumes(target: str, args: li
     out = tmp_path / "out"
     refused(vlnkit(*args, "--out", out), "interrupted; run the same command again to resume",
             str(out), code=130)
+
+
+def test_world_build_takes_goals_per_start_and_refuses_a_bad_multiple(tmp_path: Path) -> None:
+    out = tmp_path / "w"
+    refused(vlnkit("world", "build", "--houses", "1", "--paths-per-house", "4", "--goals-per-start", "3",
+                   "--out", out), "paths_per_house", "multiple of goals_per_start (3)")
+    zero = vlnkit("world", "build", "--houses", "1", "--goals-per-start", "0", "--out", out)
+    refused(zero, "goals_per_start")
+    assert not out.exists()  # nothing written before the config is valid
+    built = vlnkit("world", "build", "--houses", "2", "--paths-per-house", "4", "--goals-per-start", "2",
+                   "--no-features", "--out", out)
+    assert built.exit_code == 0, built.output
+    assert json.loads((out / "world.json").read_text())["config"]["goals_per_start"] == 2

@@ -217,7 +217,9 @@ def regions(house_files: list[Path], out: Path) -> None:
         print(f"{path.stem}: {len(labels)} viewpoints labelled -> {out / (path.stem + '.json')}")
 
 
-def world_build(out: Path, houses: int, seed: int, paths_per_house: int, features: bool) -> None:
+def world_build(
+    out: Path, houses: int, seed: int, paths_per_house: int, features: bool, goals_per_start: int = 1
+) -> None:
     """Build a procedural world and print where its parts are."""
     from vlnkit.worlds.build import build_world
     from vlnkit.worlds.config import WorldConfig
@@ -226,7 +228,8 @@ def world_build(out: Path, houses: int, seed: int, paths_per_house: int, feature
     check_int(paths_per_house, "--paths-per-house", 1, MAX_PATHS)
     check_seed(seed)
     check_output_dir(out, "--out")
-    config = WorldConfig(houses=houses, seed=seed, paths_per_house=paths_per_house, features=features)
+    config = WorldConfig(houses=houses, seed=seed, paths_per_house=paths_per_house, features=features,
+                         goals_per_start=goals_per_start)
     with resumable(out):
         manifest = build_world(config, out)
     print(json.dumps(manifest["counts"], indent=1))

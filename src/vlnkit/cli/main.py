@@ -189,6 +189,9 @@ def world_build(
         bool, typer.Option(help="Render the 36 views and encode EfficientNet-Lite0 features (most of "
                                 "the build time; --no-features skips them).")
     ] = True,
+    goals_per_start: Annotated[int, typer.Option(
+        metavar="K", help="Paths in groups of K from one start pose to goals > 6 m apart, so that "
+                          "only the instruction tells them apart (--paths-per-house a multiple of K).")] = 1,
 ) -> None:
     """Build houses, nav-graphs, datasets (R2R, REVERIE, R2R-CE), object boxes and view features.
 
@@ -197,7 +200,7 @@ def world_build(
     """
     from vlnkit.cli import commands
 
-    commands.world_build(out, houses, seed, paths_per_house, features)
+    commands.world_build(out, houses, seed, paths_per_house, features, goals_per_start)
 
 
 @world_app.command("render")
