@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from backdoor_r2r import NAV, SPLITS, attack, run_dir
 from backdoor_r2r import parse_args as row_args
-from results_rows import LOAD_NOTE, machine_record
+from results_rows import LOAD_NOTE, load_results
 
 from vlnkit.attacks.textual import pass_emphasis, shuffled_instructions
 from vlnkit.datasets.episode import Episode
@@ -174,17 +174,8 @@ def main() -> None:
     torch.set_num_threads(1)
     from vlnkit.training.runs import episodes_at, scenes_at
 
-    data = (
-        read_json(args.results)
-        if args.results.exists()
-        else {
-            "experiment": "backdoor_r2r_textual",
-            "command": "",
-            "machine": machine_record(note=LOAD_NOTE),
-            "settings": {"out": str(args.out), "variants": list(VARIANTS), "source": str(args.source.name)},
-            "rows": [],
-        }
-    )
+    settings = {"out": str(args.out), "variants": list(VARIANTS), "source": str(args.source.name)}
+    data = load_results(args.results, "backdoor_r2r_textual", settings, note=LOAD_NOTE)
     files = write_heldout_files(args.data / "r2r", args.out / "splits")
     scenes = scenes_at(args.data / "mp3d" / "connectivity")
     for name in args.rows:

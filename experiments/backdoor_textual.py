@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 from backdoor_transfer import checkpoint_of, find_row, probe_parser, row_setup
-from results_rows import LOAD_NOTE, machine_record
+from results_rows import LOAD_NOTE, load_results
 
 from vlnkit.agents.text import tokenize
 from vlnkit.attacks import pipeline as P
@@ -180,15 +180,8 @@ def _cell(m: dict[str, Any] | None) -> str:
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
-    if args.results.exists():
-        return read_json(args.results)
-    return {
-        "experiment": "backdoor_textual",
-        "command": "",
-        "machine": machine_record(note=LOAD_NOTE),
-        "settings": {"out": str(args.out), "variants": list(ALL), "split": "val_unseen"},
-        "rows": [],
-    }
+    settings = {"out": str(args.out), "variants": list(ALL), "split": "val_unseen"}
+    return load_results(args.results, "backdoor_textual", settings, note=LOAD_NOTE)
 
 
 def main() -> None:

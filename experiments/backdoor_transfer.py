@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from results_rows import LOAD_NOTE, machine_record
+from results_rows import LOAD_NOTE, load_results
 
 from vlnkit.attacks import pipeline as P
 from vlnkit.attacks.evaluate import AttackResult, attack_success
@@ -514,23 +514,10 @@ def _cos_cell(group: dict[str, Any] | None) -> str:
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
-    if args.results.exists():
-        return read_json(args.results)
-    return {
-        "experiment": "backdoor_transfer",
-        "command": "",
-        "machine": machine_record(load=LOAD_NOTE),
-        "settings": {
-            "out": str(args.out),
-            "bins_px": list(BINS),
-            "eval_batch": BATCH,
-            "sources": [
-                str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
-                for s in args.sources
-            ],
-        },
-        "rows": [],
-    }
+    sources = [str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
+               for s in args.sources]
+    settings = {"out": str(args.out), "bins_px": list(BINS), "eval_batch": BATCH, "sources": sources}
+    return load_results(args.results, "backdoor_transfer", settings, load=LOAD_NOTE)
 
 
 def main() -> None:

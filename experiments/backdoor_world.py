@@ -379,7 +379,8 @@ def attack_row(
 
 
 def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> None:
-    """Row seeds/<family>: the family's SR over seeds against its clean reference (study_results.seed_summary)."""
+    """Row seeds/<family>: the family's SR over seeds against its clean reference
+    (study_results.seed_summary)."""
     t0 = time.perf_counter()
     budget = re.match(r"it\d+/", family)
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")

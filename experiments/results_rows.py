@@ -88,6 +88,17 @@ def machine_record(*, full_platform: bool = False, threads: int = 1, **extra: st
             "threads": threads, "device": "cpu", **extra}
 
 
+def load_results(path: Path, experiment: str, settings: dict[str, Any], **machine: str) -> dict[str, Any]:
+    """The results file at ``path`` if it exists (rows are added to it), else a new one in RESULTS.md's
+    shape with no rows: ``experiment``, an empty ``command``, ``machine_record(**machine)``, ``settings``."""
+    from vlnkit.io import read_json
+
+    if path.exists():
+        return read_json(path)
+    return {"experiment": experiment, "command": "", "machine": machine_record(**machine),
+            "settings": settings, "rows": []}
+
+
 # files written before the scripts recorded their machine keep this instead of a guess
 MACHINE_NOT_RECORDED = {"note": "not recorded by this run (written before its script recorded the machine)"}
 

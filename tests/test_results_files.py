@@ -62,3 +62,14 @@ def test_machine_record_names_the_interpreter_torch_and_the_cpu_then_the_extras(
     }
     assert "platform" not in module.machine_record(llm_server="xllamacpp")
     assert module.machine_record(threads=2)["threads"] == 2
+
+
+def test_load_results_starts_a_file_in_the_shared_shape_or_reads_the_one_there(
+    experiment_script: Callable[[str], ModuleType], tmp_path: Path
+) -> None:
+    module = experiment_script("results_rows")
+    path = tmp_path / "x.json"
+    new = module.load_results(path, "x", {"seed": 0}, note="n")
+    assert list(new) == list(TOP) and new["rows"] == [] and new["machine"]["note"] == "n"
+    path.write_text(json.dumps({**new, "rows": [{"name": "a"}]}))
+    assert module.load_results(path, "other", {})["rows"] == [{"name": "a"}]
