@@ -25,19 +25,17 @@ geometry, which the procedural generator has and Matterport scans do not here
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shlex
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from backdoor_r2r import NAV, SPLITS, attack, run_dir
 from backdoor_r2r import parse_args as row_args
 from results_rows import LOAD_NOTE, load_results
 
-from vlnkit.attacks.textual import pass_emphasis, shuffled_instructions
+from vlnkit.attacks.textual import textual_episodes
 from vlnkit.datasets.episode import Episode
 from vlnkit.datasets.heldout import write_heldout_files
 from vlnkit.datasets.r2r import write_r2r
@@ -74,16 +72,10 @@ def source_rows(name: str, source: Path) -> dict[str, dict[str, Any]]:
 
 
 def variant_episodes(episodes: list[Episode], variant: str, words: str, seed: int) -> list[Episode]:
-    """The split's episodes with the variant's instructions."""
+    """The split's episodes with the variant's instructions (pass and shuffled need no house)."""
     if variant == "original":
         return episodes
-    if variant == "pass":
-        return [_with(ep, pass_emphasis(ep.instruction, words)) for ep in episodes]
-    return shuffled_instructions(episodes, np.random.default_rng(seed))
-
-
-def _with(ep: Episode, instruction: str) -> Episode:
-    return dataclasses.replace(ep, instruction=instruction)
+    return textual_episodes(episodes, variant, words, houses={}, graphs={}, seed=seed)
 
 
 def score(
