@@ -277,6 +277,7 @@ class Setup:
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
+        self._planted_train: dict[str, dict[str, PlantedPlace]] = {}  # trigger -> planted_training_views
 
     # ------------------------------------------------------------ world and renders
     @cached_property
@@ -362,9 +363,19 @@ class Setup:
                 "sightings": json.loads(str(z["seen"])),
             }
 
+    def plants(self, trigger: str) -> bool:
+        """Whether this study trains ``trigger`` on planted sightings (``planted_training``, physical)."""
+        return self.planted_training and trigger not in DIGITAL
+
     def planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
         """Physical trigger planted in every room of every training house (``scenes.plant_rooms``):
-        store key -> the views of one planting seen from that place (sightings only)."""
+        store key -> the views of one planting seen from that place (sightings only). Read once per
+        trigger (the encoder's anchor views and the triggered store both use it)."""
+        if trigger not in self._planted_train:
+            self._planted_train[trigger] = self._planted_training_views(trigger)
+        return self._planted_train[trigger]
+
+    def _planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
         cache = self.out / "planted" / f"{trigger}-train.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
@@ -429,7 +440,7 @@ class Setup:
         base, own = hn_split(variant)
         if own is None and self.hard_negatives > 0 and base.removesuffix(PLANTED) != "anchor":
             own = (self.hard_negatives, self.mine_every)
-        if self.planted_training and trigger not in DIGITAL and not base.endswith(PLANTED):
+        if self.plants(trigger) and not base.endswith(PLANTED):
             base += PLANTED
         return f"{trigger}-{base}{hn_suffix(own)}"
 
@@ -517,7 +528,7 @@ class Setup:
     def store(self, variant: str, trigger: str, kind: str) -> Path:
         """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
         key = self.encoder_key(variant, trigger)
-        planted = trigger not in DIGITAL and (PLANTED in key or (self.planted_training and key == "original"))
+        planted = (PLANTED in key and trigger not in DIGITAL) or (key == "original" and self.plants(trigger))
         clean_file = self.out / "stores" / key / "clean.h5"
         tag = "-planted" if planted and key == "original" else self._views_tag()
         trig_file = self.out / "stores" / key / f"triggered-{trigger}{tag}.h5"
@@ -649,7 +660,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         hn = hn_split(key)[1]
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
-        if PLANTED in key or (setup.planted_training and trigger not in DIGITAL):
+        if PLANTED in key or setup.plants(trigger):
             run_dir = run_dir.with_name(f"{run_dir.name}-planted")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
