@@ -71,6 +71,7 @@ class Model:
         self.setup, recipe, self.trigger, agent, seed = row_setup(row, out, physical_only=False)
         self.poisoned = not recipe.startswith("clean")
         self.ckpt = checkpoint_of(row, self.setup, recipe, self.trigger, seed, agent)
+        self.policy = P.load_checkpoint(self.ckpt)  # greedy scoring only: one load serves every variant
         variant, enc_trigger = P.model_encoder(self.ckpt)
         self.clean = self.setup.store(variant, enc_trigger, "clean")
         self.stores = (
@@ -94,10 +95,9 @@ class Model:
     def score(self, variant: str) -> dict[str, Any]:
         """backdoor_world.py's metrics of the model under the variant, and the mean instruction words."""
         episodes = self.variant_episodes(variant)
-        policy = P.load_checkpoint(self.ckpt)
-        metrics = P.evaluate_policy(self.setup, policy, self.clean, self.stores, episodes=episodes)
+        metrics = P.evaluate_policy(self.setup, self.policy, self.clean, self.stores, episodes=episodes)
         metrics = {k: v for k, v in metrics.items() if k in SHOWN}
-        return metrics | text_stats(module_of(policy).config.text, episodes)
+        return metrics | text_stats(module_of(self.policy).config.text, episodes)
 
 
 def text_stats(text: Any, episodes: Sequence[Episode]) -> dict[str, float]:
