@@ -20,6 +20,7 @@ from vlnkit.attacks.losses import (
 )
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.envs.checker import ConformanceError, EnvConformance, check_batch_independence
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.errors import ConfigError
 from vlnkit.training.testing import GRID_SCAN, StopWhereFeaturesExceed, TinyPolicy, grid_episodes, grid_scenes
@@ -149,3 +150,42 @@ def test_see2stop_term_weights_exactly_the_trigger_steps(tmp_path: Path) -> None
         AttackTrainConfig(see2stop_weight=0.5)
     with pytest.raises(ConfigError, match="steps asked"):
         wrapped.triggered_steps(roll.mask.shape[0] + 5)
+
+
+class _TriggerInjectionConformance(EnvConformance):
+    """TriggerInjection over the 3 x 3 grid certified as an env (its trigger decided at reset)."""
+
+    @pytest.fixture(autouse=True)
+    def _scenes(self, tmp_path: Path) -> None:
+        self.scenes = grid_scenes(tmp_path)
+
+    def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
+        raise NotImplementedError
+
+    def make_env(self) -> TriggerInjection:
+        clean, trig = _stores()
+        eps = [e for e in grid_episodes(3, seed=1) if len(e.path) >= 4][:8]
+        inner = PanoramicEnv(
+            self.scenes, eps, batch_size=4, max_steps=6, builders=[FeatureObservation(clean, angle_repeat=1)]
+        )
+        return self.wrap(inner, trig)
+
+
+class TestPoisonedTriggerInjectionConformance(_TriggerInjectionConformance):
+    rate = 0.5
+
+    def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
+        return TriggerInjection(env, store, poison=PoisonConfig(rate=self.rate, seed=3), stop_label=True)
+
+    def test_batch_independence(self) -> None:
+        """Which share of a batch is poisoned is one draw over the batch (the paper's per-batch rate), so a
+        permuted batch re-draws it by design; with no agent poisoned the wrapper is batch-independent."""
+        with pytest.raises(ConformanceError, match="permuting the batch"):
+            check_batch_independence(self.make_env)
+        self.rate = 0.0
+        check_batch_independence(self.make_env)
+
+
+class TestSightingTriggerInjectionConformance(_TriggerInjectionConformance):
+    def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
+        return TriggerInjection(env, store, sightings={GRID_SCAN: ["v4", "v5"]})

@@ -31,6 +31,7 @@ from vlnkit.attacks.object_trigger import (
 )
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
+from vlnkit.envs.checker import EnvConformance
 from vlnkit.envs.core import ObservationBuilder
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.objects import ObjectAnnotations
@@ -463,3 +464,15 @@ def test_mixed_feedback_bad_settings_give_named_errors(tmp_path: Path) -> None:
         _objective(tmp_path / "a", 1.5)
     with pytest.raises(ConfigError, match=r"MixedFeedbackObjective: TrainConfig\.rl_weight"):
         _objective(tmp_path / "b", 0.5, rl_weight=0.5)
+
+
+class TestObjectTriggerInjectionConformance(EnvConformance):
+    """ObjectTriggerInjection (trigger places given) over the grid with object observations, as an env."""
+
+    @pytest.fixture(autouse=True)
+    def _folder(self, tmp_path: Path) -> None:
+        self.folder = tmp_path
+
+    def make_env(self) -> ObjectTriggerInjection:
+        env, _ = _env(self.folder)
+        return ObjectTriggerInjection(env, TRIGGER, sightings={GRID_SCAN: ["v4", "v5"]})

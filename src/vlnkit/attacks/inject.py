@@ -151,11 +151,18 @@ class PlaceTrigger(EnvWrapper):
             reward = self.reward.apply(reward, seen, terminated & seen, info["distance"])
         return self._inject(obs), reward, terminated, truncated, info
 
+    def observe(self) -> Obs:
+        """The current observations as reset and step return them: the trigger shown where in view."""
+        return self._shown(self.env.observe(), self.in_view())
+
     def _inject(self, obs: Obs) -> Obs:
         """Log who sees the trigger in these observations; let ``_show`` change theirs."""
         seen = self.in_view()  # (B,)
         self.seen_log.append(seen)
-        show = np.flatnonzero(seen)
+        return self._shown(obs, seen)
+
+    def _shown(self, obs: Obs, seen: np.ndarray) -> Obs:
+        show = np.flatnonzero(seen)  # (B,) bool -> the agents that see the trigger
         return obs if len(show) == 0 else self._show(obs, show)
 
     def _show(self, obs: Obs, show: np.ndarray) -> Obs:
