@@ -19,6 +19,7 @@ from vlnkit.attacks.losses import (
     see2stop_targets,
 )
 from vlnkit.attacks.poison import PoisonConfig
+from vlnkit.attacks.twins import TwinnedInjection
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
 from vlnkit.envs.checker import ConformanceError, EnvConformance, check_batch_independence
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
@@ -184,6 +185,13 @@ class TestPoisonedTriggerInjectionConformance(_TriggerInjectionConformance):
             check_batch_independence(self.make_env)
         self.rate = 0.0
         check_batch_independence(self.make_env)
+
+
+class TestTwinnedInjectionConformance(TestPoisonedTriggerInjectionConformance):
+    """The clean twins are placed for the poisoned share: the same per-batch draw, the same checks."""
+
+    def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
+        return TwinnedInjection(env, store, poison=PoisonConfig(rate=self.rate, seed=3), stop_label=True)
 
 
 class TestSightingTriggerInjectionConformance(_TriggerInjectionConformance):
