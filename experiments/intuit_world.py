@@ -43,7 +43,9 @@ the instruction an agent finds its goal only by chance; world ``procedural-80-se
 
 Rows of training seed N > 0 are ``NAME/seedN``; ``seed_means`` (and a table in the markdown)
 gives each row's mean and sample sd over its seeds, derived from the rows. ``--tag-iterations``
-rows ``NAME@N`` continue the grid row's run to N updates (a longer-budget probe).
+rows ``NAME@N`` continue the grid row's run to N updates (a longer-budget probe). Each trained row
+writes its per-episode scores, start pose, goal and end point to ``val_unseen_outcomes.json`` in its
+run folder (for paired and per-start-pose analyses).
 
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit                 # every row, seed 0
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit --seeds 0 1 2 \
@@ -72,7 +74,12 @@ from vlnkit.io import read_json, write_json
 from vlnkit.scenes.procedural.worldmaps import WorldMaps
 from vlnkit.training.agents import load_policy
 from vlnkit.training.continuous import ContinuousTrainConfig
-from vlnkit.training.continuous_eval import greedy_continuous, rollout_continuous, score_rollouts
+from vlnkit.training.continuous_eval import (
+    episode_scores,
+    greedy_continuous,
+    rollout_continuous,
+    score_rollouts,
+)
 from vlnkit.training.continuous_runs import (
     egocentric_builder,
     make_continuous_env,
@@ -179,7 +186,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "--no-instruction",
         action="store_true",
         help="trained rows see the one token <UNK> instead of every instruction, in training and "
-        "evaluation (rows NAME/no-instruction; the ablation pairs with NAME of the same seed)",
+        "evaluation (rows NAME/no-instruction; the ablation pairs with NAME of the same seed; with "
+        "--tag-iterations, NAME/no-instruction@N continues NAME/no-instruction's run)",
     )
     p.add_argument("--eval-every", type=int, default=1, help="score every k-th val_unseen episode")
     p.add_argument("--rows", nargs="*", default=None, help="only these rows (random included when named)")
@@ -235,8 +243,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--dagger-rounds and --dagger-episodes take an integer >= 1, --dagger-from-tf >= 0")
     if args.dagger_from_tf and (args.tag_iterations or args.select_every or args.score_runs_of):
         p.error("--dagger-from-tf trains its own run from a teacher-forced checkpoint")
-    if args.no_instruction and (args.dagger_from_tf or args.tag_iterations or args.score_runs_of):
-        p.error("--no-instruction trains its own run from scratch (it continues, fine-tunes or scores none)")
+    if args.no_instruction and (args.dagger_from_tf or args.score_runs_of):
+        p.error("--no-instruction trains its own run (it fine-tunes or scores none of the instructed runs)")
     if (args.teacher_fine_tune or args.carry_adam) and not args.dagger_from_tf:
         p.error("--teacher-fine-tune and --carry-adam fine-tune a checkpoint: give --dagger-from-tf N")
     if args.world is None:
@@ -282,16 +290,52 @@ def load_results(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+OUTCOMES = "val_unseen_outcomes.json"  # a trained row's per-episode scores, in its run folder
+
+
 def eval_policy(
-    args: argparse.Namespace, checkpoint: Path, val: list[Any], ego: EgocentricConfig
+    args: argparse.Namespace,
+    checkpoint: Path,
+    val: list[Any],
+    ego: EgocentricConfig,
+    outcomes: Path | None = None,
 ) -> dict[str, float]:
+    """The checkpoint's greedy scores on ``val``; with ``outcomes``, each episode's written there too."""
     policy, _ = load_policy(checkpoint)
     maps = WorldMaps(args.world)
     builder, _ = egocentric_builder(maps, sorted({e.scan for e in val}), ego, [], None, print)
     env = make_continuous_env(maps, val, builder, 12, 500, "val_unseen")
     sub, coll = greedy_continuous(policy, env, val, torch.device("cpu"))
     builder.save_cache()
-    return score_rollouts(sub, coll, val, env)
+    rows = episode_scores(sub, coll, val, env)
+    if outcomes is not None:
+        write_outcomes(outcomes, rows, sub, val, checkpoint)
+    return score_rollouts(sub, coll, val, env, per_episode=rows)
+
+
+def write_outcomes(
+    path: Path,
+    rows: list[dict[str, Any]],
+    sub: dict[str, list[dict[str, Any]]],
+    val: list[Any],
+    checkpoint: Path,
+) -> None:
+    """Per scored episode: its scores, start pose, goal and end point (paired and per-pose analyses
+    need them; the row's metrics are their means)."""
+    episodes = []
+    for ep, row in zip(val, rows, strict=True):
+        info = ep.continuous
+        episodes.append(
+            {
+                **row,
+                "scan": ep.scan,
+                "start_position": list(info.start_position),
+                "start_rotation": list(info.start_rotation),
+                "goal_position": list(info.goal_position),
+                "end_position": list(sub[ep.instr_id][-1]["position"]),
+            }
+        )
+    write_json(path, {"checkpoint": str(checkpoint.resolve()), "episodes": episodes})
 
 
 def train_row(
@@ -325,7 +369,7 @@ def train_row(
             config, init_from=str(tf_checkpoint(args, spec)), init_optimizer=args.carry_adam
         )
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
-    grid_run = grid_run_dir(args.out, name, args.seed)
+    grid_run = continued_run_dir(args, name)
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
         shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues the grid row's run (resumed)
     start = time.time()
@@ -339,7 +383,7 @@ def train_row(
         val_episodes=args.world / VAL_SEEN if args.select_every else None,
     )
     wall = time.time() - start
-    metrics = eval_policy(args, run / "checkpoint", val, ego)
+    metrics = eval_policy(args, run / "checkpoint", val, ego, run / OUTCOMES)
     budget: dict[str, Any] = {
         "iterations": args.iterations,
         "batch_size": args.batch_size,
@@ -390,6 +434,12 @@ def fine_tunes(args: argparse.Namespace, spec: tuple[str, str, str, str, int, st
 def grid_run_dir(out: Path, name: str, seed: int) -> Path:
     """The run folder of grid row ``name`` for a seed under ``out``."""
     return out / "runs" / (name + (f"/seed{seed}" if seed else "")).replace("/", "_")
+
+
+def continued_run_dir(args: argparse.Namespace, name: str) -> Path:
+    """The run that a --tag-iterations row of grid row ``name`` continues: the same seed's grid run,
+    or with --no-instruction that row's ablated run (NAME/no-instruction)."""
+    return grid_run_dir(args.out, name + ("/no-instruction" if args.no_instruction else ""), args.seed)
 
 
 def tf_checkpoint(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str]) -> Path:

@@ -163,6 +163,65 @@ def test_no_instruction_rows_carry_the_ablation_in_name_command_and_model(
         assert intuit.model_config(plain, spec).instruction_ablation == "none"
         assert intuit.row_tag(plain, name) == "/seed2"
         assert "--no-instruction" not in intuit.row_command(plain, name)
-    for bad in (["--dagger-from-tf", "150"], ["--tag-iterations"]):
+    for bad in (["--dagger-from-tf", "150"], ["--score-runs-of", str(tmp_path)]):
         with pytest.raises(SystemExit):
             intuit.parse([*argv, "--no-instruction", *bad])
+
+
+def test_a_longer_no_instruction_row_continues_the_ablated_run_not_the_instructed_one(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    argv = ["--out", str(tmp_path), "--seed", "2", "--iterations", "300", "--tag-iterations"]
+    args = intuit.parse([*argv, "--no-instruction"])
+    assert intuit.row_tag(args, "cma/law/tf/i1") == "/no-instruction@300/seed2"
+    assert (
+        intuit.continued_run_dir(args, "cma/law/tf/i1")
+        == tmp_path / "runs/cma_law_tf_i1_no-instruction_seed2"
+    )
+    command = intuit.row_command(args, "cma/law/tf/i1")
+    again = intuit.parse(command.split()[2:])  # the row's command reruns it: ablated, continued, 300
+    assert again.no_instruction and again.tag_iterations and again.iterations == 300
+    plain = intuit.parse(argv)
+    assert intuit.row_tag(plain, "seq2seq") == "@300/seed2"
+    assert intuit.continued_run_dir(plain, "seq2seq") == tmp_path / "runs/seq2seq_seed2"
+
+
+def test_outcomes_hold_each_episodes_scores_pose_and_end_and_average_to_the_row(
+    intuit: ModuleType, small_ce_world: Path, tmp_path: Path
+) -> None:
+    from vlnkit.datasets import read_r2r_ce
+    from vlnkit.envs.continuous import ContinuousEnv, matterport_to_habitat
+    from vlnkit.io import read_json
+    from vlnkit.scenes.procedural.coords import habitat_to_matterport
+    from vlnkit.scenes.procedural.worldmaps import WorldMaps
+    from vlnkit.training.continuous_eval import episode_scores, score_rollouts
+    from vlnkit.training.continuous_runs import episode_maps
+
+    path = small_ce_world / "r2r_ce" / "val_unseen" / "val_unseen.json.gz"
+    eps = read_r2r_ce(path, gt_path=path.with_name("val_unseen_gt.json.gz"))[:3]
+    env = ContinuousEnv(episode_maps(eps, WorldMaps(small_ce_world), path), eps, batch_size=3)
+    sub = {}
+    for k, ep in enumerate(eps):  # the first walks the reference and stops; the others stay at the start
+        points = [matterport_to_habitat(habitat_to_matterport(p)) for p in ep.continuous.gt_locations]
+        points = points if k == 0 else points[:1]
+        sub[ep.instr_id] = [
+            {"position": list(p), "heading": 0.0, "stop": j == len(points) - 1} for j, p in enumerate(points)
+        ]
+    rows = episode_scores(sub, {eps[0].instr_id: 2}, eps, env)
+    assert [r["instr_id"] for r in rows] == [e.instr_id for e in eps]
+    assert rows[0]["sr"] == 1.0 and rows[0]["collisions"] == 2.0 and rows[0]["stopped"] == 1.0
+    assert [r["collisions"] for r in rows[1:]] == [0.0, 0.0]
+    (tmp_path / "run").mkdir()
+    out = tmp_path / "run" / intuit.OUTCOMES
+    checkpoint = tmp_path / "ckpt"
+    checkpoint.mkdir()
+    intuit.write_outcomes(out, rows, sub, eps, checkpoint)
+    written = read_json(out)["episodes"]
+    assert [w["instr_id"] for w in written] == [e.instr_id for e in eps]
+    for w, ep in zip(written, eps, strict=True):
+        assert w["goal_position"] == pytest.approx(list(ep.continuous.goal_position))
+        assert w["start_rotation"] == pytest.approx(list(ep.continuous.start_rotation))
+        assert w["end_position"] == pytest.approx(sub[ep.instr_id][-1]["position"])
+    summary = score_rollouts(sub, {eps[0].instr_id: 2}, eps, env)
+    for key in ("sr", "spl", "ndtw", "collisions", "sr_stop"):
+        assert summary[key] == pytest.approx(sum(w[key] for w in written) / len(written))

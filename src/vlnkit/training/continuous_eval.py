@@ -79,17 +79,18 @@ def rollout_continuous(
     return submission, collisions
 
 
-def score_rollouts(
+def episode_scores(
     submission: dict[str, list[dict[str, Any]]],
     collisions: dict[str, int],
     episodes: Sequence[Episode],
     env: ContinuousEnv,
-) -> dict[str, float]:
-    """Mean SR, SPL, nDTW, ... (the scorer's), plus wa, steps and collisions, over the episodes."""
+) -> list[dict[str, Any]]:
+    """Per episode, in ``episodes``' order: ``instr_id`` and the scorer's SR, SPL, nDTW, ..., plus wa,
+    collisions, stopped and sr_stop (what :func:`score_rollouts` averages)."""
     maps = getattr(env.backend, "maps", None)
     if maps is None:
         raise ConfigError(f"scoring needs occupancy maps; the backend {type(env.backend).__name__} has none")
-    rows = []
+    rows: list[dict[str, Any]] = []
     for ep in episodes:
         info = ep.continuous
         if info is None or ep.instr_id not in submission:
@@ -97,13 +98,30 @@ def score_rollouts(
         positions = np.array([e["position"] for e in submission[ep.instr_id]], dtype=np.float64)  # (T, 3)
         key = (ep.scan, storey_of(habitat_to_matterport(info.start_position)[2]))
         score = score_continuous_episode(maps[key], ep, positions)
-        row = {k: float(v) for k, v in vars(score).items() if k != "instr_id"}
+        row: dict[str, Any] = {"instr_id": ep.instr_id}
+        row.update({k: float(v) for k, v in vars(score).items() if k != "instr_id"})
         row["wa"] = waypoint_accuracy(positions, np.asarray(info.reference_path, dtype=np.float64))
         row["collisions"] = float(collisions.get(ep.instr_id, 0))
         row["stopped"] = float(bool(submission[ep.instr_id][-1]["stop"]))
         row["sr_stop"] = row["sr"] * row["stopped"]
         rows.append(row)
+    return rows
+
+
+def score_rollouts(
+    submission: dict[str, list[dict[str, Any]]],
+    collisions: dict[str, int],
+    episodes: Sequence[Episode],
+    env: ContinuousEnv,
+    *,
+    per_episode: list[dict[str, Any]] | None = None,
+) -> dict[str, float]:
+    """Mean SR, SPL, nDTW, ... (the scorer's), plus wa, steps and collisions, over the episodes.
+
+    ``per_episode``: :func:`episode_scores` of the same rollouts when the caller has them already."""
+    rows = episode_scores(submission, collisions, episodes, env) if per_episode is None else per_episode
     summary = {"num_episodes": float(len(rows))}
     for name in rows[0] if rows else []:
-        summary[name] = float(np.nanmean([r[name] for r in rows]))
+        if name != "instr_id":
+            summary[name] = float(np.nanmean([r[name] for r in rows]))
     return summary
