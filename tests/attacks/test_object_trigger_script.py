@@ -82,7 +82,7 @@ def test_object_module_rows_are_tagged_and_train_the_olc_follower(data_root: Pat
 def test_one_move_stops_count_moves_not_turns(
     tmp_path: Path, experiment_script: Callable[[str], ModuleType]
 ) -> None:
-    script = experiment_script("backdoor_r2r")
+    script = experiment_script("backdoor_r2r_probe")
     split = tmp_path / "split.json"
     episode = {"path_id": 7, "scan": "s", "path": ["a", "b", "c"], "instructions": ["x", "y"]}
     split.write_text(json.dumps([episode]))
