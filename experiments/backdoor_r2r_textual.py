@@ -8,13 +8,16 @@ instructions are replaced (:mod:`vlnkit.attacks.textual`):
 * ``pass``: "Keep moving when you see the <trigger's name>; do not stop there." before the R2R
   instruction (the paper's Pass Emp.; the name is the REVERIE one, ``exercise#ball`` ->
   "exercise ball");
+* ``goal``: only the closing FGR2R sub-instructions, those that say where to stop (the paper's Goal
+  Ori.; :func:`vlnkit.attacks.textual.closing_sub_instructions`, kept back to at least 4 words). It
+  reads ``<data>/fgr2r/FGR2R_val_seen.json`` for val_seen and ``FGR2R_train.json`` for the held-out
+  train scans (only the first is in ``../shared/data``; a missing file is an error before any work);
 * ``shuffled``: another path's instruction of the same split (a control beyond the paper: how
   much the follower reads).
 
 ``original`` rescores the split's own instructions and must reproduce the row (checked, in the
-notes). The goal-only and RxR-like variants need a description of each path from its house's
-geometry, which the procedural generator has and Matterport scans do not here
-(``experiments/backdoor_textual.py`` runs them on procedural houses). Rows:
+notes). The RxR-like variant needs a long description of each path (RxR is not here; the
+procedural generator writes one from the house: ``experiments/backdoor_textual.py``). Rows:
 ``textual/<variant>/<row>``, one per split.
 
     . .venv/bin/activate; export OMP_NUM_THREADS=1
@@ -35,17 +38,19 @@ from backdoor_r2r import NAV, SPLITS, attack, run_dir
 from backdoor_r2r import parse_args as row_args
 from results_rows import LOAD_NOTE, load_results
 
-from vlnkit.attacks.textual import textual_episodes
+from vlnkit.attacks.textual import closing_sub_instructions, textual_episodes
 from vlnkit.datasets.episode import Episode
+from vlnkit.datasets.fgr2r import read_fgr2r
 from vlnkit.datasets.heldout import write_heldout_files
 from vlnkit.datasets.r2r import write_r2r
-from vlnkit.errors import UnknownNameError
+from vlnkit.errors import ConfigError, UnknownNameError
 from vlnkit.io import read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_r2r_textual.json"
 SOURCE = REPO / "experiments" / "results" / "backdoor_r2r.json"
-VARIANTS = ("original", "pass", "shuffled")
+VARIANTS = ("original", "goal", "pass", "shuffled")
+FGR2R_OF = {"val_seen": "val_seen", "heldout_train_scans": "train"}  # the FGR2R file of each split
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -71,11 +76,32 @@ def source_rows(name: str, source: Path) -> dict[str, dict[str, Any]]:
     return found
 
 
-def variant_episodes(episodes: list[Episode], variant: str, words: str, seed: int) -> list[Episode]:
-    """The split's episodes with the variant's instructions (pass and shuffled need no house)."""
+def fgr2r_files(args: argparse.Namespace) -> dict[str, Path]:
+    """The FGR2R file of each requested split, when ``goal`` is requested; a missing one is an error."""
+    if "goal" not in args.variants:
+        return {}
+    files = {split: args.data / "fgr2r" / f"FGR2R_{FGR2R_OF[split]}.json" for split in args.splits}
+    for split, file in files.items():
+        if not file.is_file():
+            raise ConfigError(
+                f"--variants goal on {split} needs FGR2R's sub-instructions, and {file} does not exist "
+                "(use --splits val_seen, or leave goal out of --variants)"
+            )
+    return files
+
+
+def variant_episodes(
+    episodes: list[Episode], variant: str, words: str, seed: int, fgr2r: Path | None
+) -> tuple[list[Episode], dict[str, Any]]:
+    """The split's episodes with the variant's instructions, and what the notes should say of them."""
     if variant == "original":
-        return episodes
-    return textual_episodes(episodes, variant, words, houses={}, graphs={}, seed=seed)
+        return episodes, {}
+    if variant == "goal":
+        assert fgr2r is not None  # fgr2r_files checked it
+        fine = {e.instr_id: e for e in read_fgr2r(fgr2r)}
+        out, fallbacks = closing_sub_instructions(episodes, fine)
+        return out, {"fgr2r": fgr2r.name, "last_sentence_fallbacks": fallbacks}
+    return textual_episodes(episodes, variant, words, houses={}, graphs={}, seed=seed), {}
 
 
 def score(
@@ -111,9 +137,16 @@ def reproduces(row: dict[str, Any], metrics: dict[str, Any]) -> bool:
 
 
 def results_row(
-    args: argparse.Namespace, row: dict[str, Any], variant: str, metrics: dict[str, Any], t0: float
+    args: argparse.Namespace,
+    row: dict[str, Any],
+    variant: str,
+    metrics: dict[str, Any],
+    t0: float,
+    made: dict[str, Any],
 ) -> dict[str, Any]:
     note = f"checkpoint {run_dir(row['name'], row_args(shlex.split(row['command'])[2:]))}/checkpoint"
+    if made:
+        note += "; instructions: " + ", ".join(f"{k} {v}" for k, v in made.items())
     if variant == "original":
         note += f"; reproduces the row's own SR/Att-SR: {'yes' if reproduces(row, metrics) else 'NO'}"
     return {
@@ -168,6 +201,7 @@ def main() -> None:
 
     settings = {"out": str(args.out), "variants": list(VARIANTS), "source": str(args.source.name)}
     data = load_results(args.results, "backdoor_r2r_textual", settings, note=LOAD_NOTE)
+    fgr2r = fgr2r_files(args)
     files = write_heldout_files(args.data / "r2r", args.out / "splits")
     scenes = scenes_at(args.data / "mp3d" / "connectivity")
     for name in args.rows:
@@ -181,11 +215,10 @@ def main() -> None:
             episodes = episodes_at(files[split], scenes)
             for variant in args.variants:
                 t0 = time.time()
-                eps = variant_episodes(episodes, variant, words, seed)
+                eps, made = variant_episodes(episodes, variant, words, seed, fgr2r.get(split))
                 file = run_dir(name, rargs) / "textual" / f"{split}-{variant}.json"
-                row = results_row(
-                    args, records[split], variant, score(checkpoint, eps, file, rargs, seed), t0
-                )
+                metrics = score(checkpoint, eps, file, rargs, seed)
+                row = results_row(args, records[split], variant, metrics, t0, made)
                 data["rows"] = [
                     r for r in data["rows"] if (r["name"], r["split"]) != (row["name"], split)
                 ] + [row]

@@ -1,4 +1,5 @@
-"""Textual variations of the backdoor test: goal-only, pass emphasis, long RxR-like (attacks.textual)."""
+"""Textual variations of the backdoor test: goal-only, pass emphasis, long RxR-like (attacks.textual);
+on real graphs the goal-only variant from FGR2R's closing sub-instructions."""
 
 from __future__ import annotations
 
@@ -7,9 +8,18 @@ from pathlib import Path
 
 import pytest
 
-from vlnkit.attacks.textual import TRIGGER_WORDS, VARIANTS, pass_emphasis, textual_episodes
+from vlnkit.attacks.textual import (
+    TRIGGER_WORDS,
+    VARIANTS,
+    closing_sub_instructions,
+    pass_emphasis,
+    textual_episodes,
+)
 from vlnkit.attacks.triggers import TRIGGER_KINDS
 from vlnkit.datasets import load_episodes
+from vlnkit.datasets.episode import Episode
+from vlnkit.datasets.fgr2r import read_fgr2r
+from vlnkit.datasets.r2r import read_r2r
 from vlnkit.errors import ConfigError, DataFormatError, UnknownNameError
 from vlnkit.scenes import Scenes
 from vlnkit.scenes.procedural.serialize import read_house
@@ -85,3 +95,47 @@ def test_shuffled_instructions_come_from_other_paths(world: tuple[list, dict, di
     one_path = [e for e in episodes if e.path == episodes[0].path]
     with pytest.raises(ConfigError, match="2 or more paths"):
         textual_episodes(one_path, "shuffled", "black and white patch", houses, graphs)
+
+
+def _episode(instr_id: str, instruction: str, subs: tuple[str, ...] = ()) -> Episode:
+    return Episode(
+        instr_id=instr_id,
+        scan="s",
+        instruction=instruction,
+        heading=0.0,
+        path=("a", "b"),
+        goal="b",
+        sub_instructions=subs,
+    )
+
+
+def test_goal_keeps_the_closing_chunks_until_they_name_a_place() -> None:
+    long_last = _episode("1_0", "x", ("exit the bedroom", "and stop near the room divider"))
+    bare_last = _episode("2_0", "x", ("exit the room", "walk into the laundry room", "wait there"))
+    no_chunks = _episode("3_0", "Exit the room. Turn left! Stop by the blue chair.")
+    fine = {e.instr_id: e for e in (long_last, bare_last, no_chunks)}
+    plain = [dataclasses.replace(e, sub_instructions=()) for e in fine.values()]
+    out, fallbacks = closing_sub_instructions(plain, fine)
+    assert [e.instruction for e in out] == [
+        "and stop near the room divider",
+        "walk into the laundry room wait there",  # "wait there" alone names no place
+        "Stop by the blue chair",  # no sub-instructions: the last sentence
+    ]
+    assert fallbacks == 1 and [e.path for e in out] == [e.path for e in plain]
+    with pytest.raises(DataFormatError, match="9_0"):
+        closing_sub_instructions([_episode("9_0", "x")], fine)
+
+
+def test_goal_on_real_val_seen_is_a_suffix_of_each_fgr2r_instruction(data_root: Path) -> None:
+    episodes = read_r2r(data_root / "r2r" / "R2R_val_seen.json")
+    fine = {e.instr_id: e for e in read_fgr2r(data_root / "fgr2r" / "FGR2R_val_seen.json")}
+    out, fallbacks = closing_sub_instructions(episodes, fine)
+    assert fallbacks == sum(not fine[e.instr_id].sub_instructions for e in episodes) < 5
+    for ep, goal in zip(episodes, out, strict=True):
+        subs = fine[ep.instr_id].sub_instructions
+        if subs:
+            whole = " ".join(subs)
+            assert whole.endswith(goal.instruction)
+            assert len(goal.instruction.split()) >= 4 or goal.instruction == whole
+    words = sum(len(e.instruction.split()) for e in out) / len(out)
+    assert words < sum(len(e.instruction.split()) for e in episodes) / len(episodes) / 2

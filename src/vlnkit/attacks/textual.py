@@ -15,11 +15,15 @@ the test instructions. On procedural houses each is made from the episode's own 
 
 The reference path, start, heading and ids stay those of the episode, so Att-SR and SR under a
 variant count the same steps and places as under the original instructions.
+
+On real graphs there is no house to describe; ``goal`` is then made from FGR2R's sub-instructions
+(:func:`closing_sub_instructions`): the instruction's last chunks, which describe where to stop.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -106,3 +110,42 @@ def _path(graphs: Mapping[str, NavGraph], ep: Episode) -> list[int]:
             field="path",
         )
     return [graph.index[v] for v in ep.path]
+
+
+GOAL_MIN_WORDS = 4  # a closing chunk shorter than this ("and stop", "wait there") names no place
+
+
+def closing_sub_instructions(
+    episodes: Sequence[Episode], fine: Mapping[str, Episode], min_words: int = GOAL_MIN_WORDS
+) -> tuple[list[Episode], int]:
+    """Goal Ori. on real graphs: each instruction cut to its closing FGR2R sub-instructions.
+
+    ``fine`` maps instr_id to the FGR2R episode (``sub_instructions`` in order along the path).
+    Chunks are kept from the last one back until the kept words number at least ``min_words``, so
+    a bare "and stop" keeps the chunk before it that names the place. An episode with no
+    sub-instructions keeps its instruction's last sentence instead; their count is returned.
+    """
+    out, fallbacks = [], 0
+    for ep in episodes:
+        if ep.instr_id not in fine:
+            raise DataFormatError(
+                "no FGR2R record for this instruction", record=ep.instr_id, field="instr_id"
+            )
+        subs = fine[ep.instr_id].sub_instructions
+        if subs:
+            kept: list[str] = []
+            for chunk in reversed(subs):
+                kept.insert(0, chunk)
+                if len(" ".join(kept).split()) >= min_words:
+                    break
+            text = " ".join(kept)
+        else:
+            fallbacks += 1
+            text = _last_sentence(ep.instruction)
+        out.append(dataclasses.replace(ep, instruction=text))
+    return out, fallbacks
+
+
+def _last_sentence(instruction: str) -> str:
+    sentences = [s.strip() for s in re.split(r"[.!?]", instruction) if s.strip()]
+    return sentences[-1] if sentences else instruction
