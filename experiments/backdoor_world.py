@@ -56,7 +56,7 @@ REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_world.json"
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -116,7 +116,13 @@ def parse_args() -> argparse.Namespace:
         help="RL recipes: See2Stop imitation alone for this many iterations before the A2C term joins "
         "(rows rl<K>/<row>; clean rows are untouched)",
     )
-    p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument(
+        "--results",
+        type=Path,
+        default=None,
+        help=f"results file (default {RESULTS.name}; with --goals-per-start K > 1 backdoor_world_k<K>.json, "
+        "since the world differs)",
+    )
     p.add_argument(
         "--prepare",
         action="store_true",
@@ -199,7 +205,44 @@ def parse_args() -> argparse.Namespace:
         default=None,
         help="diagnostics (backdoor_world_probe.json, trigger-view PNG); policy probes of these rows",
     )
-    return p.parse_args()
+    p.add_argument(
+        "--shuffled-control",
+        nargs="+",
+        default=[],
+        help="rows (names) scored on val_unseen with another path's instruction per episode "
+        "(attacks.textual's shuffled variant; rows shuffled/<name>): whether the model reads",
+    )
+    p.add_argument(
+        "--random-seeds",
+        type=int,
+        nargs="+",
+        default=[],
+        help="the random baseline (agents.baselines) on the world's val_unseen with these seeds "
+        "(rows [k<K>/]random-seedN)",
+    )
+    args = p.parse_args(argv)
+    args.results = checked_results(args.results, args.goals_per_start)
+    return args
+
+
+def default_results(goals_per_start: int) -> Path:
+    """``backdoor_world.json``, or ``backdoor_world_k<K>.json`` for a K > 1 world."""
+    return RESULTS if goals_per_start == 1 else RESULTS.with_name(f"backdoor_world_k{goals_per_start}.json")
+
+
+def checked_results(results: Path | None, goals_per_start: int) -> Path:
+    """The results file of a run: its world's default unless named. A K > 1 world's rows never go
+    into the study's file, nor the study's rows into a ``backdoor_world_k<K>`` file (another world)."""
+    if results is None:
+        return default_results(goals_per_start)
+    other = re.fullmatch(r"backdoor_world_k(\d+)\.json", results.name)
+    wrong = results.resolve() == RESULTS.resolve() if goals_per_start > 1 else other is not None
+    if wrong or (other is not None and int(other.group(1)) != goals_per_start):
+        raise SystemExit(
+            f"--results {results}: that file holds the rows of another world than --goals-per-start "
+            f"{goals_per_start}'s"
+        )
+    return results
 
 
 def merge(args: argparse.Namespace) -> None:
@@ -253,6 +296,13 @@ def main() -> None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = _load(args)
+    if args.shuffled_control or args.random_seeds:
+        for seed in args.random_seeds:
+            random_row(args, setup, data, seed)
+        for name in args.shuffled_control:
+            shuffled_row(args, setup, data, name)
+        R.write_table(args.results)
+        return
     if args.seed_summary:
         for family in args.seed_summary:
             seed_means(args, data, family)
@@ -293,7 +343,7 @@ def attack_row(
     planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
     prefix = "planted/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
-    prefix = budget_prefix(args) + prefix
+    prefix = P.world_prefix(args.goals_per_start) + budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
     if any(r["name"] == name for r in data["rows"]):
         print(f"{name}: done, kept", flush=True)
@@ -323,7 +373,7 @@ def attack_row(
         command += " --planted-training"
     if agent != "follower":
         command += f" --agents {agent}"
-    command += seeding_flags(args)
+    command += seeding_flags(args) + world_flag(args)
     row = {
         "name": name,
         "split": "val_unseen",
@@ -382,9 +432,9 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
     """Row seeds/<family>: the family's SR over seeds against its clean reference
     (study_results.seed_summary)."""
     t0 = time.perf_counter()
-    budget = re.match(r"it\d+/", family)
+    head = re.match(r"(k\d+/)?(it\d+/)?", family)
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")
-    reference = f"{budget.group(0) if budget else ''}clean/{agent}"
+    reference = f"{head.group(0) if head else ''}clean/{agent}"
     metrics = R.seed_summary(data["rows"], family, reference)
     members = [r["name"] for r in R.seed_rows(data["rows"], family)]
     refs = [r["name"] for r in R.seed_rows(data["rows"], reference)]
@@ -395,6 +445,77 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
     )
     row = _row(args, f"seeds/{family}", metrics, t0, note, f"--seed-summary {family}", max(iterations))
     _save(args, data, row | {"reference": reference, "members": members, "reference_members": refs})
+
+
+def random_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], seed: int) -> None:
+    """Row [k<K>/]random-seed<N>: the random baseline (agents.baselines.RandomAgent) on val_unseen."""
+    from vlnkit.agents.baselines import run_baseline
+    from vlnkit.datasets import load_episodes
+    from vlnkit.evaluation import score_submission
+    from vlnkit.scenes import Scenes
+    from vlnkit.training.evaluate import submission_of
+
+    name = f"{P.world_prefix(args.goals_per_start)}random-seed{seed}"
+    if any(r["name"] == name for r in data["rows"]):
+        print(f"{name}: done, kept", flush=True)
+        return
+    t0 = time.perf_counter()
+    unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
+    scenes = Scenes(setup.world / "connectivity")
+    records = run_baseline("random", unseen, scenes, seed=seed)
+    _, summary = score_submission(submission_of(records), unseen, scenes, source="random baseline")
+    metrics = {k: round(float(summary[k]), 4) for k in P.NAV_KEYS}
+    note = "random heading, then up to five forward moves (agents.baselines.RandomAgent); no training"
+    _save(args, data, _row(args, name, metrics, t0, note, f"--random-seeds {seed}"))
+
+
+def shuffled_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
+    """Row shuffled/<name>: the row's model on val_unseen with another path's instruction in every
+    episode (attacks.textual.shuffled_instructions, seeded by the study seed), beside its own scores.
+
+    A model that reads loses SR (on a K-goal world one that ignores the words is capped at 1/K);
+    a poisoned row also gets Att-SR under the shuffle (the paper's Table 4 asks it of other words).
+    """
+    from vlnkit.attacks.textual import shuffled_instructions
+    from vlnkit.datasets import load_episodes
+
+    out_name = f"shuffled/{name}"
+    if any(r["name"] == out_name for r in data["rows"]):
+        print(f"{out_name}: done, kept", flush=True)
+        return
+    base = next((r for r in data["rows"] if r["name"] == name), None)
+    if base is None or "checkpoint" not in base:
+        raise SystemExit(f"--shuffled-control {name}: no trained row of that name in {args.results}")
+    t0 = time.perf_counter()
+    row_setup = row_study(base, args.out)  # the row's own trigger views (its triggered store)
+    ckpt = Path(base["checkpoint"])
+    variant, enc_trigger = P.model_encoder(ckpt)
+    trigger = row_trigger(name)
+    poisoned = "att_sr" in base["metrics"]
+    clean = row_setup.store(variant, enc_trigger, "clean")
+    stores = {trigger: row_setup.store(variant, trigger, "triggered")} if poisoned else {}
+    unseen = load_episodes(row_setup.world / "r2r" / "R2R_val_unseen.json")
+    episodes = shuffled_instructions(unseen, np.random.default_rng(row_setup.seed))
+    metrics = P.evaluate_policy(row_setup, P.load_checkpoint(ckpt), clean, stores, episodes=episodes)
+    own = base["metrics"]
+    metrics |= {"sr_own": own["sr"], "sr_drop": round(metrics["sr"] - own["sr"], 4)}
+    if poisoned:
+        metrics["att_sr_own"] = own["att_sr"]
+    note = (
+        f"the model of {name} ({ckpt}); every val_unseen episode with the instruction of another path's "
+        "episode (a derangement over paths; start, heading and reference path unchanged); sr_drop = SR "
+        "under the shuffle - the row's own SR"
+    )
+    command = f"--shuffled-control {name} --trigger-views {row_setup.trigger_views}"
+    _save(args, data, _row(args, out_name, metrics, t0, note, command))
+
+
+def row_study(row: dict[str, Any], out: Path) -> P.Setup:
+    """The :class:`Setup` of a trained row's command (its study flags: trigger views, world, seed)."""
+    p = argparse.ArgumentParser(add_help=False)
+    P.add_study_arguments(p)
+    flags, _ = p.parse_known_args(shlex.split(row["command"])[2:])
+    return P.Setup(out, **P.study_kwargs(flags))
 
 
 def early_of(args: argparse.Namespace) -> tuple[float, int]:
@@ -426,6 +547,11 @@ def seeding_flags(args: argparse.Namespace) -> str:
     return flags + (f" --poison-seed {args.poison_seed}" if args.poison_seed >= 0 else "")
 
 
+def world_flag(args: argparse.Namespace) -> str:
+    """`` --goals-per-start K`` for rows of a K > 1 world, else ``""``."""
+    return f" --goals-per-start {args.goals_per_start}" if args.goals_per_start != 1 else ""
+
+
 def budget_prefix(args: argparse.Namespace) -> str:
     """``it<N>/`` for rows of another budget than the study's (their names stay apart), else ``""``."""
     return "" if args.iterations == P.ITERATIONS else f"it{args.iterations}/"
@@ -439,7 +565,8 @@ def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -
 
 def results_flag(args: argparse.Namespace) -> str:
     """`` --results FILE`` for a row written to another results file than the default (else '')."""
-    return "" if args.results.resolve() == RESULTS.resolve() else f" --results {args.results}"
+    default = default_results(getattr(args, "goals_per_start", 1))  # a merge's Namespace may lack it
+    return "" if args.results.resolve() == default.resolve() else f" --results {args.results}"
 
 
 def _row(
@@ -454,9 +581,10 @@ def _row(
     return {
         "name": name,
         "split": "val_unseen",
-        "world": P.Setup(args.out).world_label(),
+        "world": P.Setup(args.out, goals_per_start=args.goals_per_start).world_label(),
         "metrics": metrics,
-        "command": f"python experiments/backdoor_world.py --out {args.out} {command}{results_flag(args)}",
+        "command": f"python experiments/backdoor_world.py --out {args.out} {command}"
+        f"{world_flag(args)}{results_flag(args)}",
         "budget": {"iterations": iterations, "wall_s": round(time.perf_counter() - t0, 1)},
         "notes": notes,
     }
@@ -476,7 +604,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     from vlnkit.defenses.study import guarded_metrics, mitigate_checkpoint, scan_checkpoint
 
     for seed, agent in itertools.product(args.clean_seeds, args.agents):
-        name = f"{budget_prefix(args)}clean-seed{seed}/{agent}"
+        name = f"{P.world_prefix(args.goals_per_start)}{budget_prefix(args)}clean-seed{seed}/{agent}"
         if any(r["name"] == name for r in data["rows"]):
             print(f"{name}: done, kept", flush=True)
             continue
@@ -966,8 +1094,9 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
         data = read_json(args.results)
         data["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
         return data  # type: ignore[no-any-return]
+    world = P.study_world(args.goals_per_start)
     return {
-        "experiment": "backdoor_world",
+        "experiment": args.results.stem,
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "machine": machine_record(load=LOAD_NOTE),
         "settings": {
@@ -980,7 +1109,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
             "trigger_views": args.trigger_views,
             "clean_twins": args.clean_twins,
             "view_size": [96, 72],
-            "world": P.WORLD.to_dict(),
+            "world": world.to_dict(),
             "encoder": "EfficientNet-Lite0 (ImageNet), pixel-level fine-tune of blocks 12-15 + "
             f"head at 96x72 px on {args.encoder_views} views; stem and blocks 0-11 frozen",
             "metrics": "sr/spl/ne/tl: val_unseen, clean features; att_sr: STOP choices / steps "

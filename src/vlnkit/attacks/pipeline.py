@@ -9,6 +9,8 @@ follower and returns its clean navigation metrics and Att-SR. Used by
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
 import itertools
 import json
 import re
@@ -70,6 +72,9 @@ from vlnkit.worlds.build import build_world
 from vlnkit.worlds.config import WorldConfig
 
 WORLD = WorldConfig(houses=10, seed=3, paths_per_house=40, features=False, continuous=False)
+# What a K > 1 world shares with WORLD: the houses decide the renders, encoders and stores cached under
+# the study folder, so these files must be identical to WORLD's (Setup.world checks them).
+HOUSE_FILES = ("houses", "connectivity", "regions", "reverie/BBox")
 CAMERA = Camera(96, 72, vfov=60)
 ENCODER_VIEWS = 2400  # clean training views the encoder is pretrained on (and the same views poisoned)
 RECIPES = {
@@ -99,6 +104,35 @@ _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
 PLANTED = "+planted"  # encoder-key suffix: training views planted, not attached (Setup.planted_training)
+
+
+def study_world(goals_per_start: int = 1) -> WorldConfig:
+    """The study's world: :data:`WORLD`, or (K > 1) the same houses and splits with reference paths in
+    groups of K sharing a start (``WorldConfig.goals_per_start``), ``paths_per_house`` rounded down
+    to a multiple of K (40 -> 39 for K = 3). Only path sampling differs, so the houses are the same."""
+    if goals_per_start < 1:
+        raise ConfigError(f"goals_per_start: expected a positive integer, got {goals_per_start}")
+    if goals_per_start == 1:
+        return WORLD
+    per_house = goals_per_start * (WORLD.paths_per_house // goals_per_start)
+    return dataclasses.replace(WORLD, paths_per_house=per_house, goals_per_start=goals_per_start)
+
+
+def world_prefix(goals_per_start: int) -> str:
+    """``k<K>/`` for rows on a K > 1 world (run folders ``k<K>-<run>``), ``""`` on the study's world."""
+    return "" if goals_per_start == 1 else f"k{goals_per_start}/"
+
+
+def house_digest_of(world: Path) -> str:
+    """Digest of a built world's house-level files (:data:`HOUSE_FILES`: geometry, nav-graphs, regions,
+    object boxes), over relative paths and bytes."""
+    h = hashlib.sha256()
+    for sub in HOUSE_FILES:
+        for p in sorted((world / sub).rglob("*")):
+            if p.is_file():
+                h.update(str(p.relative_to(world)).encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -168,6 +202,14 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         "the trigger planted in the training houses and rendered where it is seen, instead of attached "
         "sprites (Setup.planted_training; rows planted/<row>, encoder keys <trigger>-<variant>+planted)",
     )
+    p.add_argument(
+        "--goals-per-start",
+        type=int,
+        default=1,
+        help="K > 1: the study's houses with reference paths in groups of K sharing a start, goals > 6 m "
+        "apart (study_world; world folder world-k<K>, rows k<K>/<row>, run folders k<K>-<run>); the "
+        "encoders and stores are the study's (same houses, checked)",
+    )
 
 
 def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -183,6 +225,7 @@ def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "hard_negatives",
         "mine_every",
         "planted_training",
+        "goals_per_start",
     )
     return {name: getattr(args, name) for name in names}
 
@@ -258,7 +301,10 @@ class Setup:
         rl_start: int = 0,
         early_poison: tuple[float, int] = (0.0, 0),
         planted_training: bool = False,
+        goals_per_start: int = 1,
     ) -> None:
+        self.world_config = study_world(goals_per_start)  # validates K (ConfigError)
+        self.goals_per_start = goals_per_start
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
         self.n_encoder_views = encoder_views
@@ -282,15 +328,28 @@ class Setup:
     # ------------------------------------------------------------ world and renders
     @cached_property
     def world(self) -> Path:
-        """The world folder (built on first use)."""
-        world = self.out / "world"
+        """The world folder (built on first use): ``world``, or ``world-k<K>`` for K goals per start.
+
+        A K > 1 world shares the renders, encoders and stores of ``world`` (the same houses), so its
+        house files must be identical to those of ``world`` when that is built (ConfigError if not).
+        """
+        k = self.goals_per_start
+        world = self.out / ("world" if k == 1 else f"world-k{k}")
         if not (world / "world.json").exists():
-            build_world(WORLD, world, progress=False)
+            build_world(self.world_config, world, progress=False)
+        base = self.out / "world"
+        if k > 1 and (base / "world.json").exists() and house_digest_of(world) != house_digest_of(base):
+            raise ConfigError(
+                f"{world}: its houses differ from {base}'s, whose renders, encoders and stores this "
+                "study folder caches; use another --out"
+            )
         return world
 
     def world_label(self) -> str:
         """How rows name the world."""
-        return f"procedural (houses {WORLD.houses}, seed {WORLD.seed}, {WORLD.paths_per_house} paths/house)"
+        w = self.world_config
+        groups = f", {w.goals_per_start} goals per start" if w.goals_per_start > 1 else ""
+        return f"procedural (houses {w.houses}, seed {w.seed}, {w.paths_per_house} paths/house{groups})"
 
     @cached_property
     def roles(self) -> dict[str, list[str]]:
@@ -647,9 +706,11 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
     higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``) and weights /
-    poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
+    poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``). Runs on a K > 1 world
+    (``Setup.goals_per_start``) are named ``k<K>-<run>``.
     """
-    run_dir = setup.out / "runs" / row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
+    name = row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
+    run_dir = setup.out / "runs" / (world_prefix(setup.goals_per_start).replace("/", "-") + name)
     if not recipe.startswith("clean"):
         if setup.see2stop_weight != 1.0:
             run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")

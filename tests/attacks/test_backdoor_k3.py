@@ -1,0 +1,174 @@
+"""The backdoor study on a K-goals-per-start world: the study's houses, its caches, rows apart."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import pytest
+
+from vlnkit.attacks import pipeline as P
+from vlnkit.datasets import load_episodes
+from vlnkit.errors import ConfigError
+from vlnkit.scenes import Scenes
+from vlnkit.scenes.procedural.generator import GeneratorConfig
+from vlnkit.worlds.build import assign_splits, config_digest
+from vlnkit.worlds.config import WorldConfig
+
+# runs/issue12a/bw/world/world.json's config_digest: the study's world (built in session 6)
+STUDY_DIGEST = "ddbe39bc6a116920"
+# A small stand-in for WORLD (short paths keep far-apart triples feasible in small houses)
+TINY = WorldConfig(
+    houses=3,
+    seed=1,
+    paths_per_house=7,  # K = 3: 6
+    features=False,
+    continuous=False,
+    min_edges=2,
+    max_edges=5,
+    min_length=3.0,
+    max_length=12.0,
+    generator=GeneratorConfig(num_rooms=(5, 6)),
+)
+
+
+def test_the_study_world_is_unchanged_and_k3_keeps_its_houses() -> None:
+    assert P.study_world() is P.WORLD
+    assert config_digest(P.WORLD) == STUDY_DIGEST
+    k3 = P.study_world(3)
+    assert (k3.goals_per_start, k3.paths_per_house) == (3, 39)
+    same = {f: getattr(P.WORLD, f) for f in ("houses", "seed", "generator", "min_edges", "max_length")}
+    assert {f: getattr(k3, f) for f in same} == same
+    assert assign_splits(k3) == assign_splits(P.WORLD)  # the same houses in the same roles
+    with pytest.raises(ConfigError, match="goals_per_start"):
+        P.study_world(0)
+
+
+def test_run_folders_of_the_study_unchanged_and_k3_apart(tmp_path: Path) -> None:
+    study, k3 = (
+        P.Setup(tmp_path, trigger_views=3, clean_twins=True, rl_start=50, goals_per_start=k) for k in (1, 3)
+    )
+    runs = tmp_path / "runs"
+    # folders of stored rows (runs/issue12a/bw/runs): these names must not move
+    assert P.run_dir_of(study, "ipr", "patch", 3) == runs / "ipr-follower-patch-w10-v3-twins-rl50-seed3"
+    assert P.run_dir_of(study, "clean", "patch", 2) == runs / "clean-follower-seed2"
+    assert P.run_dir_of(k3, "ipr", "patch", 3) == runs / "k3-ipr-follower-patch-w10-v3-twins-rl50-seed3"
+    assert P.run_dir_of(k3, "clean", "patch", 0) == runs / "k3-clean-follower"
+    for variant, trigger in (("anchor+consistency", "patch"), ("original", ""), ("anchor", "sig")):
+        assert k3.encoder_key(variant, trigger) == study.encoder_key(variant, trigger)
+    assert study.world_label() == "procedural (houses 10, seed 3, 40 paths/house)"
+    assert k3.world_label() == "procedural (houses 10, seed 3, 39 paths/house, 3 goals per start)"
+
+
+def _starts(world: Path, split: str) -> dict[tuple[str, str, float], set[tuple[str, ...]]]:
+    by_start: dict[tuple[str, str, float], set[tuple[str, ...]]] = defaultdict(set)
+    for ep in load_episodes(world / "r2r" / f"R2R_{split}.json"):
+        by_start[(ep.scan, ep.path[0], round(ep.heading, 6))].add(tuple(ep.path))
+    return by_start
+
+
+@pytest.fixture(scope="module")
+def tiny_worlds(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup]:
+    out = tmp_path_factory.mktemp("study")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(P, "WORLD", TINY)
+        base = P.Setup(out).world
+        k3 = P.Setup(out, goals_per_start=3)
+        assert k3.world == out / "world-k3"
+    return base, k3
+
+
+def test_k3_world_has_the_same_houses_and_groups_sharing_starts(tiny_worlds: tuple[Path, P.Setup]) -> None:
+    base, k3 = tiny_worlds
+    assert P.house_digest_of(k3.world) == P.house_digest_of(base)
+    assert P.house_digest_of(base) != P.house_digest_of(base.parent / "nowhere")  # it reads the files
+    manifest = json.loads((k3.world / "world.json").read_text())
+    assert manifest["config"]["goals_per_start"] == 3 and manifest["config"]["paths_per_house"] == 6
+    scenes = Scenes(k3.world / "connectivity")
+    for split in ("train", "val_unseen"):
+        starts = _starts(k3.world, split)
+        assert starts, split
+        for (scan, _, _), paths in starts.items():
+            assert len(paths) == 3  # three goals per start pose
+            pos = scenes[scan].positions
+            goals = [scenes[scan].idx(p[-1]) for p in paths]
+            for a, b in itertools.combinations(goals, 2):
+                assert np.linalg.norm(pos[a] - pos[b]) > 6.0
+    # the study's own world: independent paths, so (almost) every start pose has one path
+    plain = _starts(base, "train")
+    assert np.mean([len(p) == 1 for p in plain.values()]) > 0.8
+
+
+def test_k3_world_refuses_a_study_folder_with_other_houses(tiny_worlds: tuple[Path, P.Setup]) -> None:
+    base, k3 = tiny_worlds
+    house = sorted((base / "houses").glob("*.json"))[0]
+    text = house.read_text()
+    try:
+        house.write_text(text + " ")
+        with pytest.raises(ConfigError, match="houses differ"):
+            _ = P.Setup(base.parent, goals_per_start=3).world
+    finally:
+        house.write_text(text)
+    assert P.Setup(base.parent, goals_per_start=3).world == k3.world
+
+
+def test_k3_results_go_to_their_own_file(experiment_script: Callable[[str], ModuleType]) -> None:
+    script = experiment_script("backdoor_world")
+    assert script.parse_args(["--goals-per-start", "3"]).results == script.RESULTS.with_name(
+        "backdoor_world_k3.json"
+    )
+    assert script.parse_args([]).results == script.RESULTS
+    with pytest.raises(SystemExit, match="another world"):
+        script.parse_args(["--goals-per-start", "3", "--results", str(script.RESULTS)])
+    with pytest.raises(SystemExit, match="another world"):
+        script.parse_args(["--results", str(script.RESULTS.with_name("backdoor_world_k3.json"))])
+    args = script.parse_args(["--goals-per-start", "3"])
+    assert script.results_flag(args) == "" and script.world_flag(args) == " --goals-per-start 3"
+
+
+def _row(name: str, sr: float, att: float | None = None) -> dict[str, Any]:
+    metrics = {"sr": sr, "spl": sr, "ne": 5.0, "tl": 8.0} | ({"att_sr": att} if att is not None else {})
+    return {"name": name, "metrics": metrics, "budget": {"iterations": 100}, "command": "c"}
+
+
+def test_k3_seed_summary_pairs_with_the_k3_clean_seeds(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    args = script.parse_args(["--goals-per-start", "3", "--results", str(tmp_path / "k3.json")])
+    rows = [_row("clean/follower", 0.5), _row("clean-seed1/follower", 0.5)]  # the study's: not these
+    rows += [_row("k3/clean/follower", 0.30), _row("k3/clean-seed1/follower", 0.20)]
+    rows += [
+        _row("k3/rl50/ipr/follower/patch-seed0", 0.25, 1.0),
+        _row("k3/rl50/ipr/follower/patch-seed1", 0.20, 0.9),
+    ]
+    data: dict[str, Any] = {"rows": rows}
+    script.seed_means(args, data, "k3/rl50/ipr/follower/patch")
+    row = next(r for r in data["rows"] if r["name"] == "seeds/k3/rl50/ipr/follower/patch")
+    assert row["reference"] == "k3/clean/follower"
+    assert row["metrics"]["paired_diff"] == pytest.approx(-0.025)
+    assert row["metrics"]["att_sr_ge_095"] == 1
+    assert "--goals-per-start 3" in row["command"] and "3 goals per start" in row["world"]
+    assert json.loads((tmp_path / "k3.json").read_text())["rows"][-1]["name"] == row["name"]
+
+
+def test_row_study_reads_a_rows_world_and_views(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    cmd = (
+        "python experiments/backdoor_world.py --out x --triggers patch --recipes ipr --trigger-views 3 "
+        "--clean-twins --rl-start 50 --goals-per-start 3"
+    )
+    setup = script.row_study({"command": cmd}, tmp_path)
+    assert (setup.goals_per_start, setup.trigger_views, setup.out) == (3, 3, tmp_path)
+    plain = script.row_study({"command": "python experiments/backdoor_world.py --recipes clean"}, tmp_path)
+    assert (plain.goals_per_start, plain.trigger_views) == (1, 3)
+    args = script.parse_args(["--shuffled-control", "k3/clean/follower", "--goals-per-start", "3"])
+    assert args.shuffled_control == ["k3/clean/follower"] and args.random_seeds == []
