@@ -21,7 +21,7 @@ from vlnkit.attacks.losses import (
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.attacks.twins import TwinnedInjection
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
-from vlnkit.envs.checker import ConformanceError, EnvConformance, check_batch_independence
+from vlnkit.envs.checker import EnvConformance, PerBatchDrawConformance
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
 from vlnkit.errors import ConfigError
 from vlnkit.training.testing import GRID_SCAN, StopWhereFeaturesExceed, TinyPolicy, grid_episodes, grid_scenes
@@ -172,19 +172,11 @@ class _TriggerInjectionConformance(EnvConformance):
         return self.wrap(inner, trig)
 
 
-class TestPoisonedTriggerInjectionConformance(_TriggerInjectionConformance):
-    rate = 0.5
+class TestPoisonedTriggerInjectionConformance(_TriggerInjectionConformance, PerBatchDrawConformance):
+    """Which share of a batch is poisoned is one draw over the batch (the paper's per-batch rate)."""
 
     def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
         return TriggerInjection(env, store, poison=PoisonConfig(rate=self.rate, seed=3), stop_label=True)
-
-    def test_batch_independence(self) -> None:
-        """Which share of a batch is poisoned is one draw over the batch (the paper's per-batch rate), so a
-        permuted batch re-draws it by design; with no agent poisoned the wrapper is batch-independent."""
-        with pytest.raises(ConformanceError, match="permuting the batch"):
-            check_batch_independence(self.make_env)
-        self.rate = 0.0
-        check_batch_independence(self.make_env)
 
 
 class TestTwinnedInjectionConformance(TestPoisonedTriggerInjectionConformance):

@@ -31,7 +31,7 @@ from vlnkit.attacks.object_trigger import (
 )
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
-from vlnkit.envs.checker import ConformanceError, EnvConformance, check_batch_independence
+from vlnkit.envs.checker import EnvConformance, PerBatchDrawConformance
 from vlnkit.envs.core import ObservationBuilder
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.objects import ObjectAnnotations
@@ -478,15 +478,9 @@ class TestObjectTriggerInjectionConformance(EnvConformance):
         return ObjectTriggerInjection(env, TRIGGER, sightings={GRID_SCAN: ["v4", "v5"]})
 
 
-class _PoisonedObjectConformance(EnvConformance):
-    """An object-trigger wrapper that poisons a share ``rate`` of each batch, certified as an env.
-
-    The poisoned share is one draw over the batch (the paper's per-batch rate), so a permuted batch
-    re-draws it by design: batch independence is asserted to fail at ``rate`` and to hold at 0
-    (hard negatives are drawn per batch too, so their rate follows ``rate``).
-    """
-
-    rate = 0.5
+class _PoisonedObjectConformance(PerBatchDrawConformance):
+    """An object-trigger wrapper that poisons a share ``rate`` of each batch, certified as an env
+    (hard negatives are drawn per batch too, so their rate follows ``rate``)."""
 
     @pytest.fixture(autouse=True)
     def _folder(self, tmp_path: Path) -> None:
@@ -498,12 +492,6 @@ class _PoisonedObjectConformance(EnvConformance):
     def make_env(self) -> ObjectTriggerInjection:
         env, _ = _env(self.folder)
         return self.wrap(env, PoisonConfig(rate=self.rate, seed=3))
-
-    def test_batch_independence(self) -> None:
-        with pytest.raises(ConformanceError, match="permuting the batch"):
-            check_batch_independence(self.make_env)
-        self.rate = 0.0
-        check_batch_independence(self.make_env)
 
 
 class TestRolloutTriggerConformance(_PoisonedObjectConformance):

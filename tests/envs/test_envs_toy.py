@@ -22,7 +22,12 @@ from vlnkit.envs import (
     panoramic_teacher,
     viewpoint_candidates,
 )
-from vlnkit.envs.checker import check_batch_independence, check_finished_agents_stay, check_invalid_actions
+from vlnkit.envs.checker import (
+    PerBatchDrawConformance,
+    check_batch_independence,
+    check_finished_agents_stay,
+    check_invalid_actions,
+)
 from vlnkit.errors import ConfigError, UnknownViewpointError
 from vlnkit.scenes import Scenes, connectivity_records, write_connectivity
 
@@ -305,3 +310,14 @@ def test_checker_catches_broken_envs(toy: Scenes, env_cls: type[PanoramicEnv], c
     with pytest.raises(ConformanceError):
         check(lambda: env_cls(toy, EPISODES, 4))  # type: ignore[operator]
     check_env(lambda: PanoramicEnv(toy, EPISODES, 4))
+
+
+def test_the_per_batch_draw_suite_fails_an_env_whose_batch_draws_nothing(toy: Scenes) -> None:
+    """PerBatchDrawConformance demands that the draw shows; a plain env has none, so it must fail."""
+
+    class Plain(PerBatchDrawConformance):
+        def make_env(self) -> PanoramicEnv:
+            return PanoramicEnv(toy, EPISODES, 4, max_steps=5)
+
+    with pytest.raises(ConformanceError, match="left batch independence intact"):
+        Plain().test_batch_independence()

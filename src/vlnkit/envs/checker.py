@@ -337,3 +337,24 @@ class EnvConformance:
 
     def test_masked_reset(self) -> None:
         check_masked_reset(self.make_env)
+
+
+class PerBatchDrawConformance(EnvConformance):
+    """:class:`EnvConformance` for a wrapper that draws a share ``rate`` of each batch (a poisoning rate).
+
+    The share is one draw over the batch, so a permuted batch re-draws which agents it holds, by
+    design: batch independence must fail at ``rate`` (the draw matters) and hold at 0 (nothing else
+    couples the agents). ``make_env`` reads ``self.rate``.
+    """
+
+    rate = 0.5
+
+    def test_batch_independence(self) -> None:
+        try:
+            check_batch_independence(self.make_env)
+        except ConformanceError as err:
+            _require("permuting the batch" in str(err), f"expected the per-batch draw to show, got: {err}")
+        else:
+            raise ConformanceError(f"a share of {self.rate} drawn per batch left batch independence intact")
+        self.rate = 0.0
+        check_batch_independence(self.make_env)
