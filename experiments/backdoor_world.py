@@ -496,18 +496,59 @@ def shuffled_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any],
     stores = {trigger: row_setup.store(variant, trigger, "triggered")} if poisoned else {}
     unseen = load_episodes(row_setup.world / "r2r" / "R2R_val_unseen.json")
     episodes = shuffled_instructions(unseen, np.random.default_rng(row_setup.seed))
-    metrics = P.evaluate_policy(row_setup, P.load_checkpoint(ckpt), clean, stores, episodes=episodes)
+    policy = P.load_checkpoint(ckpt)
+    metrics = P.evaluate_policy(row_setup, policy, clean, stores, episodes=episodes)
     own = base["metrics"]
     metrics |= {"sr_own": own["sr"], "sr_drop": round(metrics["sr"] - own["sr"], 4)}
+    metrics |= pose_spread(row_setup, policy, clean, unseen)
     if poisoned:
         metrics["att_sr_own"] = own["att_sr"]
     note = (
         f"the model of {name} ({ckpt}); every val_unseen episode with the instruction of another path's "
         "episode (a derangement over paths; start, heading and reference path unchanged); sr_drop = SR "
-        "under the shuffle - the row's own SR"
+        "under the shuffle - the row's own SR; end_points_per_pose, poses_reaching_<n>_goals: the row's "
+        "own instructions (pose_spread)"
     )
     command = f"--shuffled-control {name} --trigger-views {row_setup.trigger_views}"
     _save(args, data, _row(args, out_name, metrics, t0, note, command))
+
+
+def pose_spread(setup: P.Setup, policy: Any, clean: Path, episodes: list[Any]) -> dict[str, float]:
+    """Where a model ends per start pose (scan, start, heading), with the episodes' own instructions:
+    the mean number of distinct end viewpoints over a pose's episodes (1.0: the words change nothing,
+    so at most one goal of a group is reached) and how many poses reach 0, 1, 2, ... of their goals."""
+    from vlnkit.attacks.imitation import memory_builders
+    from vlnkit.scenes import Scenes
+    from vlnkit.training.evaluate import greedy_trajectories
+    from vlnkit.training.rollouts import make_env
+
+    scenes = Scenes(setup.world / "connectivity")
+    env = make_env(
+        policy, scenes, sorted({e.scan for e in episodes}), 60, builders=memory_builders(setup.sources(clean))
+    )
+    records = greedy_trajectories(policy, env, episodes, torch.device("cpu"))
+    last = {r["instr_id"]: r["trajectory"][-1] for r in records}
+    ends = {k: v[0] if isinstance(v, (list, tuple)) else v for k, v in last.items()}  # final viewpoints
+    return pose_counts(episodes, ends, scenes)
+
+
+def pose_counts(episodes: list[Any], ends: dict[str, str], graphs: Any) -> dict[str, float]:
+    """:func:`pose_spread`'s counts from each episode's final viewpoint (``ends``, by instr_id);
+    ``graphs[scan]`` is the scan's NavGraph. A goal is reached when the end is < 3 m from it (the scorer)."""
+    from vlnkit.evaluation.metrics import SUCCESS_DISTANCE
+
+    poses: dict[tuple[str, str, float], list[Any]] = {}
+    for ep in episodes:
+        poses.setdefault((ep.scan, ep.path[0], round(ep.heading, 6)), []).append(ep)
+    spread, reached = [], []
+    for (scan, _, _), eps in poses.items():
+        g = graphs[scan]
+        spread.append(len({ends[e.instr_id] for e in eps}))
+        near = [g.distances[g.idx(ends[e.instr_id]), g.idx(e.path[-1])] < SUCCESS_DISTANCE for e in eps]
+        reached.append(len({e.path[-1] for e, ok in zip(eps, near, strict=True) if ok}))
+    out = {"poses": len(poses), "end_points_per_pose": round(float(np.mean(spread)), 3)}
+    most = max(len({e.path[-1] for e in eps}) for eps in poses.values())
+    return out | {f"poses_reaching_{n}_goals": reached.count(n) for n in range(most + 1)}
 
 
 def row_study(row: dict[str, Any], out: Path) -> P.Setup:

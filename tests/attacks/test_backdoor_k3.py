@@ -172,3 +172,23 @@ def test_row_study_reads_a_rows_world_and_views(
     assert (plain.goals_per_start, plain.trigger_views) == (1, 3)
     args = script.parse_args(["--shuffled-control", "k3/clean/follower", "--goals-per-start", "3"])
     assert args.shuffled_control == ["k3/clean/follower"] and args.random_seeds == []
+
+
+def test_pose_counts_tell_a_reader_from_a_policy_that_ignores_the_words(
+    tiny_worlds: tuple[Path, P.Setup], experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    _, k3 = tiny_worlds
+    episodes = load_episodes(k3.world / "r2r" / "R2R_val_unseen.json")
+    scenes = Scenes(k3.world / "connectivity")
+    reader = script.pose_counts(episodes, {e.instr_id: e.path[-1] for e in episodes}, scenes)
+    poses = len({(e.scan, e.path[0]) for e in episodes})
+    assert reader["poses"] == poses and reader["poses_reaching_3_goals"] == poses
+    assert reader["end_points_per_pose"] == 3.0
+    # one end per pose (the first episode's goal), whatever the instruction says
+    first: dict[tuple[str, str], str] = {}
+    for e in episodes:
+        first.setdefault((e.scan, e.path[0]), e.path[-1])
+    blind = script.pose_counts(episodes, {e.instr_id: first[(e.scan, e.path[0])] for e in episodes}, scenes)
+    assert blind["end_points_per_pose"] == 1.0
+    assert blind["poses_reaching_1_goals"] == poses and blind["poses_reaching_3_goals"] == 0
