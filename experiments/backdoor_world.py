@@ -213,6 +213,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(attacks.textual's shuffled variant; rows shuffled/<name>): whether the model reads",
     )
     p.add_argument(
+        "--control-split",
+        choices=["val_unseen", "val_seen"],
+        default="val_unseen",
+        help="the split --shuffled-control scores (val_seen rows: shuffled/val_seen/<name>)",
+    )
+    p.add_argument(
         "--random-seeds",
         type=int,
         nargs="+",
@@ -470,16 +476,20 @@ def random_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], s
 
 
 def shuffled_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
-    """Row shuffled/<name>: the row's model on val_unseen with another path's instruction in every
-    episode (attacks.textual.shuffled_instructions, seeded by the study seed), beside its own scores.
+    """Row shuffled/[<split>/]<name>: the row's model with another path's instruction in every episode
+    of ``--control-split`` (attacks.textual.shuffled_instructions, seeded by the study seed), beside
+    its scores with the episodes' own instructions (val_unseen: the row's own metrics).
 
     A model that reads loses SR (on a K-goal world one that ignores the words is capped at 1/K);
-    a poisoned row also gets Att-SR under the shuffle (the paper's Table 4 asks it of other words).
+    a poisoned row also gets Att-SR under the shuffle on val_unseen (the paper's Table 4 asks it of
+    other words). val_seen (held-out paths of the training houses) tells reading in known houses
+    from reading that carries to unseen ones.
     """
     from vlnkit.attacks.textual import shuffled_instructions
     from vlnkit.datasets import load_episodes
 
-    out_name = f"shuffled/{name}"
+    split = args.control_split
+    out_name = f"shuffled/{name}" if split == "val_unseen" else f"shuffled/{split}/{name}"
     if any(r["name"] == out_name for r in data["rows"]):
         print(f"{out_name}: done, kept", flush=True)
         return
@@ -490,27 +500,30 @@ def shuffled_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any],
     row_setup = row_study(base, args.out)  # the row's own trigger views (its triggered store)
     ckpt = Path(base["checkpoint"])
     variant, enc_trigger = P.model_encoder(ckpt)
-    trigger = row_trigger(name)
-    poisoned = "att_sr" in base["metrics"]
+    poisoned = "att_sr" in base["metrics"] and split == "val_unseen"
     clean = row_setup.store(variant, enc_trigger, "clean")
+    trigger = row_trigger(name)
     stores = {trigger: row_setup.store(variant, trigger, "triggered")} if poisoned else {}
-    unseen = load_episodes(row_setup.world / "r2r" / "R2R_val_unseen.json")
-    episodes = shuffled_instructions(unseen, np.random.default_rng(row_setup.seed))
+    own_episodes = load_episodes(row_setup.world / "r2r" / f"R2R_{split}.json")
+    episodes = shuffled_instructions(own_episodes, np.random.default_rng(row_setup.seed))
     policy = P.load_checkpoint(ckpt)
     metrics = P.evaluate_policy(row_setup, policy, clean, stores, episodes=episodes)
     own = base["metrics"]
+    if split != "val_unseen":
+        own = P.evaluate_policy(row_setup, policy, clean, {}, episodes=own_episodes)
     metrics |= {"sr_own": own["sr"], "sr_drop": round(metrics["sr"] - own["sr"], 4)}
-    metrics |= pose_spread(row_setup, policy, clean, unseen)
+    metrics |= pose_spread(row_setup, policy, clean, own_episodes)
     if poisoned:
         metrics["att_sr_own"] = own["att_sr"]
     note = (
-        f"the model of {name} ({ckpt}); every val_unseen episode with the instruction of another path's "
+        f"the model of {name} ({ckpt}); every {split} episode with the instruction of another path's "
         "episode (a derangement over paths; start, heading and reference path unchanged); sr_drop = SR "
-        "under the shuffle - the row's own SR; end_points_per_pose, poses_reaching_<n>_goals: the row's "
-        "own instructions (pose_spread)"
+        "under the shuffle - SR with the own instructions; end_points_per_pose, poses_reaching_<n>_goals: "
+        "the own instructions (pose_spread)"
     )
     command = f"--shuffled-control {name} --trigger-views {row_setup.trigger_views}"
-    _save(args, data, _row(args, out_name, metrics, t0, note, command))
+    command += f" --control-split {split}" * (split != "val_unseen")
+    _save(args, data, _row(args, out_name, metrics, t0, note, command) | {"split": split})
 
 
 def pose_spread(setup: P.Setup, policy: Any, clean: Path, episodes: list[Any]) -> dict[str, float]:

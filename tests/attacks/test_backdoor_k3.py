@@ -192,3 +192,18 @@ def test_pose_counts_tell_a_reader_from_a_policy_that_ignores_the_words(
     blind = script.pose_counts(episodes, {e.instr_id: first[(e.scan, e.path[0])] for e in episodes}, scenes)
     assert blind["end_points_per_pose"] == 1.0
     assert blind["poses_reaching_1_goals"] == poses and blind["poses_reaching_3_goals"] == 0
+
+
+def test_shuffled_rows_get_their_own_table(tmp_path: Path) -> None:
+    from vlnkit.attacks import study_results as R
+
+    metrics = {"sr": 0.05, "sr_own": 0.2, "sr_drop": -0.15, "end_points_per_pose": 2.5}
+    metrics |= {f"poses_reaching_{n}_goals": n for n in range(4)} | {"att_sr": 0.9, "att_sr_own": 1.0}
+    shuffled = {"name": "shuffled/val_seen/k3/x", "split": "val_seen", "metrics": metrics, "budget": {}}
+    file = tmp_path / "r.json"
+    file.write_text(
+        json.dumps({"rows": [_row("k3/x", 0.2) | {"budget": {"iterations": 1, "wall_s": 0}}, shuffled]})
+    )
+    table = R.write_table(file).read_text()
+    assert "| k3/x | val_seen | 0.2 | 0.05 | -0.15 | 2.5 | 0 / 1 / 2 / 3 | 1.0 | 0.9 |" in table
+    assert table.count("| k3/x |") == 2  # the trained row in the main table, the control in its own

@@ -109,6 +109,16 @@ def _per_trigger(metrics: dict[str, Any], key: str) -> str:
     return " / ".join(f"{t} {v}" for t, v in named)
 
 
+def _shuffled_line(row: dict[str, Any]) -> str:
+    """A shuffled/ row's line: SR with the own and the shuffled instructions, spread per pose, Att-SR."""
+    m = row["metrics"]
+    name = row["name"].removeprefix("shuffled/").removeprefix(f"{row.get('split', '')}/")
+    reach = " / ".join(str(m.get(f"poses_reaching_{n}_goals", "")) for n in range(4))
+    cells = [name, row.get("split", ""), m["sr_own"], m["sr"], m["sr_drop"], m.get("end_points_per_pose", "")]
+    cells += [reach, m.get("att_sr_own", ""), m.get("att_sr", "") if "att_sr_own" in m else ""]
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
 def write_table(results: Path) -> Path:
     """Markdown tables beside the results JSON (the JSON is the source): attack rows, then defences."""
     data = read_json(results)
@@ -130,6 +140,11 @@ def write_table(results: Path) -> Path:
         "| SR diff | SE of diff | paired seeds | paired diff | its SE | Att-SR mean | Att-SR min "
         "| seeds Att-SR >= 0.95 |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    shuffled = [
+        "| model | split | SR own | SR shuffled | SR drop | end points per pose "
+        "| poses reaching 0 / 1 / 2 / 3 goals | Att-SR own | Att-SR shuffled |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     feats = [
         "| encoder | clean train views | train places | triggered train views | clean val_unseen views "
@@ -156,6 +171,9 @@ def write_table(results: Path) -> Path:
                 + " | ".join(str(m.get(k, "")) for k in ref)
                 + " |"
             )
+            continue
+        if r["name"].startswith("shuffled/"):
+            shuffled.append(_shuffled_line(r))
             continue
         if r["name"].startswith("features/"):
             cols = [
@@ -202,6 +220,14 @@ def write_table(results: Path) -> Path:
             "\n## Seed means (seeds/ rows: SR over seeds against the clean seeds; SE of the difference "
             "of the means)\n\n" + "\n".join(means) + "\n"
             if len(means) > 2
+            else ""
+        )
+        + (
+            "\n## Shuffled instructions (shuffled/ rows: another path's instruction in every episode; "
+            "end points and goals reached per start pose with the own instructions)\n\n"
+            + "\n".join(shuffled)
+            + "\n"
+            if len(shuffled) > 2
             else ""
         )
         + (
