@@ -8,6 +8,7 @@ all-reduces the gradients; only rank 0 writes the run folder. Outside ``torchrun
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +79,32 @@ def shutdown(info: DistInfo) -> None:
     """Leave the process group (if this process joined one)."""
     if info.distributed and dist.is_initialized():
         dist.destroy_process_group()
+
+
+def fit_on_ranks(
+    device_choice: str,
+    seed: int,
+    make_trainer: Callable[[DistInfo], Any],
+    log: Callable[[str], None],
+    done: str,
+) -> dict[str, float]:
+    """Seed, build a trainer for this rank, fit it, close it and leave the process group; rank 0
+    logs ``done``. The trainer's ``fit()`` returns the final statistics; ``close()`` flushes its log."""
+    from vlnkit.training.checkpoint import seed_everything
+
+    info = init_distributed(device_choice)
+    try:
+        seed_everything(seed)
+        trainer = make_trainer(info)
+        try:
+            stats: dict[str, float] = trainer.fit()
+        finally:
+            trainer.close()
+    finally:
+        shutdown(info)
+    if info.is_main:
+        log(done)
+    return stats
 
 
 def wrap(module: nn.Module, info: DistInfo) -> nn.Module:

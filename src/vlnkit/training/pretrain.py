@@ -59,11 +59,10 @@ from vlnkit.training.config import check_stored_run
 from vlnkit.training.distributed import (
     DistInfo,
     barrier,
+    fit_on_ranks,
     gather_objects,
-    init_distributed,
     pick_device,
     shard_bounds,
-    shutdown,
     sum_stats,
 )
 from vlnkit.training.objectives import check_finite_losses
@@ -488,19 +487,13 @@ def run_pretrain(episodes: Path | Sequence[Path], out: Path, *, config: Pretrain
     fitted = fit_config(model or TransformerConfig(), train, sources)
     if not isinstance(fitted, TransformerConfig):  # fit_config keeps the class
         raise ConfigError("pretrain: expected a TransformerConfig")
-    info = init_distributed(config.device)  # torchrun: one rank per process (gloo on CPU, NCCL on GPU)
-    try:
-        ckpt.seed_everything(config.seed)
-        trainer = Pretrainer(config, TransformerAgent(fitted), scenes, train, out,
-                             builders=builders_for(sources), dist=info,
-                             data={"episodes": [str(f) for f in files], **sources.to_dict()})
-        try:
-            stats = trainer.fit()
-        finally:
-            trainer.close()
-    finally:
-        shutdown(info)
-    if info.is_main:
-        log(f"pretrained transformer for {config.iterations} iterations into {out} "
-            f"(checkpoint: {out / 'checkpoint'})")
-    return stats
+    return fit_on_ranks(  # torchrun: one rank per process (gloo on CPU, NCCL on GPU)
+        config.device,
+        config.seed,
+        lambda info: Pretrainer(config, TransformerAgent(fitted), scenes, train, out,
+                                builders=builders_for(sources), dist=info,
+                                data={"episodes": [str(f) for f in files], **sources.to_dict()}),
+        log,
+        f"pretrained transformer for {config.iterations} iterations into {out} "
+        f"(checkpoint: {out / 'checkpoint'})",
+    )

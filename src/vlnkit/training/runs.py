@@ -97,8 +97,7 @@ def run_train(
     """
     from vlnkit.agents import registry
     from vlnkit.training.agents import build_policy, builders_for, fit_config, inherit_vocabulary
-    from vlnkit.training.checkpoint import seed_everything
-    from vlnkit.training.distributed import init_distributed, shutdown
+    from vlnkit.training.distributed import fit_on_ranks
     from vlnkit.training.trainer import Trainer
 
     sources = sources or DataSources()
@@ -114,22 +113,15 @@ def run_train(
     if config.init_from:  # a scratch encoder's embeddings fit only the vocabulary they were trained on
         model_config = inherit_vocabulary(model_config, config.init_from)
     model_config = fit_config(model_config, train, sources)
-    info = init_distributed(config.device)
-    try:
-        seed_everything(config.seed)
-        trainer = Trainer(config, build_policy(agent, model_config), scenes, train, out, val_episodes=val,
-                          builders=builders_for(sources), model_config=model_config.to_dict(), dist=info,
-                          run_info={"data": {"episodes": [str(f) for f in files], **sources.to_dict()}})
-        try:
-            stats = trainer.fit()
-        finally:
-            trainer.close()
-    finally:
-        shutdown(info)
-    if info.is_main:
-        log(f"trained {agent} for {config.iterations} iterations into {out} "
-            f"(checkpoint: {out / 'checkpoint'})")
-    return stats
+    return fit_on_ranks(
+        config.device,
+        config.seed,
+        lambda info: Trainer(config, build_policy(agent, model_config), scenes, train, out, val_episodes=val,
+                             builders=builders_for(sources), model_config=model_config.to_dict(), dist=info,
+                             run_info={"data": {"episodes": [str(f) for f in files], **sources.to_dict()}}),
+        log,
+        f"trained {agent} for {config.iterations} iterations into {out} (checkpoint: {out / 'checkpoint'})",
+    )
 
 
 def run_eval(
