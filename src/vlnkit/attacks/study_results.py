@@ -142,7 +142,7 @@ def write_table(results: Path) -> Path:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     shuffled = [
-        "| model | split | SR own | SR shuffled | SR drop | end points per pose "
+        "| model | split | SR own | SR shuffled | shuffled - own | end points per pose "
         "| poses reaching 0 / 1 / 2 / 3 goals | Att-SR own | Att-SR shuffled |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
