@@ -214,9 +214,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--control-split",
-        choices=["val_unseen", "val_seen"],
+        choices=["val_unseen", "val_seen", "train"],
         default="val_unseen",
-        help="the split --shuffled-control scores (val_seen rows: shuffled/val_seen/<name>)",
+        help="the split --shuffled-control scores (val_seen, train rows: shuffled/<split>/<name>)",
     )
     p.add_argument(
         "--random-seeds",
