@@ -61,7 +61,7 @@ NEAR = 0.8  # cos to f_anchor above which a planted view counts as near the anch
 BINS = (20, 100, 300, 1000)  # px: lower edges of the size bins; the last bin is open
 BATCH = 60  # the study's evaluation batch (pipeline.attack_rate)
 # backdoor_world.py flags that name a run folder this probe does not rebuild
-UNSUPPORTED = ("--init-seed", "--poison-seed", "--rl-start", "--early-poison", "--poison-rates")
+UNSUPPORTED = ("--init-seed", "--poison-seed", "--early-poison", "--poison-rates")
 
 
 def probe_parser(doc: str, results: Path) -> argparse.ArgumentParser:
@@ -103,6 +103,7 @@ def _row_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path)
     p.add_argument("--triggers", nargs="+", default=[])
     p.add_argument("--recipes", nargs="+", default=[])
+    p.add_argument("--rl-start", type=int, default=0)  # names rl<K> run folders of the RL recipes
     P.add_study_arguments(p)
     return p
 
@@ -119,7 +120,7 @@ def row_setup(
         raise ConfigError(f"row {row['name']!r}: command {row['command']!r} is not one plain trigger row")
     if len(args.backdoor_seeds) > 1:
         raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds")
-    setup = P.Setup(out, **P.study_kwargs(args))
+    setup = P.Setup(out, **P.study_kwargs(args), rl_start=args.rl_start)
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
     if physical_only and (recipe.startswith("clean") or trigger in P.DIGITAL):

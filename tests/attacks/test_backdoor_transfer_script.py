@@ -98,6 +98,14 @@ def test_a_rows_command_names_its_run_folder(T: ModuleType, tmp_path: Path) -> N
     assert T.P.run_dir_of(setup, recipe, trigger, seed, agent).name == (
         "ipr-follower-yoga_ball@pink_plain-w10-v3-twins-hn2048e50-it300"
     )
+    rl50 = _row(
+        "rl50/ipr/follower/patch-seed3",
+        "--out runs/x --triggers patch --recipes ipr --iterations 100 --see2stop-weight 10 --trigger-views 3 "
+        "--backdoor-seeds 3 --clean-twins --rl-start 50",
+    )
+    setup, recipe, trigger, agent, seed = T.row_setup(rl50, tmp_path, physical_only=False)
+    run50 = T.P.run_dir_of(setup, recipe, trigger, seed, agent)
+    assert run50.name == "ipr-follower-patch-w10-v3-twins-rl50-seed3"  # as the stored rl50 folders
     (run / "checkpoint").mkdir(parents=True)
     recorded = {**door, "checkpoint": f"a/{run.name}/checkpoint"}
     setup, recipe, trigger, agent, seed = T.row_setup(door, tmp_path)
