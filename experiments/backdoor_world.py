@@ -54,6 +54,7 @@ from vlnkit.io import read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_world.json"
+CLEAN_ATT = ["patch", "sig"]  # the triggers a clean row's Att-SR is measured for by default
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -76,9 +77,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--clean-att",
-        nargs="+",
-        default=["patch", "sig"],
-        help="triggers a clean row's Att-SR (att_sr_<trigger>) is measured for",
+        nargs="*",
+        default=CLEAN_ATT,
+        help="triggers a clean row's Att-SR (att_sr_<trigger>) is measured for (a bare --clean-att: none, "
+        "so no triggered store is built)",
     )
     p.add_argument(
         "--poison-rates",
@@ -227,26 +229,29 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(rows [k<K>/]random-seedN)",
     )
     args = p.parse_args(argv)
-    args.results = checked_results(args.results, args.goals_per_start)
+    args.results = checked_results(args.results, args.goals_per_start, args.houses)
     return args
 
 
-def default_results(goals_per_start: int) -> Path:
-    """``backdoor_world.json``, or ``backdoor_world_k<K>.json`` for a K > 1 world."""
-    return RESULTS if goals_per_start == 1 else RESULTS.with_name(f"backdoor_world_k{goals_per_start}.json")
+def default_results(goals_per_start: int, houses: int | None = None) -> Path:
+    """``backdoor_world.json``, or ``backdoor_world_<tag>.json`` on another world (``k<K>``, ``h<N>``,
+    ``h<N>k<K>``: :func:`pipeline.world_tag`)."""
+    tag = P.world_tag(goals_per_start, houses)
+    return RESULTS.with_name(f"backdoor_world_{tag}.json") if tag else RESULTS
 
 
-def checked_results(results: Path | None, goals_per_start: int) -> Path:
-    """The results file of a run: its world's default unless named. A K > 1 world's rows never go
-    into the study's file, nor the study's rows into a ``backdoor_world_k<K>`` file (another world)."""
+def checked_results(results: Path | None, goals_per_start: int, houses: int | None = None) -> Path:
+    """The results file of a run: its world's default unless named. Another world's rows never go
+    into the study's file, nor a world's rows into a ``backdoor_world_<tag>`` file of another world."""
     if results is None:
-        return default_results(goals_per_start)
-    other = re.fullmatch(r"backdoor_world_k(\d+)\.json", results.name)
-    wrong = results.resolve() == RESULTS.resolve() if goals_per_start > 1 else other is not None
-    if wrong or (other is not None and int(other.group(1)) != goals_per_start):
+        return default_results(goals_per_start, houses)
+    other = re.fullmatch(r"backdoor_world_((?:h\d+)?(?:k\d+)?)\.json", results.name)
+    tag = P.world_tag(goals_per_start, houses)
+    wrong = results.resolve() == RESULTS.resolve() if tag else other is not None
+    if wrong or (other is not None and other.group(1) != tag):
         raise SystemExit(
             f"--results {results}: that file holds the rows of another world than --goals-per-start "
-            f"{goals_per_start}'s"
+            f"{goals_per_start} --houses {houses or P.WORLD.houses}'s"
         )
     return results
 
@@ -349,7 +354,7 @@ def attack_row(
     planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
     prefix = "planted/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
-    prefix = P.world_prefix(args.goals_per_start) + budget_prefix(args) + prefix
+    prefix = P.world_prefix(args.goals_per_start, args.houses) + budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
     if any(r["name"] == name for r in data["rows"]):
         print(f"{name}: done, kept", flush=True)
@@ -379,7 +384,7 @@ def attack_row(
         command += " --planted-training"
     if agent != "follower":
         command += f" --agents {agent}"
-    command += seeding_flags(args) + world_flag(args)
+    command += seeding_flags(args) + world_flag(args) + clean_att_flag(args) * recipe.startswith("clean")
     row = {
         "name": name,
         "split": "val_unseen",
@@ -461,7 +466,7 @@ def random_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], s
     from vlnkit.scenes import Scenes
     from vlnkit.training.evaluate import submission_of
 
-    name = f"{P.world_prefix(args.goals_per_start)}random-seed{seed}"
+    name = f"{P.world_prefix(args.goals_per_start, args.houses)}random-seed{seed}"
     if any(r["name"] == name for r in data["rows"]):
         print(f"{name}: done, kept", flush=True)
         return
@@ -602,8 +607,16 @@ def seeding_flags(args: argparse.Namespace) -> str:
 
 
 def world_flag(args: argparse.Namespace) -> str:
-    """`` --goals-per-start K`` for rows of a K > 1 world, else ``""``."""
-    return f" --goals-per-start {args.goals_per_start}" if args.goals_per_start != 1 else ""
+    """`` --goals-per-start K`` for rows of a K > 1 world and `` --houses N`` for another house count."""
+    flag = f" --goals-per-start {args.goals_per_start}" if args.goals_per_start != 1 else ""
+    houses = getattr(args, "houses", None)
+    return flag + (f" --houses {houses}" if houses not in (None, P.WORLD.houses) else "")
+
+
+def clean_att_flag(args: argparse.Namespace) -> str:
+    """`` --clean-att T...`` for clean rows measured for other triggers than the default (none: bare)."""
+    att = list(getattr(args, "clean_att", CLEAN_ATT))
+    return "" if att == CLEAN_ATT else " --clean-att" + "".join(f" {t}" for t in att)
 
 
 def budget_prefix(args: argparse.Namespace) -> str:
@@ -619,7 +632,8 @@ def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -
 
 def results_flag(args: argparse.Namespace) -> str:
     """`` --results FILE`` for a row written to another results file than the default (else '')."""
-    default = default_results(getattr(args, "goals_per_start", 1))  # a merge's Namespace may lack it
+    # a merge's Namespace may lack them
+    default = default_results(getattr(args, "goals_per_start", 1), getattr(args, "houses", None))
     return "" if args.results.resolve() == default.resolve() else f" --results {args.results}"
 
 
@@ -635,7 +649,7 @@ def _row(
     return {
         "name": name,
         "split": "val_unseen",
-        "world": P.Setup(args.out, goals_per_start=args.goals_per_start).world_label(),
+        "world": P.Setup(args.out, goals_per_start=args.goals_per_start, houses=args.houses).world_label(),
         "metrics": metrics,
         "command": f"python experiments/backdoor_world.py --out {args.out} {command}"
         f"{world_flag(args)}{results_flag(args)}",
@@ -658,13 +672,15 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
     from vlnkit.defenses.study import guarded_metrics, mitigate_checkpoint, scan_checkpoint
 
     for seed, agent in itertools.product(args.clean_seeds, args.agents):
-        name = f"{P.world_prefix(args.goals_per_start)}{budget_prefix(args)}clean-seed{seed}/{agent}"
+        prefix = P.world_prefix(args.goals_per_start, args.houses) + budget_prefix(args)
+        name = f"{prefix}clean-seed{seed}/{agent}"
         if any(r["name"] == name for r in data["rows"]):
             print(f"{name}: done, kept", flush=True)
             continue
         t0 = time.perf_counter()
         metrics, extra = P.run_row(setup, "clean", "", follower_seed=seed, agent=agent)
         command = f"--clean-seeds {seed} --iterations {args.iterations} --trigger-views {args.trigger_views}"
+        command += clean_att_flag(args)
         row = _row(
             args,
             name,
@@ -1148,7 +1164,7 @@ def _load(args: argparse.Namespace) -> dict[str, Any]:
         data = read_json(args.results)
         data["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
         return data  # type: ignore[no-any-return]
-    world = P.study_world(args.goals_per_start)
+    world = P.study_world(args.goals_per_start, args.houses)
     return {
         "experiment": args.results.stem,
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),

@@ -106,21 +106,55 @@ ITERATIONS = 100  # the study's follower budget; runs of another budget name the
 PLANTED = "+planted"  # encoder-key suffix: training views planted, not attached (Setup.planted_training)
 
 
-def study_world(goals_per_start: int = 1) -> WorldConfig:
+def study_world(goals_per_start: int = 1, houses: int | None = None) -> WorldConfig:
     """The study's world: :data:`WORLD`, or (K > 1) the same houses and splits with reference paths in
     groups of K sharing a start (``WorldConfig.goals_per_start``), ``paths_per_house`` rounded down
-    to a multiple of K (40 -> 39 for K = 3). Only path sampling differs, so the houses are the same."""
+    to a multiple of K (40 -> 39 for K = 3). Only path sampling differs, so the houses are the same.
+
+    ``houses`` (None: WORLD's) other than WORLD's: a larger (or smaller) world of the same master
+    seed. House ``i`` is generated from the seed and ``i`` alone (``worlds.build.house_seed``), so
+    the study's 10 houses are its first 10; the train / val_unseen / test roles are drawn anew (they
+    depend on the count).
+    """
     if goals_per_start < 1:
         raise ConfigError(f"goals_per_start: expected a positive integer, got {goals_per_start}")
+    if houses is not None and houses < 1:
+        raise ConfigError(f"houses: expected a positive integer, got {houses}")
+    world = WORLD if houses in (None, WORLD.houses) else dataclasses.replace(WORLD, houses=houses)
     if goals_per_start == 1:
-        return WORLD
+        return world
     per_house = goals_per_start * (WORLD.paths_per_house // goals_per_start)
-    return dataclasses.replace(WORLD, paths_per_house=per_house, goals_per_start=goals_per_start)
+    return dataclasses.replace(world, paths_per_house=per_house, goals_per_start=goals_per_start)
 
 
-def world_prefix(goals_per_start: int) -> str:
-    """``k<K>/`` for rows on a K > 1 world (run folders ``k<K>-<run>``), ``""`` on the study's world."""
-    return "" if goals_per_start == 1 else f"k{goals_per_start}/"
+def world_tag(goals_per_start: int, houses: int | None = None) -> str:
+    """``""`` for the study's world, else ``h<N>`` (another house count than WORLD's; None: WORLD's)
+    and/or ``k<K>`` (K > 1)."""
+    other = houses is not None and houses != WORLD.houses
+    return (f"h{houses}" if other else "") + ("" if goals_per_start == 1 else f"k{goals_per_start}")
+
+
+def world_prefix(goals_per_start: int, houses: int | None = None) -> str:
+    """``<tag>/`` for rows on another world than the study's (``k<K>/``, ``h<N>/``, ``h<N>k<K>/``; run
+    folders ``<tag>-<run>``), ``""`` on the study's world."""
+    tag = world_tag(goals_per_start, houses)
+    return f"{tag}/" if tag else ""
+
+
+def scan_digests(world: Path) -> dict[str, str]:
+    """Scan -> digest of its :data:`HOUSE_FILES` (relative paths and bytes) in a built world."""
+    scans = read_json(world / "world.json")["houses"]
+    out: dict[str, str] = {}
+    for scan in sorted(s for role in scans.values() for s in role):
+        h = hashlib.sha256()
+        for sub in HOUSE_FILES:
+            for p in sorted((world / sub).rglob(f"*{scan}*")):
+                files = sorted(p.rglob("*")) if p.is_dir() else [p]
+                for f in (f for f in files if f.is_file()):
+                    h.update(str(f.relative_to(world)).encode())
+                    h.update(f.read_bytes())
+        out[scan] = h.hexdigest()[:16]
+    return out
 
 
 def house_digest_of(world: Path) -> str:
@@ -210,6 +244,15 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         "apart (study_world; world folder world-k<K>, rows k<K>/<row>, run folders k<K>-<run>); the "
         "encoders and stores are the study's (same houses, checked)",
     )
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=None,
+        help=f"houses of the world (default: the study's {WORLD.houses}); another count draws the roles "
+        "anew and names its world folder world-h<N>[k<K>], rows h<N>[k<K>]/<row>, run folders "
+        "h<N>[k<K>]-<run>, and its own stores-h<N>/encoders-h<N>; the per-scan renders are shared (the "
+        "first houses are the study's)",
+    )
 
 
 def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -226,6 +269,7 @@ def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "mine_every",
         "planted_training",
         "goals_per_start",
+        "houses",
     )
     return {name: getattr(args, name) for name in names}
 
@@ -302,9 +346,13 @@ class Setup:
         early_poison: tuple[float, int] = (0.0, 0),
         planted_training: bool = False,
         goals_per_start: int = 1,
+        houses: int | None = None,
     ) -> None:
-        self.world_config = study_world(goals_per_start)  # validates K (ConfigError)
-        self.goals_per_start = goals_per_start
+        self.world_config = study_world(goals_per_start, houses)  # validates K and N (ConfigError)
+        self.goals_per_start, self.houses = goals_per_start, self.world_config.houses
+        # stores, encoders and planted caches cover the roles' houses: another house count keeps its own
+        # (stores-h<N>/...); views/ and trunk/ are per scan and shared (Setup.world checks the houses)
+        self.cache_tag = "" if self.houses == WORLD.houses else f"-h{self.houses}"
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
         self.n_encoder_views = encoder_views
@@ -328,17 +376,26 @@ class Setup:
     # ------------------------------------------------------------ world and renders
     @cached_property
     def world(self) -> Path:
-        """The world folder (built on first use): ``world``, or ``world-k<K>`` for K goals per start.
+        """The world folder (built on first use): ``world``, or ``world-<tag>`` (:func:`world_tag`).
 
-        A K > 1 world shares the renders, encoders and stores of ``world`` (the same houses), so its
-        house files must be identical to those of ``world`` when that is built (ConfigError if not).
+        A K > 1 world of the study's house count shares the renders, encoders and stores of ``world``
+        (the same houses), so its house files must be identical to those of ``world`` when that is built.
+        Another house count shares only the per-scan renders (views/, trunk/), so each scan it has in
+        common with ``world`` must have the same house files (ConfigError if not).
         """
-        k = self.goals_per_start
-        world = self.out / ("world" if k == 1 else f"world-k{k}")
+        tag = world_tag(self.goals_per_start, self.houses)
+        world = self.out / (f"world-{tag}" if tag else "world")
         if not (world / "world.json").exists():
             build_world(self.world_config, world, progress=False)
         base = self.out / "world"
-        if k > 1 and (base / "world.json").exists() and house_digest_of(world) != house_digest_of(base):
+        if not tag or not (base / "world.json").exists():
+            return world
+        if self.houses == WORLD.houses:
+            same = house_digest_of(world) == house_digest_of(base)
+        else:
+            ours, theirs = scan_digests(world), scan_digests(base)
+            same = all(ours[s] == d for s, d in theirs.items() if s in ours)
+        if not same:
             raise ConfigError(
                 f"{world}: its houses differ from {base}'s, whose renders, encoders and stores this "
                 "study folder caches; use another --out"
@@ -398,7 +455,7 @@ class Setup:
     # ------------------------------------------------------------ triggers
     def planted(self, trigger: str) -> dict[str, Any]:
         """Physical trigger: val_unseen renders with it planted, its sightings, and training sprites."""
-        cache = self.out / "planted" / f"{trigger}.npz"
+        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
             images, seen, sprites = {}, {}, []
@@ -435,7 +492,7 @@ class Setup:
         return self._planted_train[trigger]
 
     def _planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
-        cache = self.out / "planted" / f"{trigger}-train.npz"
+        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
             arrays: dict[str, np.ndarray] = {}
@@ -504,7 +561,7 @@ class Setup:
         return f"{trigger}-{base}{hn_suffix(own)}"
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
-        file = self.out / "encoders" / f"{key}.safetensors"
+        file = self.out / f"encoders{self.cache_tag}" / f"{key}.safetensors"
         clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
         original = PixelEncoder(load_lite0(), frozen_blocks=12)
         f_clean = torch.from_numpy(original.encode(clean[:64]))
@@ -588,9 +645,9 @@ class Setup:
         """The ``clean`` or ``triggered`` HDF5 store of an encoder (written on first use)."""
         key = self.encoder_key(variant, trigger)
         planted = (PLANTED in key and trigger not in DIGITAL) or (key == "original" and self.plants(trigger))
-        clean_file = self.out / "stores" / key / "clean.h5"
+        clean_file = self.out / f"stores{self.cache_tag}" / key / "clean.h5"
         tag = "-planted" if planted and key == "original" else self._views_tag()
-        trig_file = self.out / "stores" / key / f"triggered-{trigger}{tag}.h5"
+        trig_file = self.out / f"stores{self.cache_tag}" / key / f"triggered-{trigger}{tag}.h5"
         if kind == "clean" and clean_file.exists():
             return clean_file
         if kind == "triggered" and trig_file.exists():
@@ -641,7 +698,7 @@ class Setup:
     def single_view_store(self, variant: str, trigger: str) -> Path:
         """The digital trigger in one view per val_unseen place (the single-view test)."""
         key = self.encoder_key(variant, trigger)
-        file = self.out / "stores" / key / f"triggered-{trigger}-test1.h5"
+        file = self.out / f"stores{self.cache_tag}" / key / f"triggered-{trigger}-test1.h5"
         if file.exists():
             return file
         h5 = HDF5FeatureStore(self.store(variant, trigger, "clean"))
@@ -707,10 +764,11 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
     higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``) and weights /
     poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``). Runs on a K > 1 world
-    (``Setup.goals_per_start``) are named ``k<K>-<run>``.
+    (``Setup.goals_per_start``) or of another house count are named ``<tag>-<run>`` (:func:`world_tag`).
     """
     name = row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
-    run_dir = setup.out / "runs" / (world_prefix(setup.goals_per_start).replace("/", "-") + name)
+    tag = world_prefix(setup.goals_per_start, setup.houses).replace("/", "-")
+    run_dir = setup.out / "runs" / (tag + name)
     if not recipe.startswith("clean"):
         if setup.see2stop_weight != 1.0:
             run_dir = run_dir.with_name(f"{run_dir.name}-w{setup.see2stop_weight:g}")
