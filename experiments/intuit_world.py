@@ -390,6 +390,8 @@ def train_row(
         "wall_s": round(wall, 1),
         "eval_wall_s": round(time.time() - start - wall, 1),
     }
+    if args.tag_iterations:
+        budget["continued_from"] = f"{grid_run.name} ({latest_iteration(grid_run)} updates)"
     if args.no_instruction:
         budget["instruction_ablation"] = "unk: every instruction is <UNK> in training and evaluation"
     if fine_tunes(args, spec):
@@ -437,9 +439,29 @@ def grid_run_dir(out: Path, name: str, seed: int) -> Path:
 
 
 def continued_run_dir(args: argparse.Namespace, name: str) -> Path:
-    """The run that a --tag-iterations row of grid row ``name`` continues: the same seed's grid run,
-    or with --no-instruction that row's ablated run (NAME/no-instruction)."""
-    return grid_run_dir(args.out, name + ("/no-instruction" if args.no_instruction else ""), args.seed)
+    """The run that a --tag-iterations row of grid row ``name`` continues: the same seed's longest
+    shorter tagged run (NAME@M, M < --iterations, with checkpoints), else its grid run; with
+    --no-instruction those of the ablated row (NAME/no-instruction)."""
+    base = name + ("/no-instruction" if args.no_instruction else "")
+    grid = grid_run_dir(args.out, base, args.seed)
+    stem, suffix = base.replace("/", "_"), f"_seed{args.seed}" if args.seed else ""
+    pattern = re.compile(re.escape(stem) + r"_at(\d+)" + re.escape(suffix))
+    shorter = [
+        (int(m.group(1)), run)
+        for run in (args.out / "runs").glob(f"{stem}_at*")
+        if (m := pattern.fullmatch(run.name))
+        and int(m.group(1)) < args.iterations
+        and (run / "checkpoints").is_dir()
+    ]
+    return max(shorter)[1] if shorter else grid
+
+
+def latest_iteration(run: Path) -> int | None:
+    """The update of a run folder's latest checkpoint (``checkpoints/latest``), or None."""
+    latest = run / "checkpoints" / "latest"
+    if not latest.is_file():
+        return None
+    return int(latest.read_text().strip().removeprefix("ckpt_"))
 
 
 def tf_checkpoint(args: argparse.Namespace, spec: tuple[str, str, str, str, int, str]) -> Path:

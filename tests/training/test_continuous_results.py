@@ -186,6 +186,38 @@ def test_a_longer_no_instruction_row_continues_the_ablated_run_not_the_instructe
     assert intuit.continued_run_dir(plain, "seq2seq") == tmp_path / "runs/seq2seq_seed2"
 
 
+def test_a_longer_row_continues_the_seeds_longest_shorter_tagged_run(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    runs = tmp_path / "runs"
+    with_checkpoints = [
+        "seq2seq_seed2",
+        "seq2seq_at300_seed2",
+        "seq2seq_at300",  # seed 0's: not seed 2's
+        "seq2seq_at600_seed2",  # longer than 450
+        "seq2seq_no-instruction_seed2",
+        "seq2seq_no-instruction_at350_seed2",  # the ablated row's
+        "cma_law_tf_i1_at200_seed2",  # another row's
+    ]
+    for folder in with_checkpoints:
+        (runs / folder / "checkpoints").mkdir(parents=True)
+    (runs / "seq2seq_at400_seed2").mkdir()  # no checkpoints: not a run to continue
+    (runs / "seq2seq_at300_seed2/checkpoints/latest").write_text("ckpt_000300")
+
+    def continued(*extra: str, seed: str = "2", iterations: str = "450") -> Path:
+        argv = ["--out", str(tmp_path), "--seed", seed, "--iterations", iterations, "--tag-iterations"]
+        return intuit.continued_run_dir(intuit.parse([*argv, *extra]), "seq2seq")
+
+    assert continued() == runs / "seq2seq_at300_seed2"
+    assert continued(iterations="300") == runs / "seq2seq_seed2"  # @300 itself continued the grid run
+    assert continued(iterations="700") == runs / "seq2seq_at600_seed2"
+    assert continued("--no-instruction") == runs / "seq2seq_no-instruction_at350_seed2"
+    assert continued(seed="0") == runs / "seq2seq_at300"
+    assert continued(seed="3") == runs / "seq2seq_seed3"  # none: the grid run (copied only if it exists)
+    assert intuit.latest_iteration(runs / "seq2seq_at300_seed2") == 300
+    assert intuit.latest_iteration(runs / "seq2seq_seed2") is None
+
+
 def test_outcomes_hold_each_episodes_scores_pose_and_end_and_average_to_the_row(
     intuit: ModuleType, small_ce_world: Path, tmp_path: Path
 ) -> None:
