@@ -43,9 +43,9 @@ the instruction an agent finds its goal only by chance; world ``procedural-80-se
 
 Rows of training seed N > 0 are ``NAME/seedN``; ``seed_means`` (and a table in the markdown)
 gives each row's mean and sample sd over its seeds, derived from the rows. ``--tag-iterations``
-rows ``NAME@N`` continue the grid row's run to N updates (a longer-budget probe). Each trained row
-writes its per-episode scores, start pose, goal and end point to ``val_unseen_outcomes.json`` in its
-run folder (for paired and per-start-pose analyses).
+rows ``NAME@N`` continue the seed's longest shorter ``NAME@M`` run, else its grid run, to N updates
+(a longer-budget probe). Each trained row writes its per-episode scores, start pose, goal and end
+point to ``val_unseen_outcomes.json`` in its run folder (for paired and per-start-pose analyses).
 
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit                 # every row, seed 0
     python experiments/intuit_world.py --out /tmp/vlnkit/intuit --seeds 0 1 2 \
@@ -228,7 +228,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "--tag-iterations",
         action="store_true",
         help="name rows NAME@ITERATIONS (a longer-budget diagnostic beside the grid), continuing "
-        "the grid row's run folder when there is one",
+        "the seed's longest shorter NAME@M run folder, else the grid row's, when there is one",
     )
     args = p.parse_args(argv)
     if args.select_every and args.tag_iterations:
@@ -371,7 +371,7 @@ def train_row(
     run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
     grid_run = continued_run_dir(args, name)
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
-        shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues the grid row's run (resumed)
+        shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues a shorter run (resumed)
     start = time.time()
     run_train_continuous(
         agent,
@@ -685,7 +685,7 @@ def run_rows(
         if args.no_instruction and spec is not None:
             note += "; no-instruction ablation: every instruction is <UNK> in training and evaluation"
         if args.tag_iterations:
-            note += f"; {args.iterations} updates, continuing the grid row's run (see budget)"
+            note += f"; {args.iterations} updates, continuing a shorter run of the row (see budget)"
         if args.score_runs_of is not None and spec is not None:
             note += f"; trained on {world_name(args.score_runs_paths)} ({budget['run']}), scored here"
         if args.select_every and spec is not None:
