@@ -1,0 +1,58 @@
+"""experiments/intuit_paired.py: rows paired by seed, the committed margin rule, goals beyond the first."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+
+def test_seeds_pair_and_the_rule_needs_every_seed_positive(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    X = experiment_script("intuit_paired")
+    rows = [
+        {"name": "cma/law/tf/i1@300", "world": "w", "metrics": {"sr": 0.30}},
+        {"name": "cma/law/tf/i1@300/seed1", "world": "w", "metrics": {"sr": 0.20}},
+        {"name": "seq2seq@300", "world": "w", "metrics": {"sr": 0.10}},
+        {"name": "seq2seq@300/seed1", "world": "w", "metrics": {"sr": 0.25}},
+        {"name": "seq2seq@300", "world": "other", "metrics": {"sr": 0.9}},
+    ]
+    results = tmp_path / "r.json"
+    results.write_text(json.dumps({"rows": rows}))
+    got = X.seed_rows(results, "w")
+    assert (
+        got["cma/law/tf/i1@300"] == {0: {"sr": 0.30}, 1: {"sr": 0.20}} and got["seq2seq@300"][0]["sr"] == 0.10
+    )
+    assert (
+        X.row_key("seq2seq", 150) == "seq2seq"
+        and X.run_folder("cma/law/tf/i1", 450, 2) == "cma_law_tf_i1_at450_seed2"
+    )
+    mean, se = X.paired([20.0, -5.0])
+    assert mean == 7.5 and abs(se - 12.5) < 1e-9
+    assert X.clear_margin([20.0, -5.0]) == {
+        "mean >= 5": True,
+        "> 2 SE": False,
+        "positive on every seed": False,
+    }
+    assert all(X.clear_margin([6.0, 6.5, 7.0]).values())
+
+
+def test_extra_goals_count_goals_beyond_the_first_per_start_pose(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    X = experiment_script("intuit_paired")
+
+    def ep(start: float, goal: float, sr: float) -> dict:
+        return {
+            "scan": "s",
+            "start_position": [start, 0, 0],
+            "start_rotation": [0, 0, 0, 1],
+            "goal_position": [goal, 0, 0],
+            "sr": sr,
+        }
+
+    pose_a = [ep(0, 10, 1), ep(0, 20, 1), ep(0, 30, 1), ep(0, 10, 1)]  # 3 goals reached: 2 beyond the first
+    pose_b = [ep(5, 10, 0), ep(5, 20, 1)]  # 1 goal: none beyond
+    assert X.extra_goals(pose_a + pose_b) == 2 and X.extra_goals([ep(0, 1, 0)]) == 0
