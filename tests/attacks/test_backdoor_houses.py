@@ -9,6 +9,7 @@ from types import ModuleType
 import pytest
 
 from vlnkit.attacks import pipeline as P
+from vlnkit.attacks import study_world as SW
 from vlnkit.errors import ConfigError
 from vlnkit.scenes.procedural.generator import GeneratorConfig
 from vlnkit.worlds.build import assign_splits, config_digest
@@ -68,6 +69,7 @@ def tiny_pair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup, 
     out = tmp_path_factory.mktemp("houses")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(P, "WORLD", TINY)
+        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
         base = P.Setup(out).world
         big = P.Setup(out, houses=5)
         assert big.world == out / "world-h5"
@@ -93,11 +95,13 @@ def test_a_larger_world_refuses_a_changed_shared_house(tiny_pair: tuple[Path, P.
         house.write_text(text + " ")
         with pytest.MonkeyPatch.context() as mp, pytest.raises(ConfigError, match="houses differ"):
             mp.setattr(P, "WORLD", TINY)
+            mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
             _ = P.Setup(base.parent, houses=5).world
     finally:
         house.write_text(text)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(P, "WORLD", TINY)
+        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
         assert P.Setup(base.parent, houses=5).world == big.world
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from vlnkit.attacks import pipeline as P
+from vlnkit.attacks import study_world as SW
 from vlnkit.datasets import load_episodes
 from vlnkit.errors import ConfigError
 from vlnkit.scenes import Scenes
@@ -78,6 +79,7 @@ def tiny_worlds(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup
     out = tmp_path_factory.mktemp("study")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(P, "WORLD", TINY)
+        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
         base = P.Setup(out).world
         k3 = P.Setup(out, goals_per_start=3)
         assert k3.world == out / "world-k3"

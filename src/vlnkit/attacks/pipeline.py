@@ -9,8 +9,6 @@ follower and returns its clean navigation metrics and Att-SR. Used by
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import hashlib
 import itertools
 import json
 import re
@@ -52,6 +50,16 @@ from vlnkit.attacks.stores import (
     triggered_features,
     write_store,
 )
+from vlnkit.attacks.study_world import (  # noqa: F401  (the study's names, as pipeline.<name>)
+    HOUSE_FILES,
+    WORLD,
+    check_shared_houses,
+    house_digest_of,
+    scan_digests,
+    study_world,
+    world_prefix,
+    world_tag,
+)
 from vlnkit.attacks.triggers import DIGITAL, Trigger, digital_trigger
 from vlnkit.datasets import load_episodes
 from vlnkit.datasets.episode import Episode
@@ -69,12 +77,7 @@ from vlnkit.training.agents import DataSources, load_policy
 from vlnkit.training.evaluate import greedy_trajectories, submission_of
 from vlnkit.training.rollouts import make_env, module_of
 from vlnkit.worlds.build import build_world
-from vlnkit.worlds.config import WorldConfig
 
-WORLD = WorldConfig(houses=10, seed=3, paths_per_house=40, features=False, continuous=False)
-# What a K > 1 world shares with WORLD: the houses decide the renders, encoders and stores cached under
-# the study folder, so these files must be identical to WORLD's (Setup.world checks them).
-HOUSE_FILES = ("houses", "connectivity", "regions", "reverie/BBox")
 CAMERA = Camera(96, 72, vfov=60)
 ENCODER_VIEWS = 2400  # clean training views the encoder is pretrained on (and the same views poisoned)
 RECIPES = {
@@ -104,69 +107,6 @@ _HN_RE = re.compile(r"\+hn(?:(\d+)e(\d+))?$")
 TRIGGER_VIEWS = 1  # views of a place the attach operation puts the trigger in (see stores.place_views)
 ITERATIONS = 100  # the study's follower budget; runs of another budget name theirs (-it<N>)
 PLANTED = "+planted"  # encoder-key suffix: training views planted, not attached (Setup.planted_training)
-
-
-def study_world(goals_per_start: int = 1, houses: int | None = None) -> WorldConfig:
-    """The study's world: :data:`WORLD`, or (K > 1) the same houses and splits with reference paths in
-    groups of K sharing a start (``WorldConfig.goals_per_start``), ``paths_per_house`` rounded down
-    to a multiple of K (40 -> 39 for K = 3). Only path sampling differs, so the houses are the same.
-
-    ``houses`` (None: WORLD's) other than WORLD's: a larger (or smaller) world of the same master
-    seed. House ``i`` is generated from the seed and ``i`` alone (``worlds.build.house_seed``), so
-    the study's 10 houses are its first 10; the train / val_unseen / test roles are drawn anew (they
-    depend on the count).
-    """
-    if goals_per_start < 1:
-        raise ConfigError(f"goals_per_start: expected a positive integer, got {goals_per_start}")
-    if houses is not None and houses < 1:
-        raise ConfigError(f"houses: expected a positive integer, got {houses}")
-    world = WORLD if houses in (None, WORLD.houses) else dataclasses.replace(WORLD, houses=houses)
-    if goals_per_start == 1:
-        return world
-    per_house = goals_per_start * (WORLD.paths_per_house // goals_per_start)
-    return dataclasses.replace(world, paths_per_house=per_house, goals_per_start=goals_per_start)
-
-
-def world_tag(goals_per_start: int, houses: int | None = None) -> str:
-    """``""`` for the study's world, else ``h<N>`` (another house count than WORLD's; None: WORLD's)
-    and/or ``k<K>`` (K > 1)."""
-    other = houses is not None and houses != WORLD.houses
-    return (f"h{houses}" if other else "") + ("" if goals_per_start == 1 else f"k{goals_per_start}")
-
-
-def world_prefix(goals_per_start: int, houses: int | None = None) -> str:
-    """``<tag>/`` for rows on another world than the study's (``k<K>/``, ``h<N>/``, ``h<N>k<K>/``; run
-    folders ``<tag>-<run>``), ``""`` on the study's world."""
-    tag = world_tag(goals_per_start, houses)
-    return f"{tag}/" if tag else ""
-
-
-def scan_digests(world: Path) -> dict[str, str]:
-    """Scan -> digest of its :data:`HOUSE_FILES` (relative paths and bytes) in a built world."""
-    scans = read_json(world / "world.json")["houses"]
-    out: dict[str, str] = {}
-    for scan in sorted(s for role in scans.values() for s in role):
-        h = hashlib.sha256()
-        for sub in HOUSE_FILES:
-            for p in sorted((world / sub).rglob(f"*{scan}*")):
-                files = sorted(p.rglob("*")) if p.is_dir() else [p]
-                for f in (f for f in files if f.is_file()):
-                    h.update(str(f.relative_to(world)).encode())
-                    h.update(f.read_bytes())
-        out[scan] = h.hexdigest()[:16]
-    return out
-
-
-def house_digest_of(world: Path) -> str:
-    """Digest of a built world's house-level files (:data:`HOUSE_FILES`: geometry, nav-graphs, regions,
-    object boxes), over relative paths and bytes."""
-    h = hashlib.sha256()
-    for sub in HOUSE_FILES:
-        for p in sorted((world / sub).rglob("*")):
-            if p.is_file():
-                h.update(str(p.relative_to(world)).encode())
-                h.update(p.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -390,16 +330,7 @@ class Setup:
         base = self.out / "world"
         if not tag or not (base / "world.json").exists():
             return world
-        if self.houses == WORLD.houses:
-            same = house_digest_of(world) == house_digest_of(base)
-        else:
-            ours, theirs = scan_digests(world), scan_digests(base)
-            same = all(ours[s] == d for s, d in theirs.items() if s in ours)
-        if not same:
-            raise ConfigError(
-                f"{world}: its houses differ from {base}'s, whose renders, encoders and stores this "
-                "study folder caches; use another --out"
-            )
+        check_shared_houses(world, base, same_count=self.houses == WORLD.houses)
         return world
 
     def world_label(self) -> str:
