@@ -20,6 +20,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from intuit_world import run_folder_name
+
 from vlnkit.io import read_json
 
 REPO = Path(__file__).resolve().parents[1]
@@ -81,7 +83,7 @@ def extra_goals(episodes: list[dict[str, Any]]) -> int:
 
 
 def run_folder(name: str, budget: int, seed: int) -> str:
-    return row_key(name, budget).replace("/", "_").replace("@", "_at") + (f"_seed{seed}" if seed else "")
+    return run_folder_name(row_key(name, budget) + (f"/seed{seed}" if seed else ""))
 
 
 def line(label: str, diffs: list[float]) -> str:
@@ -114,9 +116,7 @@ def main() -> None:
             for n in (CMA, SEQ)
         }
         if not all(f.is_file() for fs in files.values() for f in fs):
-            print(
-                f"TF@{b}: not every run folder has val_unseen_outcomes.json (older rows)"
-            )
+            print(f"TF@{b}: not every run folder has val_unseen_outcomes.json (older rows)")
             continue
         counts = {n: [extra_goals(read_json(f)["episodes"]) for f in fs] for n, fs in files.items()}
         print(f"TF@{b}: CMA {counts[CMA]}, seq2seq {counts[SEQ]}")

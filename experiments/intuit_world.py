@@ -368,7 +368,7 @@ def train_row(
         config = dataclasses.replace(
             config, init_from=str(tf_checkpoint(args, spec)), init_optimizer=args.carry_adam
         )
-    run = args.out / "runs" / row.replace("/", "_").replace("@", "_at")
+    run = args.out / "runs" / run_folder_name(row)
     grid_run = continued_run_dir(args, name)
     if args.tag_iterations and not run.exists() and (grid_run / "checkpoints").is_dir():
         shutil.copytree(grid_run, run, symlinks=True)  # a longer row continues a shorter run (resumed)
@@ -433,9 +433,14 @@ def fine_tunes(args: argparse.Namespace, spec: tuple[str, str, str, str, int, st
     return spec[3] == "dagger" or args.teacher_fine_tune
 
 
+def run_folder_name(row: str) -> str:
+    """A row's run folder under ``<out>/runs``: its name with ``/`` as ``_`` and ``@N`` as ``_atN``."""
+    return row.replace("/", "_").replace("@", "_at")
+
+
 def grid_run_dir(out: Path, name: str, seed: int) -> Path:
     """The run folder of grid row ``name`` for a seed under ``out``."""
-    return out / "runs" / (name + (f"/seed{seed}" if seed else "")).replace("/", "_")
+    return out / "runs" / run_folder_name(name + (f"/seed{seed}" if seed else ""))
 
 
 def continued_run_dir(args: argparse.Namespace, name: str) -> Path:
