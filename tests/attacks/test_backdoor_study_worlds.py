@@ -79,8 +79,7 @@ def _starts(world: Path, split: str) -> dict[tuple[str, str, float], set[tuple[s
 def tiny_worlds(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup]:
     out = tmp_path_factory.mktemp("study")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(P, "WORLD", TINY)
-        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
+        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
         base = P.Setup(out).world
         k3 = P.Setup(out, goals_per_start=3)
         assert k3.world == out / "world-k3"
@@ -249,8 +248,7 @@ def tiny_pair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup, 
     """A 3-house study world and the same seed with 5 houses, in one study folder."""
     out = tmp_path_factory.mktemp("houses")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(P, "WORLD", TINY)
-        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
+        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
         base = P.Setup(out).world
         big = P.Setup(out, houses=5)
         assert big.world == out / "world-h5"
@@ -275,14 +273,12 @@ def test_a_larger_world_refuses_a_changed_shared_house(tiny_pair: tuple[Path, P.
     try:
         house.write_text(text + " ")
         with pytest.MonkeyPatch.context() as mp, pytest.raises(ConfigError, match="houses differ"):
-            mp.setattr(P, "WORLD", TINY)
-            mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
+            mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
             _ = P.Setup(base.parent, houses=5).world
     finally:
         house.write_text(text)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(P, "WORLD", TINY)
-        mp.setattr(SW, "WORLD", TINY)  # study_world() reads its own module's
+        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
         assert P.Setup(base.parent, houses=5).world == big.world
 
 

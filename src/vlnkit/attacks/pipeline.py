@@ -292,7 +292,8 @@ class Setup:
         self.goals_per_start, self.houses = goals_per_start, self.world_config.houses
         # stores, encoders and planted caches cover the roles' houses: another house count keeps its own
         # (stores-h<N>/...); views/ and trunk/ are per scan and shared (Setup.world checks the houses)
-        self.cache_tag = "" if self.houses == WORLD.houses else f"-h{self.houses}"
+        self.study_houses = self.houses == study_world().houses  # the study's own house count
+        self.cache_tag = "" if self.study_houses else f"-h{self.houses}"
         self.out, self.seed, self.iterations, self.encoder_steps = Path(out), seed, iterations, encoder_steps
         self.see2stop_weight, self.poison_rate = see2stop_weight, poison_rate
         self.n_encoder_views = encoder_views
@@ -330,7 +331,7 @@ class Setup:
         base = self.out / "world"
         if not tag or not (base / "world.json").exists():
             return world
-        check_shared_houses(world, base, same_count=self.houses == WORLD.houses)
+        check_shared_houses(world, base, same_count=self.study_houses)
         return world
 
     def world_label(self) -> str:
