@@ -28,6 +28,7 @@ procedural generator writes one from the house: ``experiments/backdoor_textual.p
 from __future__ import annotations
 
 import argparse
+import functools
 import shlex
 import time
 from pathlib import Path
@@ -90,6 +91,12 @@ def fgr2r_files(args: argparse.Namespace) -> dict[str, Path]:
     return files
 
 
+@functools.cache
+def fgr2r_by_id(file: Path) -> dict[str, Episode]:
+    """An FGR2R file's episodes by instr_id, read once per run (every model of a split uses it)."""
+    return {e.instr_id: e for e in read_fgr2r(file)}
+
+
 def variant_episodes(
     episodes: list[Episode], variant: str, words: str, seed: int, fgr2r: Path | None
 ) -> tuple[list[Episode], dict[str, Any]]:
@@ -98,7 +105,7 @@ def variant_episodes(
         return episodes, {}
     if variant == "goal":
         assert fgr2r is not None  # fgr2r_files checked it
-        fine = {e.instr_id: e for e in read_fgr2r(fgr2r)}
+        fine = fgr2r_by_id(fgr2r)
         out, fallbacks = closing_sub_instructions(episodes, fine)
         return out, {"fgr2r": fgr2r.name, "last_sentence_fallbacks": fallbacks}
     return textual_episodes(episodes, variant, words, houses={}, graphs={}, seed=seed), {}
