@@ -76,7 +76,6 @@ def extra_goals(episodes: list[dict[str, Any]]) -> int:
             tuple(round(x, 3) for x in e["start_position"]),
             tuple(round(x, 4) for x in e["start_rotation"]),
         )
-        reached[pose]
         if e["sr"]:
             reached[pose].add(tuple(round(x, 3) for x in e["goal_position"]))
     return sum(max(0, len(goals) - 1) for goals in reached.values())
