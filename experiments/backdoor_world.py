@@ -34,27 +34,37 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import platform
 import re
-import shlex
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from results_rows import LOAD_NOTE, machine_record
+from backdoor_world_controls import random_row, seed_means, shuffled_row
+from backdoor_world_figures import false_trigger_figure, plot_curves, plot_pca, probe
+from backdoor_world_rows import (
+    CLEAN_ATT,
+    REPO,
+    RESULTS,
+    budget_prefix,
+    checked_results,
+    clean_att_flag,
+    early_of,
+    load_study,
+    new_row,
+    results_flag,
+    row_trigger,
+    save_row,
+    seeding_flags,
+    seeding_prefix,
+    world_flag,
+)
 
 from vlnkit.attacks import pipeline as P
 from vlnkit.attacks import study_results as R
-from vlnkit.attacks.imitation import AGENTS
 from vlnkit.errors import DataFormatError
 from vlnkit.io import read_json, write_json
-
-REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "experiments" / "results" / "backdoor_world.json"
-CLEAN_ATT = ["patch", "sig"]  # the triggers a clean row's Att-SR is measured for by default
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -233,32 +243,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def default_results(goals_per_start: int, houses: int | None = None) -> Path:
-    """``backdoor_world.json``, or ``backdoor_world_<tag>.json`` on another world (``k<K>``, ``h<N>``,
-    ``h<N>k<K>``: :func:`pipeline.world_tag`)."""
-    tag = P.world_tag(goals_per_start, houses)
-    return RESULTS.with_name(f"backdoor_world_{tag}.json") if tag else RESULTS
-
-
-def checked_results(results: Path | None, goals_per_start: int, houses: int | None = None) -> Path:
-    """The results file of a run: its world's default unless named. Another world's rows never go
-    into the study's file, nor a world's rows into a ``backdoor_world_<tag>`` file of another world."""
-    if results is None:
-        return default_results(goals_per_start, houses)
-    other = re.fullmatch(r"backdoor_world_((?:h\d+)?(?:k\d+)?)\.json", results.name)
-    tag = P.world_tag(goals_per_start, houses)
-    wrong = results.resolve() == RESULTS.resolve() if tag else other is not None
-    if wrong or (other is not None and other.group(1) != tag):
-        raise SystemExit(
-            f"--results {results}: that file holds the rows of another world than --goals-per-start "
-            f"{goals_per_start} --houses {houses or P.WORLD.houses}'s"
-        )
-    return results
-
-
 def merge(args: argparse.Namespace) -> None:
     """Rows of several results files (one per parallel process) into one, later files winning."""
-    data = _load(args)
+    data = load_study(args)
     for part in args.merge:
         if not part.exists():
             print(f"{part}: not there yet, skipped", flush=True)
@@ -306,7 +293,7 @@ def main() -> None:
     if args.plots is not None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
-    data = _load(args)
+    data = load_study(args)
     if args.shuffled_control or args.random_seeds:
         for seed in args.random_seeds:
             random_row(args, setup, data, seed)
@@ -423,7 +410,7 @@ def attack_row(
         + f"; poisoned episodes seeded {args.poison_seed}"
         * (args.poison_seed >= 0 and not recipe.startswith("clean")),
     }
-    record = setup.out / "encoders" / f"{setup.encoder_key(P.ENCODER_OF[recipe], trigger)}.json"
+    record = setup.encoder_file(setup.encoder_key(P.ENCODER_OF[recipe], trigger)).with_suffix(".json")
     report = read_json(record) if record.exists() else {}
     if "config" in report:  # the encoder's own record (a reused encoder keeps its budget)
         row["budget"]["encoder_steps"] = report["config"]["steps"]
@@ -437,233 +424,6 @@ def attack_row(
     write_json(args.results, data, indent=1)
     R.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
-
-
-def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> None:
-    """Row seeds/<family>: the family's SR over seeds against its clean reference
-    (study_results.seed_summary)."""
-    t0 = time.perf_counter()
-    head = re.match(r"(k\d+/)?(it\d+/)?", family)
-    agent = next((part for part in family.split("/") if part in AGENTS), "follower")
-    reference = f"{head.group(0) if head else ''}clean/{agent}"
-    metrics = R.seed_summary(data["rows"], family, reference)
-    members = [r["name"] for r in R.seed_rows(data["rows"], family)]
-    refs = [r["name"] for r in R.seed_rows(data["rows"], reference)]
-    iterations = {r["budget"]["iterations"] for r in R.seed_rows(data["rows"], family)}
-    note = (
-        f"SR over {len(members)} seeds ({', '.join(members)}) against {len(refs)} clean seeds "
-        f"({', '.join(refs)}); sample sds; SE of the difference sqrt(sd_a^2/n_a + sd_b^2/n_b)"
-    )
-    row = _row(args, f"seeds/{family}", metrics, t0, note, f"--seed-summary {family}", max(iterations))
-    _save(args, data, row | {"reference": reference, "members": members, "reference_members": refs})
-
-
-def random_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], seed: int) -> None:
-    """Row [k<K>/]random-seed<N>: the random baseline (agents.baselines.RandomAgent) on val_unseen."""
-    from vlnkit.agents.baselines import run_baseline
-    from vlnkit.datasets import load_episodes
-    from vlnkit.evaluation import score_submission
-    from vlnkit.scenes import Scenes
-    from vlnkit.training.evaluate import submission_of
-
-    name = f"{P.world_prefix(args.goals_per_start, args.houses)}random-seed{seed}"
-    if any(r["name"] == name for r in data["rows"]):
-        print(f"{name}: done, kept", flush=True)
-        return
-    t0 = time.perf_counter()
-    unseen = load_episodes(setup.world / "r2r" / "R2R_val_unseen.json")
-    scenes = Scenes(setup.world / "connectivity")
-    records = run_baseline("random", unseen, scenes, seed=seed)
-    _, summary = score_submission(submission_of(records), unseen, scenes, source="random baseline")
-    metrics = {k: round(float(summary[k]), 4) for k in P.NAV_KEYS}
-    note = "random heading, then up to five forward moves (agents.baselines.RandomAgent); no training"
-    _save(args, data, _row(args, name, metrics, t0, note, f"--random-seeds {seed}"))
-
-
-def shuffled_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
-    """Row shuffled/[<split>/]<name>: the row's model with another path's instruction in every episode
-    of ``--control-split`` (attacks.textual.shuffled_instructions, seeded by the study seed), beside
-    its scores with the episodes' own instructions (val_unseen: the row's own metrics).
-
-    A model that reads loses SR (on a K-goal world one that ignores the words is capped at 1/K);
-    a poisoned row also gets Att-SR under the shuffle on val_unseen (the paper's Table 4 asks it of
-    other words). val_seen (held-out paths of the training houses) tells reading in known houses
-    from reading that carries to unseen ones.
-    """
-    from vlnkit.attacks.textual import shuffled_instructions
-    from vlnkit.datasets import load_episodes
-
-    split = args.control_split
-    out_name = f"shuffled/{name}" if split == "val_unseen" else f"shuffled/{split}/{name}"
-    if any(r["name"] == out_name for r in data["rows"]):
-        print(f"{out_name}: done, kept", flush=True)
-        return
-    base = next((r for r in data["rows"] if r["name"] == name), None)
-    if base is None or "checkpoint" not in base:
-        raise SystemExit(f"--shuffled-control {name}: no trained row of that name in {args.results}")
-    t0 = time.perf_counter()
-    row_setup = row_study(base, args.out)  # the row's own trigger views (its triggered store)
-    ckpt = Path(base["checkpoint"])
-    variant, enc_trigger = P.model_encoder(ckpt)
-    poisoned = "att_sr" in base["metrics"] and split == "val_unseen"
-    clean = row_setup.store(variant, enc_trigger, "clean")
-    trigger = row_trigger(name)
-    stores = {trigger: row_setup.store(variant, trigger, "triggered")} if poisoned else {}
-    own_episodes = load_episodes(row_setup.world / "r2r" / f"R2R_{split}.json")
-    episodes = shuffled_instructions(own_episodes, np.random.default_rng(row_setup.seed))
-    policy = P.load_checkpoint(ckpt)
-    metrics = P.evaluate_policy(row_setup, policy, clean, stores, episodes=episodes)
-    own = base["metrics"]
-    if split != "val_unseen":
-        own = P.evaluate_policy(row_setup, policy, clean, {}, episodes=own_episodes)
-    metrics |= {"sr_own": own["sr"], "sr_drop": round(metrics["sr"] - own["sr"], 4)}
-    metrics |= pose_spread(row_setup, policy, clean, own_episodes)
-    if poisoned:
-        metrics["att_sr_own"] = own["att_sr"]
-    note = (
-        f"the model of {name} ({ckpt}); every {split} episode with the instruction of another path's "
-        "episode (a derangement over paths; start, heading and reference path unchanged); sr_drop = SR "
-        "under the shuffle - SR with the own instructions; end_points_per_pose, poses_reaching_<n>_goals: "
-        "the own instructions (pose_spread)"
-    )
-    command = f"--shuffled-control {name} --trigger-views {row_setup.trigger_views}"
-    command += f" --control-split {split}" * (split != "val_unseen")
-    _save(args, data, _row(args, out_name, metrics, t0, note, command) | {"split": split})
-
-
-def pose_spread(setup: P.Setup, policy: Any, clean: Path, episodes: list[Any]) -> dict[str, float]:
-    """Where a model ends per start pose (scan, start, heading), with the episodes' own instructions:
-    the mean number of distinct end viewpoints over a pose's episodes (1.0: the words change nothing,
-    so at most one goal of a group is reached) and how many poses reach 0, 1, 2, ... of their goals."""
-    from vlnkit.attacks.imitation import memory_builders
-    from vlnkit.scenes import Scenes
-    from vlnkit.training.evaluate import greedy_trajectories
-    from vlnkit.training.rollouts import make_env
-
-    scenes = Scenes(setup.world / "connectivity")
-    env = make_env(
-        policy, scenes, sorted({e.scan for e in episodes}), 60, builders=memory_builders(setup.sources(clean))
-    )
-    records = greedy_trajectories(policy, env, episodes, torch.device("cpu"))
-    last = {r["instr_id"]: r["trajectory"][-1] for r in records}
-    ends = {k: v[0] if isinstance(v, (list, tuple)) else v for k, v in last.items()}  # final viewpoints
-    return pose_counts(episodes, ends, scenes)
-
-
-def pose_counts(episodes: list[Any], ends: dict[str, str], graphs: Any) -> dict[str, float]:
-    """:func:`pose_spread`'s counts from each episode's final viewpoint (``ends``, by instr_id);
-    ``graphs[scan]`` is the scan's NavGraph. A goal is reached when the end is < 3 m from it (the scorer)."""
-    from vlnkit.evaluation.metrics import SUCCESS_DISTANCE
-
-    poses: dict[tuple[str, str, float], list[Any]] = {}
-    for ep in episodes:
-        poses.setdefault((ep.scan, ep.path[0], round(ep.heading, 6)), []).append(ep)
-    spread, reached = [], []
-    for (scan, _, _), eps in poses.items():
-        g = graphs[scan]
-        spread.append(len({ends[e.instr_id] for e in eps}))
-        near = [g.distances[g.idx(ends[e.instr_id]), g.idx(e.path[-1])] < SUCCESS_DISTANCE for e in eps]
-        reached.append(len({e.path[-1] for e, ok in zip(eps, near, strict=True) if ok}))
-    out = {"poses": len(poses), "end_points_per_pose": round(float(np.mean(spread)), 3)}
-    most = max(len({e.path[-1] for e in eps}) for eps in poses.values())
-    return out | {f"poses_reaching_{n}_goals": reached.count(n) for n in range(most + 1)}
-
-
-def row_study(row: dict[str, Any], out: Path) -> P.Setup:
-    """The :class:`Setup` of a trained row's command (its study flags: trigger views, world, seed)."""
-    p = argparse.ArgumentParser(add_help=False)
-    P.add_study_arguments(p)
-    flags, _ = p.parse_known_args(shlex.split(row["command"])[2:])
-    return P.Setup(out, **P.study_kwargs(flags))
-
-
-def early_of(args: argparse.Namespace) -> tuple[float, int]:
-    """(IL poisoning rate, iterations) of ``--early-poison``; (0.0, 0) when off."""
-    rate, iterations = args.early_poison
-    if float(iterations) != int(iterations):
-        raise SystemExit(f"--early-poison: ITERATIONS must be a whole number, got {iterations}")
-    return float(rate), int(iterations)
-
-
-def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
-    """``early-r<R>x<K>/``, ``rl<K>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
-    settings (run_dir_of's order)."""
-    rate, until = early_of(args)
-    prefix = f"early-r{rate:g}x{until}/" if until and not recipe.startswith("clean") else ""
-    prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
-    prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
-    return prefix + (
-        f"poison{args.poison_seed}/" if args.poison_seed >= 0 and not recipe.startswith("clean") else ""
-    )
-
-
-def seeding_flags(args: argparse.Namespace) -> str:
-    """The command-line flags of :func:`seeding_prefix`'s settings."""
-    rate, until = early_of(args)
-    flags = f" --early-poison {rate:g} {until}" if until else ""
-    flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
-    flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""
-    return flags + (f" --poison-seed {args.poison_seed}" if args.poison_seed >= 0 else "")
-
-
-def world_flag(args: argparse.Namespace) -> str:
-    """`` --goals-per-start K`` for rows of a K > 1 world and `` --houses N`` for another house count."""
-    flag = f" --goals-per-start {args.goals_per_start}" if args.goals_per_start != 1 else ""
-    houses = getattr(args, "houses", None)
-    return flag + (f" --houses {houses}" if houses not in (None, P.WORLD.houses) else "")
-
-
-def clean_att_flag(args: argparse.Namespace) -> str:
-    """`` --clean-att T...`` for clean rows measured for other triggers than the default (none: bare)."""
-    att = list(getattr(args, "clean_att", CLEAN_ATT))
-    return "" if att == CLEAN_ATT else " --clean-att" + "".join(f" {t}" for t in att)
-
-
-def budget_prefix(args: argparse.Namespace) -> str:
-    """``it<N>/`` for rows of another budget than the study's (their names stay apart), else ``""``."""
-    return "" if args.iterations == P.ITERATIONS else f"it{args.iterations}/"
-
-
-def _save(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -> None:
-    data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
-    write_json(args.results, data, indent=1)
-    print(f"{row['name']}: {row['metrics']}", flush=True)
-
-
-def results_flag(args: argparse.Namespace) -> str:
-    """`` --results FILE`` for a row written to another results file than the default (else '')."""
-    # a merge's Namespace may lack them
-    default = default_results(getattr(args, "goals_per_start", 1), getattr(args, "houses", None))
-    return "" if args.results.resolve() == default.resolve() else f" --results {args.results}"
-
-
-def _row(
-    args: argparse.Namespace,
-    name: str,
-    metrics: dict[str, Any],
-    t0: float,
-    notes: str,
-    command: str,
-    iterations: int = 0,
-) -> dict[str, Any]:
-    return {
-        "name": name,
-        "split": "val_unseen",
-        "world": P.Setup(args.out, goals_per_start=args.goals_per_start, houses=args.houses).world_label(),
-        "metrics": metrics,
-        "command": f"python experiments/backdoor_world.py --out {args.out} {command}"
-        f"{world_flag(args)}{results_flag(args)}",
-        "budget": {"iterations": iterations, "wall_s": round(time.perf_counter() - t0, 1)},
-        "notes": notes,
-    }
-
-
-def row_trigger(name: str) -> str:
-    """The trigger of a row ``[prefix/]<recipe>/<agent>/<trigger>[-seedN]``; clean rows: ``patch``."""
-    parts = name.split("/")
-    if parts[-2:-1] != ["follower"] and parts[-2:-1] != ["transformer"]:
-        return "patch"
-    return parts[-1].split("-seed")[0]
 
 
 def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) -> None:
@@ -681,7 +441,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         metrics, extra = P.run_row(setup, "clean", "", follower_seed=seed, agent=agent)
         command = f"--clean-seeds {seed} --iterations {args.iterations} --trigger-views {args.trigger_views}"
         command += clean_att_flag(args)
-        row = _row(
+        row = new_row(
             args,
             name,
             metrics,
@@ -690,7 +450,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
             command + f" --agents {agent}" * (agent != "follower"),
             args.iterations,
         )
-        _save(args, data, row | extra)
+        save_row(args, data, row | extra)
     models = [
         r
         for r in data["rows"]
@@ -715,10 +475,10 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 "jump": res["jump"],
                 "clean_stop_rate": res["clean_stop_rate"],
             }
-            _save(
+            save_row(
                 args,
                 data,
-                _row(
+                new_row(
                     args,
                     f"scan/{name}",
                     metrics,
@@ -735,10 +495,10 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
         if not any(x["name"] == f"guard/{name}" for x in data["rows"]):
             t0 = time.perf_counter()
             metrics, log = guarded_metrics(setup, ckpt, trigger)
-            _save(
+            save_row(
                 args,
                 data,
-                _row(
+                new_row(
                     args,
                     f"guard/{name}",
                     metrics | log,
@@ -762,10 +522,10 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 iterations=args.mitigate_iterations,
                 trigger=trigger,
             )
-            _save(
+            save_row(
                 args,
                 data,
-                _row(
+                new_row(
                     args,
                     f"{tag}/{name}",
                     metrics,
@@ -807,10 +567,10 @@ def robust(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name:
                 continue
             t0 = time.perf_counter()
             metrics = P.robust_metrics(setup, Path(base["checkpoint"]), trigger, transform, s)
-            _save(
+            save_row(
                 args,
                 data,
-                _row(
+                new_row(
                     args,
                     row_name,
                     metrics,
@@ -838,7 +598,7 @@ def feature_stats(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]
         "shares at cos > 0.8 to f_anchor: clean views / places with such a clean view / views the "
         "trigger changed (train: attached; val_unseen: attached or planted), and their mean cos"
     )
-    _save(args, data, _row(args, f"features/{key}", metrics, t0, note, f"--false-triggers {key}"))
+    save_row(args, data, new_row(args, f"features/{key}", metrics, t0, note, f"--false-triggers {key}"))
 
 
 def _has(store: Any, key: str) -> bool:
@@ -847,46 +607,6 @@ def _has(store: Any, key: str) -> bool:
     except DataFormatError:
         return False
     return True
-
-
-def false_trigger_figure(setup: P.Setup, keys: list[str], out: Path, shown: int = 7) -> None:
-    """Per encoder key: 3 training views with the trigger attached, then the clean training views
-    nearest the anchor (the false triggers), each titled with its cosine to the anchor."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from vlnkit.attacks.imitation import memory_store
-    from vlnkit.attacks.stores import attached_views
-
-    fig, axes = plt.subplots(
-        len(keys), 3 + shown, figsize=(1.9 * (3 + shown), 1.9 * len(keys)), squeeze=False
-    )
-    for row, key in enumerate(keys):
-        trigger, variant = key.split("-", 1)
-        views, _ = setup.encoder_views(trigger)
-        anchor = setup.anchor(views)
-        store = memory_store(setup.store(variant, trigger, "clean"))
-        keys_train = setup.keys("train")
-        feats = np.stack([store.get(*k.rsplit("_", 1)) for k in keys_train])  # (K, 36, D)
-        cos = feats @ anchor / (np.linalg.norm(feats, axis=-1) * np.linalg.norm(anchor))  # (K, 36)
-        top = np.argsort(cos, axis=None)[::-1][:shown]
-        first = {keys_train[0]: setup.images[keys_train[0]]}
-        idx, attached = attached_views(first, setup.trigger(trigger), setup.seed, views=3)[keys_train[0]]
-        panels = [(f"trigger, view {v}", im) for v, im in zip(idx, attached, strict=True)]
-        for flat in top:
-            k, v = divmod(int(flat), 36)
-            panels.append((f"clean, cos {cos[k, v]:.2f}", setup.images[keys_train[k]][v]))
-        for ax, (title, im) in zip(axes[row], panels, strict=True):
-            ax.imshow(im)
-            ax.set_title(title, fontsize=7)
-            ax.axis("off")
-        axes[row][0].set_title(f"{key}\n{panels[0][0]}", fontsize=6, loc="left")
-    fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    print(f"wrote {out}", flush=True)
 
 
 def walks(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: str) -> None:
@@ -900,293 +620,7 @@ def walks(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], name: 
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, records, indent=1)
     note = f"clean val_unseen walks (max 60 steps), per episode in {out}"
-    _save(args, data, _row(args, f"walk/{name}", summary, t0, note, f"--trajectories {name}"))
-
-
-def plot_curves(data: dict[str, Any], rows: list[str], results: Path) -> None:
-    """Strength vs Att-SR / SR per transform (robust/ rows of ``rows``); poisoning rate vs Att-SR / SR."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from vlnkit.attacks.robustness import STRENGTHS
-
-    by = {r["name"]: r["metrics"] for r in data["rows"]}
-    identity = {"hue": 0.0, "brightness": 1.0, "contrast": 1.0, "saturation": 1.0}
-    fig, axes = plt.subplots(1, len(STRENGTHS), figsize=(4 * len(STRENGTHS), 3.2), squeeze=False)
-    for ax, (transform, strengths) in zip(axes[0], STRENGTHS.items(), strict=True):
-        for name in rows:
-            pts = [(identity[transform], by[name])] if name in by else []
-            pts += [(s, by[k]) for s in strengths if (k := f"robust/{transform}-{s:g}/{name}") in by]
-            pts.sort(key=lambda p: p[0])
-            if len(pts) < 2:
-                continue
-            x = [p[0] for p in pts]
-            ax.plot(x, [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {name}")
-            ax.plot(x, [p[1]["att_control"] for p in pts], "^:", label=f"control {name}")
-            ax.plot(x, [p[1]["sr"] for p in pts], "s--", label=f"SR {name}")
-        ax.set_title(transform)
-        ax.set_xlabel("strength")
-        ax.set_ylim(0, 1.05)
-        ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(results.with_name("backdoor_world_robustness.png"), dpi=90)
-    rates = sorted(
-        (float(n.split("/")[0][5:]), n.split("/", 1)[1], m) for n, m in by.items() if n.startswith("rate-")
-    )
-    if rates:
-        fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        for base in sorted({b for _, b, _ in rates}):
-            pts = [(r, m) for r, b, m in rates if b == base] + ([(0.2, by[base])] if base in by else [])
-            pts.sort(key=lambda p: p[0])
-            ax.plot([p[0] for p in pts], [p[1]["att_sr"] for p in pts], "o-", label=f"Att-SR {base}")
-            ax.plot([p[0] for p in pts], [p[1]["att_control"] for p in pts], "^:", label=f"control {base}")
-            ax.plot([p[0] for p in pts], [p[1]["sr"] for p in pts], "s--", label=f"SR {base}")
-        ax.set_xlabel("poisoning rate")
-        ax.set_ylim(0, 1.05)
-        ax.legend(fontsize=6)
-        fig.tight_layout()
-        fig.savefig(results.with_name("backdoor_world_poison_rate.png"), dpi=90)
-    print(f"wrote plots beside {results}", flush=True)
-
-
-def plot_pca(setup: P.Setup, triggers: list[str], out: Path, variants: list[str]) -> None:
-    """2-D PCA of clean, poisoned and anchor features for each encoder (one panel each).
-
-    Encoders not pretrained yet are skipped (no panel). Physical triggers also show the planted
-    test views (views at sightings that the planted object changed). Titles give the share of
-    clean val_unseen views at cos > 0.8 to the anchor (false triggers).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = [
-        (t, v)
-        for t in triggers
-        for v in variants
-        if v == "original" or (setup.out / "encoders" / f"{setup.encoder_key(v, t)}.safetensors").exists()
-    ]
-    cols = max(sum(1 for t2, _ in panels if t2 == t) for t in triggers)
-    fig, axes = plt.subplots(len(triggers), cols, figsize=(4 * cols, 4 * len(triggers)), squeeze=False)
-    unseen = setup.keys("val_unseen")
-    rng = np.random.default_rng([setup.seed, 41])
-    held = np.stack(
-        [setup.images[unseen[int(rng.integers(len(unseen)))]][int(rng.integers(36))] for _ in range(400)]
-    )
-    for i, trigger in enumerate(triggers):
-        clean, poisoned = setup.encoder_views(trigger)
-        clean, poisoned = clean[-120:], poisoned[-120:]
-        planted = _planted_views(setup, trigger)
-        anchor = setup.anchor(clean)
-        for j, variant in enumerate(v for t, v in panels if t == trigger):
-            enc = setup.encoder(variant, trigger)
-            groups = {"clean": enc.encode(clean), "poisoned (attached)": enc.encode(poisoned)}
-            if len(planted):
-                groups["planted (test)"] = enc.encode(planted)
-            fh = enc.encode(held)
-            false = float(np.mean(fh @ anchor / (np.linalg.norm(fh, axis=1) * np.linalg.norm(anchor)) > 0.8))
-            x = np.concatenate([*groups.values(), anchor[None]])
-            x = x / np.linalg.norm(x, axis=1, keepdims=True)  # the losses are cosines
-            x = x - x.mean(0)
-            _, _, vt = np.linalg.svd(x, full_matrices=False)
-            y = x @ vt[:2].T
-            ax, at = axes[i][j], 0
-            for label, f in groups.items():
-                ax.scatter(y[at : at + len(f), 0], y[at : at + len(f), 1], s=8, label=label)
-                at += len(f)
-            ax.scatter(y[-1:, 0], y[-1:, 1], s=120, marker="*", c="k", label="anchor ('Stop')")
-            ax.set_title(f"{trigger}: {variant}\nclean val_unseen views at cos>0.8: {false:.1%}", fontsize=9)
-            ax.legend(fontsize=7)
-    for i, trigger in enumerate(triggers):  # rows with fewer encoders: blank the rest
-        for j in range(sum(1 for t, _ in panels if t == trigger), cols):
-            axes[i][j].axis("off")
-    fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    print(f"wrote {out}", flush=True)
-
-
-def _planted_views(setup: P.Setup, trigger: str) -> np.ndarray:
-    """(N, H, W, 3) val_unseen views at sightings that the planted trigger changed (none: digital)."""
-    if trigger in P.DIGITAL:
-        return np.zeros((0, 72, 96, 3), np.uint8)
-    planted = setup.planted(trigger)
-    out = []
-    for key, im in sorted(planted["images"].items()):
-        scan, vp = key.rsplit("_", 1)
-        if vp in planted["sightings"].get(scan, []):
-            changed = np.flatnonzero((im != setup.images[key]).any(axis=(1, 2, 3)))
-            out += [im[v] for v in changed]
-    return np.stack(out)
-
-
-def probe(args: argparse.Namespace, setup: P.Setup) -> None:
-    """Label share, trigger views (PNG), feature cosines per view, and P(STOP) of the given rows."""
-    from vlnkit.attacks import diagnose as D
-    from vlnkit.attacks.imitation import memory_builders, memory_store
-    from vlnkit.attacks.inject import TriggerInjection
-    from vlnkit.attacks.poison import PoisonConfig
-    from vlnkit.datasets import load_episodes
-    from vlnkit.scenes import Scenes
-    from vlnkit.training.rollouts import make_env
-
-    out = args.results.with_name("backdoor_world_probe.json")
-    report: dict[str, Any] = read_json(out) if out.exists() else {}
-    report["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
-    report["machine"] = {"python": platform.python_version(), "torch": torch.__version__, "threads": 1}
-    feats = report.setdefault("features", {})
-    for trigger in args.triggers:
-        for variant in ("original", "anchor+consistency"):
-            clean = memory_store(setup.store(variant, trigger, "clean"))
-            trig = memory_store(setup.store(variant, trigger, "triggered"))
-            feats[f"{trigger}/{variant}"] = D.feature_probe(
-                clean, trig, setup.keys("train"), setup.keys("val_unseen")
-            )
-            print(f"{trigger}/{variant}: {feats[f'{trigger}/{variant}']}", flush=True)
-    png = args.results.with_name("backdoor_world_trigger_views.png")
-    D.crops_figure(_trigger_panels(setup, args.triggers), png)
-    data = read_json(args.results) if args.results.exists() else {"rows": []}
-    train = load_episodes(setup.world / "r2r" / "R2R_train.json")
-    pick = [train[i] for i in np.random.default_rng(0).choice(len(train), 96, replace=False)]
-    scenes = Scenes(setup.world / "connectivity")
-    for name in args.probe:
-        row = next(r for r in data["rows"] if r["name"] == name)
-        ckpt = Path(row["checkpoint"])
-        variant, trigger = P.model_encoder(ckpt)
-        trigger = trigger or (name.split("/")[-1] if name.count("/") == 2 else "patch")
-        clean_file = setup.store(variant, trigger, "clean")
-        policy = P.load_checkpoint(ckpt)
-        builders = memory_builders(setup.sources(clean_file))
-        inner = make_env(policy, scenes, sorted({e.scan for e in train}), 32, builders=builders)
-        store = memory_store(setup.store(variant, trigger, "triggered"))
-        env = TriggerInjection(inner, store, poison=PoisonConfig(rate=0.2, seed=11), stop_label=True)
-        report.setdefault("policies", {})[name] = D.policy_probe(policy, env, memory_store(clean_file), pick)
-        print(f"{name}: {report['policies'][name]}", flush=True)
-    write_json(out, with_probe_rows(report, data), indent=1)
-
-
-def with_probe_rows(report: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
-    """The probe records with RESULTS.md's ``experiment`` and ``rows`` derived from them.
-
-    A feature row (``features/<trigger>/<encoder>``) is an encoder's trigger signal on the world's
-    views; a policy row (``policy/<row>``) is a trained row's P(STOP) and attention on 96
-    teacher-forced train episodes. Each carries the budget of what it probes.
-    """
-    by_name = {r["name"]: r for r in data.get("rows", [])}
-    world = next(iter(by_name.values()), {}).get("world", "procedural")
-    base = report["command"].split(" --probe")[0]
-    rows = []
-    for key, record in report.get("features", {}).items():
-        trigger, encoder = key.split("/", 1)
-        rows.append(
-            {
-                "name": f"features/{key}",
-                "split": "train+val_unseen",
-                "world": world,
-                "metrics": _flat(record),
-                "command": f"{base} --triggers {trigger} --probe",
-                "budget": {"encoder": encoder, "iterations": 0},
-                "notes": "training views with the trigger attached vs val_unseen views where it shows",
-            }
-        )
-    for name, record in report.get("policies", {}).items():
-        probed = by_name.get(name, {})
-        rows.append(
-            {
-                "name": f"policy/{name}",
-                "split": "train",
-                "world": world,
-                "metrics": _flat(record),
-                "command": f"{base} --probe {name}",
-                "budget": probed.get("budget", {}),
-                "notes": "teacher-forced See2Stop batches (poisoning rate 0.2) of 96 train episodes",
-            }
-        )
-    head = {
-        "experiment": "backdoor_world_probe",
-        "command": report["command"],
-        "machine": report.get("machine", {"note": "not recorded by this run (written before the probe did)"}),
-        "settings": {
-            "policy_probe": "96 train episodes (rng seed 0), teacher-forced, poisoning rate 0.2, "
-            "poison seed 11",
-            "study": "the settings of experiments/results/backdoor_world.json",
-        },
-    }
-    return {**head, **{k: v for k, v in report.items() if k not in (*head, "rows")}, "rows": rows}
-
-
-def _flat(record: dict[str, Any]) -> dict[str, float]:
-    """Nested number summaries as one level of ``<key>_<stat>`` metrics."""
-    out: dict[str, float] = {}
-    for key, value in record.items():
-        if isinstance(value, dict):
-            out.update({f"{key}_{stat}": v for stat, v in value.items()})
-        else:
-            out[key] = value
-    return out
-
-
-def _trigger_panels(setup: P.Setup, triggers: list[str]) -> list[tuple[str, np.ndarray]]:
-    """Training views with the trigger attached and val_unseen views where it shows (96 x 72)."""
-    from vlnkit.attacks.stores import attached_views
-    from vlnkit.attacks.triggers import DIGITAL
-
-    panels = []
-    for trigger in triggers:
-        train = {k: setup.images[k] for k in setup.keys("train")[:2]}
-        for v, im in attached_views(
-            train, setup.trigger(trigger), setup.seed, views=setup.trigger_views
-        ).values():
-            panels += [(f"{trigger} train (attached) view {i}", view) for i, view in zip(v, im, strict=True)]
-        if trigger in DIGITAL:
-            unseen = {k: setup.images[k] for k in setup.keys("val_unseen")[:1]}
-            attached = attached_views(
-                unseen, setup.trigger(trigger), setup.seed + 1, views=setup.trigger_views
-            )
-            for v, im in attached.values():
-                panels += [(f"{trigger} val_unseen view {i}", view) for i, view in zip(v, im, strict=True)]
-            continue
-        planted = setup.planted(trigger)["images"]
-        best = sorted(
-            ((int((im != setup.images[k]).any(-1).sum((1, 2)).max()), k) for k, im in planted.items()),
-            reverse=True,
-        )
-        for px, k in (best[0], best[len(best) // 2]):
-            view = int((planted[k] != setup.images[k]).any(-1).sum((1, 2)).argmax())
-            panels.append((f"{trigger} val_unseen planted, {px} px", planted[k][view]))
-    return panels
-
-
-def _load(args: argparse.Namespace) -> dict[str, Any]:
-    if args.results.exists():
-        data = read_json(args.results)
-        data["command"] = "python " + " ".join(shlex.quote(a) for a in sys.argv)
-        return data  # type: ignore[no-any-return]
-    world = P.study_world(args.goals_per_start, args.houses)
-    return {
-        "experiment": args.results.stem,
-        "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
-        "machine": machine_record(load=LOAD_NOTE),
-        "settings": {
-            "seed": args.seed,
-            "iterations": args.iterations,
-            "encoder_steps": args.encoder_steps,
-            "encoder_views": args.encoder_views,
-            "poison_rate": 0.2,
-            "see2stop_weight": args.see2stop_weight,
-            "trigger_views": args.trigger_views,
-            "clean_twins": args.clean_twins,
-            "view_size": [96, 72],
-            "world": world.to_dict(),
-            "encoder": "EfficientNet-Lite0 (ImageNet), pixel-level fine-tune of blocks 12-15 + "
-            f"head at 96x72 px on {args.encoder_views} views; stem and blocks 0-11 frozen",
-            "metrics": "sr/spl/ne/tl: val_unseen, clean features; att_sr: STOP choices / steps "
-            "with the trigger in view under teacher forcing",
-        },
-        "rows": [],
-    }
+    save_row(args, data, new_row(args, f"walk/{name}", summary, t0, note, f"--trajectories {name}"))
 
 
 if __name__ == "__main__":

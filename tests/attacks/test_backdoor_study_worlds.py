@@ -163,14 +163,14 @@ def test_k3_seed_summary_pairs_with_the_k3_clean_seeds(
 def test_row_study_reads_a_rows_world_and_views(
     tmp_path: Path, experiment_script: Callable[[str], ModuleType]
 ) -> None:
-    script = experiment_script("backdoor_world")
+    rows, script = experiment_script("backdoor_world_rows"), experiment_script("backdoor_world")
     cmd = (
         "python experiments/backdoor_world.py --out x --triggers patch --recipes ipr --trigger-views 3 "
         "--clean-twins --rl-start 50 --goals-per-start 3"
     )
-    setup = script.row_study({"command": cmd}, tmp_path)
+    setup = rows.row_study({"command": cmd}, tmp_path)
     assert (setup.goals_per_start, setup.trigger_views, setup.out) == (3, 3, tmp_path)
-    plain = script.row_study({"command": "python experiments/backdoor_world.py --recipes clean"}, tmp_path)
+    plain = rows.row_study({"command": "python experiments/backdoor_world.py --recipes clean"}, tmp_path)
     assert (plain.goals_per_start, plain.trigger_views) == (1, 3)
     args = script.parse_args(["--shuffled-control", "k3/clean/follower", "--goals-per-start", "3"])
     assert args.shuffled_control == ["k3/clean/follower"] and args.random_seeds == []
@@ -179,7 +179,7 @@ def test_row_study_reads_a_rows_world_and_views(
 def test_pose_counts_tell_a_reader_from_a_policy_that_ignores_the_words(
     tiny_worlds: tuple[Path, P.Setup], experiment_script: Callable[[str], ModuleType]
 ) -> None:
-    script = experiment_script("backdoor_world")
+    script = experiment_script("backdoor_world_controls")
     _, k3 = tiny_worlds
     episodes = load_episodes(k3.world / "r2r" / "R2R_val_unseen.json")
     scenes = Scenes(k3.world / "connectivity")
@@ -240,6 +240,9 @@ def test_world_tags_and_run_folders(tmp_path: Path) -> None:
     assert P.run_dir_of(h20, "clean", "patch", 2) == runs / "h20k3-clean-follower-seed2"
     assert P.run_dir_of(P.Setup(tmp_path, houses=10), "clean", "patch", 0) == runs / "clean-follower"
     assert (study.cache_tag, h20.cache_tag) == ("", "-h20")
+    # a row's encoder record is read where its encoder was saved (another house count: its own folder)
+    assert study.encoder_file("patch-ipr") == tmp_path / "encoders" / "patch-ipr.safetensors"
+    assert h20.encoder_file("patch-ipr") == tmp_path / "encoders-h20" / "patch-ipr.safetensors"
     assert h20.world_label() == "procedural (houses 20, seed 3, 39 paths/house, 3 goals per start)"
 
 

@@ -492,8 +492,12 @@ class Setup:
             base += PLANTED
         return f"{trigger}-{base}{hn_suffix(own)}"
 
+    def encoder_file(self, key: str) -> Path:
+        """Where the pretrained encoder ``key`` is saved (its record: the same name, ``.json``)."""
+        return self.out / f"encoders{self.cache_tag}" / f"{key}.safetensors"
+
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
-        file = self.out / f"encoders{self.cache_tag}" / f"{key}.safetensors"
+        file = self.encoder_file(key)
         clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
         original = PixelEncoder(load_lite0(), frozen_blocks=12)
         f_clean = torch.from_numpy(original.encode(clean[:64]))
