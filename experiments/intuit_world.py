@@ -70,7 +70,7 @@ import torch
 from vlnkit.agents.baselines import make_continuous_baseline
 from vlnkit.agents.cma import CMAConfig, Seq2SeqCEConfig
 from vlnkit.envs.egocentric import EgocentricConfig
-from vlnkit.io import read_json, write_json
+from vlnkit.io import exclusive_lock, read_json, write_json
 from vlnkit.scenes.procedural.worldmaps import WorldMaps
 from vlnkit.training.agents import load_policy
 from vlnkit.training.continuous import ContinuousTrainConfig
@@ -643,6 +643,23 @@ def main(argv: list[str] | None = None) -> None:
         run_rows(args, data, world, wanted, val)
 
 
+def save_row(args: argparse.Namespace, data: dict[str, Any], world: str, record: dict[str, Any]) -> None:
+    """Write ``record`` into the results file as it is on disk now (rows other processes wrote since
+    this one started are kept; its own world settings win), then make ``data`` that file."""
+    with exclusive_lock(args.results):
+        fresh = load_results(args)
+        fresh.setdefault("worlds", {})[world] = data["worlds"][world]
+        fresh["settings"] = data["settings"]
+        fresh["rows"] = [r for r in fresh["rows"] if (r["name"], r["world"]) != (record["name"], world)]
+        fresh["rows"].append(record)
+        fresh["worlds"][world].setdefault("omega", {}).update(OMEGAS)  # this process knows only its oracles
+        fresh["seed_means"] = seed_means(fresh["rows"])
+        write_json(args.results, fresh, indent=1)
+        write_table(args.results, fresh)
+    data.clear()
+    data.update(fresh)
+
+
 def run_rows(
     args: argparse.Namespace, data: dict[str, Any], world: str, wanted: list[str], val: list[Any]
 ) -> None:
@@ -700,21 +717,16 @@ def run_rows(
             )
         if args.seed:
             note += f"; training seed {args.seed} (the grid's rows use seed 0)"
-        data["rows"] = [r for r in data["rows"] if (r["name"], r["world"]) != (row, world)] + [
-            {
-                "name": row,
-                "split": "val_unseen",
-                "world": world,
-                "metrics": {k: round(metrics[k], 4) for k in METRICS if k in metrics},
-                "command": row_command(args, name),  # --tag-iterations is in it for a longer row
-                "budget": budget,
-                "notes": note,
-            }
-        ]
-        data["worlds"][world].setdefault("omega", {}).update(OMEGAS)  # this process knows only its oracles
-        data["seed_means"] = seed_means(data["rows"])
-        write_json(args.results, data, indent=1)
-        write_table(args.results, data)
+        record = {
+            "name": row,
+            "split": "val_unseen",
+            "world": world,
+            "metrics": {k: round(metrics[k], 4) for k in METRICS if k in metrics},
+            "command": row_command(args, name),  # --tag-iterations is in it for a longer row
+            "budget": budget,
+            "notes": note,
+        }
+        save_row(args, data, world, record)
         print({k: round(metrics[k], 3) for k in METRICS if k in metrics}, budget, flush=True)
 
 

@@ -149,6 +149,25 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
         raise
 
 
+@contextmanager
+def exclusive_lock(path: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``<path>.lock`` for the block, so that processes which read,
+    change and rewrite ``path`` take turns (POSIX ``flock``; without ``fcntl``, no lock)."""
+    lock = Path(f"{path}.lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: the caller's read-modify-write is unguarded
+        yield
+        return
+    with open(lock, "a") as handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
 def write_json(path: str | Path, data: Any, *, indent: int | None = None) -> None:
     """Write JSON atomically; ``.json.gz`` paths are gzip-compressed (deterministic bytes)."""
     text = json.dumps(data, indent=indent)

@@ -257,3 +257,34 @@ def test_outcomes_hold_each_episodes_scores_pose_and_end_and_average_to_the_row(
     summary = score_rollouts(sub, {eps[0].instr_id: 2}, eps, env)
     for key in ("sr", "spl", "ndtw", "collisions", "sr_stop"):
         assert summary[key] == pytest.approx(sum(w[key] for w in written) / len(written))
+
+
+def _full(name: str, world: str, sr: float) -> dict:
+    metrics = {k: sr for k in ("sr", "spl", "ndtw", "wa", "ne", "steps", "collisions")}
+    return {"name": name, "world": world, "metrics": metrics, "budget": {"iterations": 1}}
+
+
+def test_a_row_is_saved_into_the_file_as_it_is_on_disk_keeping_other_processes_rows(
+    intuit: ModuleType, tmp_path: Path
+) -> None:
+    import argparse
+
+    from vlnkit.io import read_json, write_json
+
+    results = tmp_path / "r.json"
+    args = argparse.Namespace(results=results)
+    mine = {"experiment": "intuit_world", "settings": {"s": 1}, "worlds": {"w": {"s": 1}}, "rows": []}
+    mine["rows"].append(_full("seq2seq", "w", 0.1))
+    write_json(results, mine)
+    data = read_json(results)  # this process's copy, loaded at its start
+    other = read_json(results)  # another process writes a row in between
+    other["rows"].append(_full("cma/law/tf/i1/seed1", "w", 0.3))
+    write_json(results, other)
+    intuit.save_row(args, data, "w", _full("cma/law/tf/i1", "w", 0.2))
+    names = [r["name"] for r in read_json(results)["rows"]]
+    assert names == ["seq2seq", "cma/law/tf/i1/seed1", "cma/law/tf/i1"]
+    assert [r["name"] for r in data["rows"]] == names  # the caller's copy is the file now
+    intuit.save_row(args, data, "w", _full("seq2seq", "w", 0.4))  # a rerun replaces
+    rows = read_json(results)["rows"]
+    assert [r["name"] for r in rows] == ["cma/law/tf/i1/seed1", "cma/law/tf/i1", "seq2seq"]
+    assert rows[-1]["metrics"]["sr"] == 0.4 and (tmp_path / "r.md").is_file()
