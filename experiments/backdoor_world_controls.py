@@ -24,7 +24,7 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
     """Row seeds/<family>: the family's SR over seeds against its clean reference
     (study_results.seed_summary)."""
     t0 = time.perf_counter()
-    head = re.match(r"(k\d+/)?(it\d+/)?", family)
+    head = re.match(r"((?:h\d+)?(?:k\d+)?/)?(it\d+/)?", family)  # world and budget prefixes
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")
     reference = f"{head.group(0) if head else ''}clean/{agent}"
     metrics = R.seed_summary(data["rows"], family, reference)

@@ -158,6 +158,18 @@ def test_k3_seed_summary_pairs_with_the_k3_clean_seeds(
     assert row["metrics"]["att_sr_ge_095"] == 1
     assert "--goals-per-start 3" in row["command"] and "3 goals per start" in row["world"]
     assert json.loads((tmp_path / "k3.json").read_text())["rows"][-1]["name"] == row["name"]
+    # another house count and budget: the reference is that world's clean rows at that budget
+    h40 = script.parse_args(
+        ["--goals-per-start", "3", "--houses", "40", "--results", str(tmp_path / "h.json")]
+    )
+    rows = [_row("k3/clean/follower", 0.30), _row("k3/clean-seed1/follower", 0.20)]  # not these
+    rows += [_row("h40k3/it1000/clean-seed0/follower", 0.20), _row("h40k3/it1000/clean-seed1/follower", 0.18)]
+    rows += [_row(f"h40k3/it1000/rl500/ipr/follower/sig-seed{s}", 0.17, 1.0) for s in (0, 1)]
+    data = {"rows": rows}
+    script.seed_means(h40, data, "h40k3/it1000/rl500/ipr/follower/sig")
+    row = data["rows"][-1]
+    assert row["reference"] == "h40k3/it1000/clean/follower"
+    assert row["metrics"]["paired_diff"] == pytest.approx(-0.02)
 
 
 def test_row_study_reads_a_rows_world_and_views(
