@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+from collections.abc import Iterable
 from pathlib import Path
 
 from vlnkit.errors import ConfigError
@@ -64,26 +65,27 @@ def scan_digests(world: Path) -> dict[str, str]:
     scans = read_json(world / "world.json")["houses"]
     out: dict[str, str] = {}
     for scan in sorted(s for role in scans.values() for s in role):
-        h = hashlib.sha256()
+        files: list[Path] = []
         for sub in HOUSE_FILES:
             for p in sorted((world / sub).rglob(f"*{scan}*")):
-                files = sorted(p.rglob("*")) if p.is_dir() else [p]
-                for f in (f for f in files if f.is_file()):
-                    h.update(str(f.relative_to(world)).encode())
-                    h.update(f.read_bytes())
-        out[scan] = h.hexdigest()[:16]
+                files += sorted(p.rglob("*")) if p.is_dir() else [p]
+        out[scan] = _files_digest(world, files)
     return out
 
 
 def house_digest_of(world: Path) -> str:
     """Digest of a built world's house-level files (:data:`HOUSE_FILES`: geometry, nav-graphs, regions,
     object boxes), over relative paths and bytes."""
+    return _files_digest(world, (p for sub in HOUSE_FILES for p in sorted((world / sub).rglob("*"))))
+
+
+def _files_digest(world: Path, paths: Iterable[Path]) -> str:
+    """Digest of the files among ``paths``, in order: each one's path relative to ``world``, then its
+    bytes."""
     h = hashlib.sha256()
-    for sub in HOUSE_FILES:
-        for p in sorted((world / sub).rglob("*")):
-            if p.is_file():
-                h.update(str(p.relative_to(world)).encode())
-                h.update(p.read_bytes())
+    for f in (p for p in paths if p.is_file()):
+        h.update(str(f.relative_to(world)).encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
