@@ -6,7 +6,8 @@ from __future__ import annotations
 import itertools
 import json
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -75,15 +76,27 @@ def _starts(world: Path, split: str) -> dict[tuple[str, str, float], set[tuple[s
     return by_start
 
 
-@pytest.fixture(scope="module")
-def tiny_worlds(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup]:
-    out = tmp_path_factory.mktemp("study")
+@contextmanager
+def tiny_study_world() -> Iterator[None]:
+    """TINY as the study's world inside the block (what study_world() and Setup take as WORLD)."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
-        base = P.Setup(out).world
-        k3 = P.Setup(out, goals_per_start=3)
-        assert k3.world == out / "world-k3"
-    return base, k3
+        mp.setattr(SW, "WORLD", TINY)
+        yield
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A study folder with TINY's world built (``<out>/world``), shared by the K = 3 and house-count tests."""
+    with tiny_study_world():
+        return P.Setup(tmp_path_factory.mktemp("study")).world
+
+
+@pytest.fixture(scope="module")
+def tiny_worlds(tiny_study: Path) -> tuple[Path, P.Setup]:
+    with tiny_study_world():
+        k3 = P.Setup(tiny_study.parent, goals_per_start=3)
+        assert k3.world == tiny_study.parent / "world-k3"
+    return tiny_study, k3
 
 
 def test_k3_world_has_the_same_houses_and_groups_sharing_starts(tiny_worlds: tuple[Path, P.Setup]) -> None:
@@ -259,16 +272,13 @@ def test_world_tags_and_run_folders(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def tiny_pair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, P.Setup, WorldConfig]:
-    """A 3-house study world and the same seed with 5 houses, in one study folder."""
-    out = tmp_path_factory.mktemp("houses")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
-        base = P.Setup(out).world
-        big = P.Setup(out, houses=5)
-        assert big.world == out / "world-h5"
+def tiny_pair(tiny_study: Path) -> tuple[Path, P.Setup, WorldConfig]:
+    """The 3-house study world and the same seed with 5 houses, in one study folder."""
+    with tiny_study_world():
+        big = P.Setup(tiny_study.parent, houses=5)
+        assert big.world == tiny_study.parent / "world-h5"
         config = P.study_world(1, 5)
-    return base, big, config
+    return tiny_study, big, config
 
 
 def test_a_larger_world_starts_with_the_study_houses(tiny_pair: tuple[Path, P.Setup, WorldConfig]) -> None:
@@ -287,13 +297,11 @@ def test_a_larger_world_refuses_a_changed_shared_house(tiny_pair: tuple[Path, P.
     text = house.read_text()
     try:
         house.write_text(text + " ")
-        with pytest.MonkeyPatch.context() as mp, pytest.raises(ConfigError, match="houses differ"):
-            mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
+        with tiny_study_world(), pytest.raises(ConfigError, match="houses differ"):
             _ = P.Setup(base.parent, houses=5).world
     finally:
         house.write_text(text)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(SW, "WORLD", TINY)  # what study_world() and Setup take as the study's world
+    with tiny_study_world():
         assert P.Setup(base.parent, houses=5).world == big.world
 
 
