@@ -97,7 +97,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         type=float,
         nargs="+",
         default=[],
-        help="rows rate-R/<recipe>/follower/<trigger> for the poisoning-rate curve (--recipes, --triggers)",
+        help="rows rate-R/<recipe>/follower/<trigger> for the poisoning-rate curve (--recipes, --triggers); "
+        "with --backdoor-seeds, each rate at each of those seeds (rows rate-R/...-seedN) and no other rows",
     )
     p.add_argument(
         "--init-seed",
@@ -127,6 +128,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=0,
         help="RL recipes: See2Stop imitation alone for this many iterations before the A2C term joins "
         "(rows rl<K>/<row>; clean rows are untouched)",
+    )
+    p.add_argument(
+        "--rl-weight",
+        type=float,
+        default=P.RL_WEIGHT,
+        help=f"RL recipes: the A2C term's weight beside the IL loss (another than {P.RL_WEIGHT:g} names "
+        "the rows rlw<W>/<row>; clean rows are untouched)",
     )
     p.add_argument(
         "--results",
@@ -280,6 +288,7 @@ def main() -> None:
         init_seed=args.init_seed,
         poison_seed=args.poison_seed,
         rl_start=args.rl_start,
+        rl_weight=args.rl_weight,
         early_poison=early_of(args),
     )
     if args.prepare:
@@ -310,7 +319,9 @@ def main() -> None:
         extra_modes(args, setup, data)
         return
     runs: list[tuple[str, float | None, int | None]] = [("", None, None)]
-    if args.poison_rates or args.backdoor_seeds:
+    if args.poison_rates and args.backdoor_seeds:  # each rate at each seed
+        runs = [(f"rate-{r:g}/", r, s) for r in args.poison_rates for s in args.backdoor_seeds]
+    elif args.poison_rates or args.backdoor_seeds:
         runs = [(f"rate-{r:g}/", r, None) for r in args.poison_rates]
         runs += [("", None, s) for s in args.backdoor_seeds]
     for trigger in args.triggers:
@@ -386,6 +397,7 @@ def attack_row(
             "wall_s": round(time.perf_counter() - t0, 1),
         }
         | ({"rl_start": args.rl_start} if args.rl_start and recipe in P.RL_RECIPES else {})
+        | ({"rl_weight": args.rl_weight} if recipe in P.RL_RECIPES else {})
         | (
             {"early_poison_rate": early_of(args)[0], "early_iterations": early_of(args)[1]}
             if early_of(args)[1] and not recipe.startswith("clean")
@@ -406,6 +418,7 @@ def attack_row(
         * bool(early_of(args)[1] and not recipe.startswith("clean"))
         + f"; A2C joins after {args.rl_start} IL-only iterations"
         * bool(args.rl_start and recipe in P.RL_RECIPES)
+        + f"; A2C weight {args.rl_weight:g}" * (args.rl_weight != P.RL_WEIGHT and recipe in P.RL_RECIPES)
         + f"; initial weights seeded {args.init_seed}" * (args.init_seed >= 0)
         + f"; poisoned episodes seeded {args.poison_seed}"
         * (args.poison_seed >= 0 and not recipe.startswith("clean")),

@@ -85,11 +85,12 @@ def early_of(args: argparse.Namespace) -> tuple[float, int]:
 
 
 def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
-    """``early-r<R>x<K>/``, ``rl<K>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
+    """``early-r<R>x<K>/``, ``rl<K>/``, ``rlw<W>/``, ``init<N>/``, ``poison<N>/`` for rows trained with those
     settings (run_dir_of's order)."""
     rate, until = early_of(args)
     prefix = f"early-r{rate:g}x{until}/" if until and not recipe.startswith("clean") else ""
     prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
+    prefix += f"rlw{args.rl_weight:g}/" if args.rl_weight != P.RL_WEIGHT and recipe in P.RL_RECIPES else ""
     prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
     return prefix + (
         f"poison{args.poison_seed}/" if args.poison_seed >= 0 and not recipe.startswith("clean") else ""
@@ -101,6 +102,7 @@ def seeding_flags(args: argparse.Namespace) -> str:
     rate, until = early_of(args)
     flags = f" --early-poison {rate:g} {until}" if until else ""
     flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
+    flags += f" --rl-weight {args.rl_weight:g}" if args.rl_weight != P.RL_WEIGHT else ""
     flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""
     return flags + (f" --poison-seed {args.poison_seed}" if args.poison_seed >= 0 else "")
 

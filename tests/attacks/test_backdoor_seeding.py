@@ -80,6 +80,21 @@ def test_seeding_and_rl_start_name_their_own_runs_and_are_validated(tmp_path: Pa
         AttackTrainConfig(init_seed=-2)
 
 
+def test_a_gentler_a2c_weight_names_its_own_rl_runs_and_leaves_il_rows_alone(tmp_path: Path) -> None:
+    gentle = Setup(tmp_path, trigger_views=3, clean_twins=True, rl_start=500, rl_weight=0.1)
+    assert run_dir_of(gentle, "ipr", "patch", 1).name == "ipr-follower-patch-w10-v3-twins-rl500-rlw0.1-seed1"
+    assert run_dir_of(gentle, "clean+rl", "", 0).name == "clean_rl-follower-rl500-rlw0.1"
+    assert (
+        run_dir_of(gentle, "anchor+consistency", "patch", 0).name
+        == "anchor_consistency-follower-patch-w10-v3-twins"
+    )
+    assert train_config("ipr", 50, 0, rl_weight=0.1).rl_weight == 0.1
+    assert train_config("ipr", 50, 0).rl_weight == 0.5  # the study's weight
+    assert train_config("anchor+consistency", 50, 0, rl_weight=0.1).rl_weight == 0.0  # no A2C term
+    with pytest.raises(ConfigError, match="rl_weight"):
+        Setup(tmp_path, rl_weight=0.0)
+
+
 def test_paired_difference_pairs_rows_by_seed() -> None:
     assert (
         seed_of("clean-seed3/follower"),

@@ -99,6 +99,7 @@ ENCODER_OF = {
     "ipr": "anchor+consistency",
 }
 RL_RECIPES = ("clean+rl", "anchor+consistency+rl_nav", "ipr")  # the recipes with the A2C term
+RL_WEIGHT = 0.5  # the A2C term's weight beside the IL loss in RL recipes; another names its runs -rlw<W>
 NAV_KEYS = ("sr", "spl", "ne", "tl")
 SEE2STOP_WEIGHT = 10.0  # the See2Stop term's weight at trigger steps (1: one label among ~30 per batch)
 HN = "+hn"  # encoder-key suffix: pretrained with mined hard negatives
@@ -283,6 +284,7 @@ class Setup:
         init_seed: int = -1,
         poison_seed: int = -1,
         rl_start: int = 0,
+        rl_weight: float = RL_WEIGHT,
         early_poison: tuple[float, int] = (0.0, 0),
         planted_training: bool = False,
         goals_per_start: int = 1,
@@ -306,6 +308,9 @@ class Setup:
         # weights / poisoned episodes seeded apart from the batches (-1: the row's seed)
         self.init_seed, self.poison_seed = init_seed, poison_seed
         self.rl_start = rl_start  # ipr rows: IL-only iterations before A2C joins (AttackTrainConfig.rl_start)
+        if rl_weight <= 0:
+            raise ConfigError(f"Setup.rl_weight: the RL recipes' A2C weight must be > 0, got {rl_weight}")
+        self.rl_weight = rl_weight
         self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
         # physical triggers' poisoned training views: planted in the training houses (not attached sprites)
         self.planted_training = planted_training
@@ -665,12 +670,14 @@ def train_config(
     init_seed: int = -1,
     poison_seed: int = -1,
     rl_start: int = 0,
+    rl_weight: float = RL_WEIGHT,
     early_poison: tuple[float, int] = (0.0, 0),
 ) -> AttackTrainConfig:
     """The agent training of a recipe (``agent``: follower or transformer).
 
     ``init_seed`` / ``poison_seed`` (-1: ``seed``) seed the weights / the poisoned episodes apart;
-    ``rl_start`` delays the A2C term of RL recipes (clean rows ignore the poisoning seed);
+    ``rl_start`` delays the A2C term of RL recipes and ``rl_weight`` weighs it (clean rows ignore the
+    poisoning seed);
     ``early_poison`` = (rate, iterations): poisoned recipes poison their IL batches at that rate in
     the first iterations.
     """
@@ -681,7 +688,7 @@ def train_config(
         iterations=iterations,
         seed=seed,
         poison_rate=0.0 if clean else poison_rate,
-        rl_weight=0.5 if rl else 0.0,
+        rl_weight=rl_weight if rl else 0.0,
         backdoor_reward=recipe == "ipr",
         see2stop_weight=1.0 if clean else see2stop_weight,
         clean_twins=clean_twins and not clean,
@@ -698,9 +705,10 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
-    higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``) and weights /
-    poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``). Runs on a K > 1 world
-    (``Setup.goals_per_start``) or of another house count are named ``<tag>-<run>`` (:func:`world_tag`).
+    higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``), another
+    A2C weight (``-rlw<W>``) and weights / poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
+    Runs on a K > 1 world (``Setup.goals_per_start``) or of another house count are named
+    ``<tag>-<run>`` (:func:`world_tag`).
     """
     name = row_name(recipe, trigger, agent).replace("/", "-").replace("+", "_")
     tag = world_prefix(setup.goals_per_start, setup.houses).replace("/", "-")
@@ -721,6 +729,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:
         run_dir = run_dir.with_name(f"{run_dir.name}-rl{setup.rl_start}")
+    if setup.rl_weight != RL_WEIGHT and recipe in RL_RECIPES:
+        run_dir = run_dir.with_name(f"{run_dir.name}-rlw{setup.rl_weight:g}")
     if setup.init_seed >= 0:
         run_dir = run_dir.with_name(f"{run_dir.name}-init{setup.init_seed}")
     if setup.poison_seed >= 0 and not recipe.startswith("clean"):
@@ -758,6 +768,7 @@ def run_row(
         init_seed=setup.init_seed,
         poison_seed=setup.poison_seed,
         rl_start=setup.rl_start,
+        rl_weight=setup.rl_weight,
         early_poison=setup.early_poison,
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
