@@ -54,6 +54,7 @@ from backdoor_world_rows import (
     load_study,
     new_row,
     results_flag,
+    row_recipe,
     row_trigger,
     save_row,
     seeding_flags,
@@ -318,19 +319,22 @@ def main() -> None:
     if args.defend or args.robust or args.pca or args.clean_seeds or args.trajectories or args.false_triggers:
         extra_modes(args, setup, data)
         return
-    runs: list[tuple[str, float | None, int | None]] = [("", None, None)]
-    if args.poison_rates and args.backdoor_seeds:  # each rate at each seed
-        runs = [(f"rate-{r:g}/", r, s) for r in args.poison_rates for s in args.backdoor_seeds]
-    elif args.poison_rates or args.backdoor_seeds:
-        runs = [(f"rate-{r:g}/", r, None) for r in args.poison_rates]
-        runs += [("", None, s) for s in args.backdoor_seeds]
     for trigger in args.triggers:
         for recipe in args.recipes:
             for agent in args.agents:
-                for prefix, rate, seed in runs:
+                for prefix, rate, seed in row_runs(args):
                     attack_row(args, setup, data, recipe, trigger, prefix, rate, seed, agent)
     write_json(args.results, data, indent=1)
     R.write_table(args.results)
+
+
+def row_runs(args: argparse.Namespace) -> list[tuple[str, float | None, int | None]]:
+    """(row prefix, poisoning rate, follower seed) of each row per recipe and trigger; None: the default."""
+    if args.poison_rates and args.backdoor_seeds:  # each rate at each seed
+        return [(f"rate-{r:g}/", r, s) for r in args.poison_rates for s in args.backdoor_seeds]
+    runs = [(f"rate-{r:g}/", r, None) for r in args.poison_rates]
+    runs += [("", None, s) for s in args.backdoor_seeds]
+    return runs or [("", None, None)]
 
 
 def attack_row(
@@ -501,7 +505,7 @@ def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) 
                 )
                 | {"scan": res},
             )
-        if args.scan_only or (not name.split("/", 1)[-1].startswith("ipr/") and not name.startswith("ipr/")):
+        if args.scan_only or row_recipe(name) != "ipr":
             continue
         if args.mitigate_models is not None and name not in args.mitigate_models:
             continue

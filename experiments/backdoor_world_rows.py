@@ -167,6 +167,13 @@ def row_trigger(name: str) -> str:
     return parts[-1].split("-seed")[0]
 
 
+def row_recipe(name: str) -> str:
+    """The recipe of a poisoned row ``[prefix/...]<recipe>/<agent>/<trigger>[-seedN]`` (any prefix depth);
+    "" for a row of another shape (clean rows, ``<recipe>/<agent>[-seedN]``)."""
+    parts = name.split("/")
+    return parts[-3] if len(parts) >= 3 and parts[-2] in ("follower", "transformer") else ""
+
+
 def row_study(row: dict[str, Any], out: Path) -> P.Setup:
     """The :class:`Setup` of a trained row's command (its study flags: trigger views, world, seed)."""
     p = argparse.ArgumentParser(add_help=False)

@@ -31,3 +31,25 @@ def test_merged_rows_name_the_file_they_were_merged_into(
     assert rows["clean/follower"] == base
     default = argparse.Namespace(results=script.RESULTS)
     assert script.results_flag(default) == ""
+
+
+def test_rows_are_found_by_recipe_at_any_prefix_depth(experiment_script: Callable[[str], ModuleType]) -> None:
+    script = experiment_script("backdoor_world")
+    assert script.row_recipe("ipr/follower/patch") == "ipr"
+    assert script.row_recipe("h40k3/it1000/rl500/rlw0.1/rate-0.1/ipr/follower/sig-seed3") == "ipr"
+    assert script.row_recipe("k3/rl50/anchor+consistency/transformer/patch") == "anchor+consistency"
+    assert script.row_recipe("h40k3/it1000/clean-seed0/follower") == ""  # clean rows have no trigger part
+    assert script.row_recipe("k3/rl50/clean+rl/follower-seed1") == ""
+
+
+def test_poisoning_rates_with_seeds_train_each_rate_at_each_seed(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    script = experiment_script("backdoor_world")
+    both = script.parse_args(["--poison-rates", "0.1", "0.05", "--backdoor-seeds", "0", "2"])
+    assert script.row_runs(both) == [
+        ("rate-0.1/", 0.1, 0), ("rate-0.1/", 0.1, 2), ("rate-0.05/", 0.05, 0), ("rate-0.05/", 0.05, 2)
+    ]
+    assert script.row_runs(script.parse_args(["--poison-rates", "0.1"])) == [("rate-0.1/", 0.1, None)]
+    assert script.row_runs(script.parse_args(["--backdoor-seeds", "3"])) == [("", None, 3)]
+    assert script.row_runs(script.parse_args([])) == [("", None, None)]
