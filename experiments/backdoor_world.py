@@ -48,10 +48,12 @@ from backdoor_world_rows import (
     REPO,
     RESULTS,
     budget_prefix,
+    check_world,
     checked_results,
     clean_att_flag,
     early_of,
     load_study,
+    merge_world_digest,
     new_row,
     results_flag,
     row_recipe,
@@ -260,6 +262,7 @@ def merge(args: argparse.Namespace) -> None:
             print(f"{part}: not there yet, skipped", flush=True)
             continue
         other = read_json(part)
+        merge_world_digest(part, data, other)
         for row in other["rows"]:  # a merged row reruns into the merged file
             row["command"] = re.sub(r" --results \S+", "", row["command"]) + results_flag(args)
         names = {r["name"] for r in other["rows"]}
@@ -304,6 +307,8 @@ def main() -> None:
         plot_curves(read_json(args.results), args.plots, args.results)
         return
     data = load_study(args)
+    if args.shuffled_control or args.random_seeds or not args.seed_summary:
+        check_world(args.results, data, setup.world)  # a seed summary alone needs no built world
     if args.shuffled_control or args.random_seeds:
         for seed in args.random_seeds:
             random_row(args, setup, data, seed)

@@ -76,6 +76,31 @@ def load_study(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def check_world(results: Path, data: dict[str, Any], world: Path) -> None:
+    """Record the built world's digest in the results' settings (``world_digest``), or stop if the file's rows
+    were trained on another build of the world (one rebuilt differently, on another machine)."""
+    digest = P.world_digest(world)
+    recorded = data.setdefault("settings", {}).setdefault("world_digest", digest)
+    if recorded != digest:
+        raise SystemExit(
+            f"{results}: settings.world_digest: its rows were trained on a world of digest {recorded}, but "
+            f"{world} has digest {digest}; use another --results for rows of this build"
+        )
+
+
+def merge_world_digest(part: Path, data: dict[str, Any], other: dict[str, Any]) -> None:
+    """Carry a part file's ``world_digest`` into the merged file; stop if the two were built apart."""
+    theirs = other.get("settings", {}).get("world_digest")
+    if theirs is None:
+        return
+    ours = data.setdefault("settings", {}).setdefault("world_digest", theirs)
+    if ours != theirs:
+        raise SystemExit(
+            f"{part}: settings.world_digest: its rows were trained on a world of digest {theirs}, the merged "
+            f"file's on {ours}; a part from another build of the world cannot be merged into it"
+        )
+
+
 def early_of(args: argparse.Namespace) -> tuple[float, int]:
     """(IL poisoning rate, iterations) of ``--early-poison``; (0.0, 0) when off."""
     rate, iterations = args.early_poison

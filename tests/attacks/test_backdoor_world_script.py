@@ -1,4 +1,5 @@
-"""experiments/backdoor_world.py's bookkeeping: merged rows rerun into the file they were merged into."""
+"""experiments/backdoor_world.py's bookkeeping: merged rows rerun into the file they were merged into, and
+rows of different builds of a world never share a results file."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
+
+import pytest
 
 
 def _row(name: str, command: str) -> dict[str, Any]:
@@ -53,3 +56,40 @@ def test_poisoning_rates_with_seeds_train_each_rate_at_each_seed(
     assert script.row_runs(script.parse_args(["--poison-rates", "0.1"])) == [("rate-0.1/", 0.1, None)]
     assert script.row_runs(script.parse_args(["--backdoor-seeds", "3"])) == [("", None, 3)]
     assert script.row_runs(script.parse_args([])) == [("", None, None)]
+
+
+def test_a_results_file_keeps_the_digest_of_the_world_its_rows_were_trained_on(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    world, results = tmp_path / "world", tmp_path / "all.json"
+    (world / "r2r").mkdir(parents=True)
+    (world / "r2r" / "R2R_train.json").write_text("[]")
+    (world / ".build").mkdir()
+    (world / ".build" / "house.json").write_text("{}")
+    data: dict[str, Any] = {"rows": []}
+    script.check_world(results, data, world)  # a file without a digest records this build's
+    recorded = data["settings"]["world_digest"]
+    (world / ".build" / "house.json").write_text('{"cached": 1}')  # the build's cache is not the world
+    script.check_world(results, data, world)
+    (world / "r2r" / "R2R_train.json").write_text('[{"path_id": 1}]')  # other paths: another world
+    with pytest.raises(SystemExit, match=rf"all.json: settings.world_digest: .* digest {recorded}, but"):
+        script.check_world(results, data, world)
+
+
+def test_a_part_trained_on_another_build_of_the_world_is_not_merged(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    target, part, other = tmp_path / "all.json", tmp_path / "part.json", tmp_path / "other.json"
+    base = "python experiments/backdoor_world.py --out runs/bw"
+    target.write_text(json.dumps({"experiment": "backdoor_world", "rows": [_row("clean/follower", base)]}))
+    for file, digest, name in ((part, "aaaa", "ipr/follower/sig"), (other, "bbbb", "ipr/follower/door")):
+        file.write_text(json.dumps({"settings": {"world_digest": digest}, "rows": [_row(name, base)]}))
+    script.merge(argparse.Namespace(results=target, merge=[part]))
+    merged = target.read_text()
+    assert json.loads(merged)["settings"]["world_digest"] == "aaaa"  # taken from its first part
+    refusal = r"other.json: settings.world_digest: .* digest bbbb, the merged file's on aaaa"
+    with pytest.raises(SystemExit, match=refusal):
+        script.merge(argparse.Namespace(results=target, merge=[other]))
+    assert target.read_text() == merged  # nothing of the refused merge was written

@@ -57,6 +57,7 @@ from vlnkit.attacks.study_world import (  # noqa: F401  (the study's names, as p
     house_digest_of,
     scan_digests,
     study_world,
+    world_digest,
     world_prefix,
     world_tag,
 )

@@ -79,6 +79,14 @@ def house_digest_of(world: Path) -> str:
     return _files_digest(world, (p for sub in HOUSE_FILES for p in sorted((world / sub).rglob("*"))))
 
 
+def world_digest(world: Path) -> str:
+    """Digest of every file of a built world (houses, nav-graphs, paths and instructions, ``world.json``)
+    over relative paths and bytes, the build's own cache (``.build/``) left out: two builds with the same
+    digest give the same rows."""
+    files = sorted(p for p in world.rglob("*") if ".build" not in p.relative_to(world).parts)
+    return _files_digest(world, files)
+
+
 def _files_digest(world: Path, paths: Iterable[Path]) -> str:
     """Digest of the files among ``paths``, in order: each one's path relative to ``world``, then its
     bytes."""
