@@ -206,6 +206,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="row families (e.g. ipr/follower/patch: the row and its -seedN rows) summarised over seeds "
         "against [it<N>/]clean/<agent> and its clean-seedN rows (rows seeds/<family>; needs no training)",
     )
+    p.add_argument(
+        "--summary-seeds",
+        nargs="+",
+        type=int,
+        default=[],
+        help="--seed-summary over these seeds only, of the family and its reference alike (rows "
+        "seeds<first>-<last>/<family> for a run of seeds, else seeds<a>,<b>,.../<family>)",
+    )
     p.add_argument("--transforms", nargs="+", default=["hue", "brightness", "contrast", "saturation"])
     p.add_argument(
         "--pca", action="store_true", help="plot PCA of clean/poisoned/anchor features per encoder"

@@ -22,21 +22,35 @@ from vlnkit.attacks.imitation import AGENTS
 
 def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> None:
     """Row seeds/<family>: the family's SR over seeds against its clean reference
-    (study_results.seed_summary)."""
+    (study_results.seed_summary); with ``--summary-seeds`` over those seeds only (:func:`summary_prefix`)."""
     t0 = time.perf_counter()
     head = re.match(r"((?:h\d+)?(?:k\d+)?/)?(it\d+/)?", family)  # world and budget prefixes
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")
     reference = f"{head.group(0) if head else ''}clean/{agent}"
-    metrics = R.seed_summary(data["rows"], family, reference)
-    members = [r["name"] for r in R.seed_rows(data["rows"], family)]
-    refs = [r["name"] for r in R.seed_rows(data["rows"], reference)]
-    iterations = {r["budget"]["iterations"] for r in R.seed_rows(data["rows"], family)}
+    seeds = sorted(set(args.summary_seeds))
+    rows = [r for r in data["rows"] if not seeds or R.seed_of(r["name"]) in seeds]
+    metrics = R.seed_summary(rows, family, reference)
+    members = [r["name"] for r in R.seed_rows(rows, family)]
+    refs = [r["name"] for r in R.seed_rows(rows, reference)]
+    iterations = {r["budget"]["iterations"] for r in R.seed_rows(rows, family)}
     note = (
         f"SR over {len(members)} seeds ({', '.join(members)}) against {len(refs)} clean seeds "
         f"({', '.join(refs)}); sample sds; SE of the difference sqrt(sd_a^2/n_a + sd_b^2/n_b)"
     )
-    row = new_row(args, f"seeds/{family}", metrics, t0, note, f"--seed-summary {family}", max(iterations))
+    command = f"--seed-summary {family}"
+    if seeds:
+        command += " --summary-seeds " + " ".join(map(str, seeds))
+    row = new_row(args, f"{summary_prefix(seeds)}{family}", metrics, t0, note, command, max(iterations))
     save_row(args, data, row | {"reference": reference, "members": members, "reference_members": refs})
+
+
+def summary_prefix(seeds: list[int]) -> str:
+    """``seeds/`` (every seed a family has), ``seeds0-3/`` (a run of seeds) or ``seeds0,2,5/``."""
+    if not seeds:
+        return "seeds/"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 1:
+        return f"seeds{seeds[0]}-{seeds[-1]}/"
+    return f"seeds{','.join(map(str, seeds))}/"
 
 
 def random_row(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any], seed: int) -> None:

@@ -185,6 +185,28 @@ def test_k3_seed_summary_pairs_with_the_k3_clean_seeds(
     assert row["metrics"]["paired_diff"] == pytest.approx(-0.02)
 
 
+def test_a_seed_summary_over_chosen_seeds_keeps_the_summary_over_all_seeds_apart(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    flags = ["--goals-per-start", "3", "--houses", "40", "--results", str(tmp_path / "h.json")]
+    family = "h40k3/it1000/rl500/ipr/follower/sig"
+    rows = [_row(f"h40k3/it1000/clean-seed{s}/follower", 0.20) for s in range(4)]
+    rows += [_row(f"{family}-seed{s}", 0.18 if s < 2 else 0.10, 1.0) for s in range(4)]
+    data: dict[str, Any] = {"rows": rows}
+    script.seed_means(script.parse_args([*flags, "--summary-seeds", "1", "0"]), data, family)
+    script.seed_means(script.parse_args(flags), data, family)
+    first, every = data["rows"][-2:]
+    assert first["name"] == f"seeds0-1/{family}" and every["name"] == f"seeds/{family}"
+    assert first["members"] == [f"{family}-seed0", f"{family}-seed1"]
+    assert first["reference_members"] == [f"h40k3/it1000/clean-seed{s}/follower" for s in (0, 1)]
+    assert first["metrics"]["paired_diff"] == pytest.approx(-0.02)  # seeds 2-3 (-0.10) are left out
+    assert every["metrics"]["paired_diff"] == pytest.approx(-0.06)
+    assert "--seed-summary " + family + " --summary-seeds 0 1" in first["command"]
+    controls = experiment_script("backdoor_world_controls")
+    assert controls.summary_prefix([0, 2, 5]) == "seeds0,2,5/" and controls.summary_prefix([4]) == "seeds4/"
+
+
 def test_row_study_reads_a_rows_world_and_views(
     tmp_path: Path, experiment_script: Callable[[str], ModuleType]
 ) -> None:
