@@ -78,14 +78,27 @@ LOAD_NOTE = "timings taken while other jobs shared the 2 cores"
 
 def machine_record(*, full_platform: bool = False, threads: int = 1, **extra: str) -> dict[str, Any]:
     """RESULTS.md's ``machine`` entry of a CPU run: python, torch (and the OS with ``full_platform``),
-    threads, device, then ``extra`` (a load note, an LLM server)."""
+    threads, device and the CPU's model, then ``extra`` (a load note, an LLM server). The CPU is named
+    because trained weights differ across CPU types (floating-point kernels), though not the code."""
     import platform
 
     import torch
 
     os_entry = {"platform": platform.platform()} if full_platform else {}
     return {"python": platform.python_version(), "torch": torch.__version__, **os_entry,
-            "threads": threads, "device": "cpu", **extra}
+            "threads": threads, "device": "cpu", "cpu": cpu_model(), **extra}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux ``/proc/cpuinfo``; else ``platform.processor()``, or "unknown")."""
+    import platform
+
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
 
 
 def load_results(path: Path, experiment: str, settings: dict[str, Any], **machine: str) -> dict[str, Any]:

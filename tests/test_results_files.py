@@ -58,8 +58,10 @@ def test_machine_record_names_the_interpreter_torch_and_the_cpu_then_the_extras(
         "platform": platform.platform(),
         "threads": 1,
         "device": "cpu",
+        "cpu": module.cpu_model(),
         "note": module.LOAD_NOTE,
     }
+    assert record["cpu"] and record["cpu"] != "unknown"  # this Linux machine names its CPU
     assert "platform" not in module.machine_record(llm_server="xllamacpp")
     assert module.machine_record(threads=2)["threads"] == 2
 
