@@ -82,7 +82,7 @@ def house_digest_of(world: Path) -> str:
 def world_digest(world: Path) -> str:
     """Digest of every file of a built world (houses, nav-graphs, paths and instructions, ``world.json``)
     over relative paths and bytes, the build's own cache (``.build/``) left out: two builds with the same
-    digest give the same rows."""
+    digest hold the same houses and episodes (rows trained on them can still differ across CPU types)."""
     files = sorted(p for p in world.rglob("*") if ".build" not in p.relative_to(world).parts)
     return _files_digest(world, files)
 
