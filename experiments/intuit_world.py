@@ -66,6 +66,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from results_rows import cpu_model
 
 from vlnkit.agents.baselines import make_continuous_baseline
 from vlnkit.agents.cma import CMAConfig, Seq2SeqCEConfig
@@ -283,6 +284,7 @@ def load_results(args: argparse.Namespace) -> dict[str, Any]:
             "torch": torch.__version__,
             "threads": 1,
             "device": "cpu",
+            "cpu": cpu_model(),  # trained rows differ across CPU types at the seed-noise level
             "note": "timings taken while other jobs shared the 2 cores",
         },
         "settings": {},

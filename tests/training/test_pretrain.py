@@ -215,17 +215,13 @@ def test_pretrain_help_documents_every_field() -> None:
 def pretrain_ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
                         config: dict[str, object], model: dict[str, object]) -> None:
     """One rank of a 2-process gloo pretraining run (for ``torch.multiprocessing.spawn``)."""
-    from vlnkit.training.distributed import shutdown
+    from vlnkit.training.distributed import fit_on_ranks
     from vlnkit.training.testing import join_gloo
 
-    info = join_gloo(rank, world_size, port)
-    try:
-        seed_everything(0)
-        agent = TransformerAgent(TransformerConfig.from_dict(model))
-        _fit(Pretrainer(PretrainConfig.from_dict(config), agent, Scenes(connectivity, cache=False),
-                        grid_episodes(), run_dir, dist=info))
-    finally:
-        shutdown(info)
+    join_gloo(rank, world_size, port)
+    fit_on_ranks("cpu", 0, lambda info: Pretrainer(
+        PretrainConfig.from_dict(config), TransformerAgent(TransformerConfig.from_dict(model)),
+        Scenes(connectivity, cache=False), grid_episodes(), run_dir, dist=info), lambda _: None, "")
 
 
 def test_two_process_pretraining_equals_one_process(grid: Scenes, tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ all-reduces the gradients; only rank 0 writes the run folder. Outside ``torchrun
 
 from __future__ import annotations
 
+import gc
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -95,16 +96,34 @@ def fit_on_ranks(
     info = init_distributed(device_choice)
     try:
         seed_everything(seed)
-        trainer = make_trainer(info)
-        try:
-            stats: dict[str, float] = trainer.fit()
-        finally:
-            trainer.close()
+        stats = _fit_and_close(make_trainer(info))
+        leave_together(info)
     finally:
         shutdown(info)
     if info.is_main:
         log(done)
     return stats
+
+
+def _fit_and_close(trainer: Any) -> dict[str, float]:
+    try:
+        stats: dict[str, float] = trainer.fit()
+    finally:
+        trainer.close()
+    return stats
+
+
+def leave_together(info: DistInfo) -> None:
+    """Before a finished rank leaves the group: free what holds the group, then wait for every rank.
+
+    Without this, a 2-rank gloo run whose rank 1 finished first sometimes died in rank 1 with
+    SIGABRT ("terminate called without an active exception"; once in 39 runs of a bare DDP loop,
+    once in a full test run). The likely cause: a DDP wrapper still holds the group after
+    ``destroy_process_group``, so gloo tears it down at interpreter exit while rank 0 is busy.
+    """
+    if info.distributed:
+        gc.collect()  # the trainer (and its DDP wrapper) may sit in a reference cycle
+        dist.barrier()
 
 
 def wrap(module: nn.Module, info: DistInfo) -> nn.Module:

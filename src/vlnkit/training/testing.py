@@ -201,20 +201,14 @@ def join_gloo(rank: int, world_size: int, port: int) -> Any:
 def ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
                config: dict[str, Any]) -> None:
     """One rank of a tiny gloo DDP run on the grid (for ``torch.multiprocessing.spawn``)."""
-    from vlnkit.training.checkpoint import seed_everything
     from vlnkit.training.config import TrainConfig
-    from vlnkit.training.distributed import shutdown
+    from vlnkit.training.distributed import fit_on_ranks
     from vlnkit.training.trainer import Trainer
 
-    info = join_gloo(rank, world_size, port)
-    try:
-        seed_everything(0)
-        trainer = Trainer(TrainConfig.from_dict(config), TinyPolicy(), Scenes(connectivity, cache=False),
-                          grid_episodes(), run_dir, dist=info)
-        trainer.fit()
-        trainer.close()
-    finally:
-        shutdown(info)
+    join_gloo(rank, world_size, port)
+    fit_on_ranks("cpu", 0, lambda info: Trainer(TrainConfig.from_dict(config), TinyPolicy(),
+                                                Scenes(connectivity, cache=False), grid_episodes(), run_dir,
+                                                dist=info), lambda _: None, "")
 
 
 def tiny_run(connectivity: str, run_dir: str, config: dict[str, Any],
