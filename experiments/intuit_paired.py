@@ -1,14 +1,18 @@
-"""CMA vs seq2seq paired by training seed, per budget, from ``intuit_world.py``'s results file.
+"""Two rows paired by training seed, per budget, from ``intuit_world.py``'s results file.
 
-No training. For each budget (TF@150 is the plain row, TF@N the ``@N`` row), the per-seed
-difference CMA - seq2seq in SR (and sr_stop, SPL) points, its mean and paired SE (sd of the
-per-seed differences / sqrt(n)), and the "clear margin" rule committed before the K = 3 rows
-existed (issue 11's status file, commit 1d01db7): mean >= 5 points, > 2 paired SE, positive on
-every seed. With ``--runs`` (the rows' run folders, holding ``val_unseen_outcomes.json``) also
-the goals each model reaches beyond the first at a start pose: on a world with K goals per start
-a policy that ignores the instruction reaches at most one, so these need the words.
+No training. For each pair A B (default CMA and seq2seq; ``--pair`` again for more) and each
+budget (TF@150 is the plain row, TF@N the ``@N`` row): the per-seed difference A - B in SR (and
+sr_stop, SPL) points, its mean and paired SE (sd of the per-seed differences / sqrt(n)), the
+"clear margin" rule committed before the K = 3 rows existed (issue 11's status file, commit
+1d01db7: mean >= 5 points, > 2 paired SE, positive on every seed), and the same rule for B over A.
+With ``--runs`` (the rows' run folders, holding ``val_unseen_outcomes.json``) also the goals each
+row reaches beyond the first at a start pose: on a world with K goals per start a policy that
+ignores the instruction reaches at most one, so these need the words.
 
     python experiments/intuit_paired.py --budgets 150 300 450 --runs runs/issue11/intuitk3/runs
+    python experiments/intuit_paired.py --results experiments/results/intuit_world_k3_s15.json --seeds 0 1 2 \
+        --budgets 150 300 --pair cma/law/tf/i15/decay cma/law/tf/i1 \
+        --pair cma/law/tf/i15/uniform cma/law/tf/i1
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from intuit_world import run_folder_name
+from intuit_world import OUTCOMES, run_folder_name
 
 from vlnkit.io import read_json
 
@@ -35,7 +39,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--budgets", type=int, nargs="+", default=[150, 300, 450])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     p.add_argument("--runs", type=Path, help="run folders with val_unseen_outcomes.json (goals per pose)")
-    return p.parse_args(argv)
+    p.add_argument("--pair", nargs=2, action="append", metavar=("A", "B"),
+                   help=f"rows compared as A - B (repeatable; default {CMA} {SEQ})")
+    args = p.parse_args(argv)
+    args.pair = [tuple(x) for x in args.pair or [(CMA, SEQ)]]
+    return args
 
 
 def row_key(name: str, budget: int) -> str:
@@ -93,33 +101,33 @@ def line(label: str, diffs: list[float]) -> str:
 def main() -> None:
     args = parse_args()
     rows = seed_rows(args.results, args.world)
-    seeds = [
-        s
-        for s in args.seeds
-        if all(s in rows.get(row_key(n, b), {}) for n in (CMA, SEQ) for b in args.budgets)
-    ]
-    print(f"seeds with every row: {seeds}")
+    for a, b in args.pair:
+        compare(args, rows, a, b)
+
+
+def compare(args: argparse.Namespace, rows: dict[str, dict[int, dict[str, float]]], a: str, b: str) -> None:
+    """Print A - B per budget (SR, sr_stop, SPL; both rules on SR) and, with --runs, goals per pose."""
+    keys = [row_key(n, k) for n in (a, b) for k in args.budgets]
+    seeds = [s for s in args.seeds if all(s in rows.get(key, {}) for key in keys)]
+    print(f"#### {a} - {b}; seeds with every row: {seeds}")
     for metric in ("sr", "sr_stop", "spl"):
-        print(f"== CMA - seq2seq, {metric} points")
-        for b in args.budgets:
-            diffs = [
-                100 * (rows[row_key(CMA, b)][s][metric] - rows[row_key(SEQ, b)][s][metric]) for s in seeds
-            ]
-            print(line(f"TF@{b}", diffs) + (f"\n    rule: {clear_margin(diffs)}" if metric == "sr" else ""))
+        print(f"== {a} - {b}, {metric} points")
+        for k in args.budgets:
+            diffs = [100 * (rows[row_key(a, k)][s][metric] - rows[row_key(b, k)][s][metric]) for s in seeds]
+            rules = (f"\n    rule, A over B: {clear_margin(diffs)}"
+                     f"\n    rule, B over A: {clear_margin([-d for d in diffs])}")
+            print(line(f"TF@{k}", diffs) + (rules if metric == "sr" else ""))
     if args.runs is None:
         return
     print("== goals beyond the first per start pose (needs the words)")
-    for b in args.budgets:
-        files = {
-            n: [args.runs / run_folder(n, b, s) / "val_unseen_outcomes.json" for s in seeds]
-            for n in (CMA, SEQ)
-        }
+    for k in args.budgets:
+        files = {n: [args.runs / run_folder(n, k, s) / OUTCOMES for s in seeds] for n in (a, b)}
         if not all(f.is_file() for fs in files.values() for f in fs):
-            print(f"TF@{b}: not every run folder has val_unseen_outcomes.json (older rows)")
+            print(f"TF@{k}: not every run folder has val_unseen_outcomes.json (older rows)")
             continue
         counts = {n: [extra_goals(read_json(f)["episodes"]) for f in fs] for n, fs in files.items()}
-        print(f"TF@{b}: CMA {counts[CMA]}, seq2seq {counts[SEQ]}")
-        print(line("  CMA - seq2seq", [float(c - q) for c, q in zip(counts[CMA], counts[SEQ], strict=True)]))
+        print(f"TF@{k}: {a} {counts[a]}, {b} {counts[b]}")
+        print(line(f"  {a} - {b}", [float(c - q) for c, q in zip(counts[a], counts[b], strict=True)]))
 
 
 if __name__ == "__main__":

@@ -56,3 +56,26 @@ def test_extra_goals_count_goals_beyond_the_first_per_start_pose(
     pose_a = [ep(0, 10, 1), ep(0, 20, 1), ep(0, 30, 1), ep(0, 10, 1)]  # 3 goals reached: 2 beyond the first
     pose_b = [ep(5, 10, 0), ep(5, 20, 1)]  # 1 goal: none beyond
     assert X.extra_goals(pose_a + pose_b) == 2 and X.extra_goals([ep(0, 1, 0)]) == 0
+
+
+def test_any_pair_of_rows_compares_both_ways(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType], capsys
+) -> None:
+    X = experiment_script("intuit_paired")
+    assert X.parse_args([]).pair == [(X.CMA, X.SEQ)]
+    rows = []
+    for seed, (i1, i15) in enumerate([(0.30, 0.20), (0.25, 0.18), (0.28, 0.21)]):
+        tail = f"/seed{seed}" if seed else ""
+        for name, sr in (("cma/law/tf/i1", i1), ("cma/law/tf/i15/decay", i15)):
+            metrics = dict.fromkeys(("sr", "sr_stop", "spl"), sr)
+            rows.append({"name": f"{name}@300{tail}", "world": "w", "metrics": metrics})
+    results = tmp_path / "r.json"
+    results.write_text(json.dumps({"rows": rows}))
+    args = X.parse_args(["--results", str(results), "--world", "w", "--budgets", "300",
+                         "--pair", "cma/law/tf/i15/decay", "cma/law/tf/i1"])
+    assert args.pair == [("cma/law/tf/i15/decay", "cma/law/tf/i1")]
+    X.compare(args, X.seed_rows(results, "w"), *args.pair[0])
+    out = capsys.readouterr().out
+    assert "seeds with every row: [0, 1, 2]" in out and "TF@300" in out and "-8.0 (SE" in out
+    fail, win = "'mean >= 5': False, '> 2 SE': False, 'positive on every seed': False", "'mean >= 5': True"
+    assert f"rule, A over B: {{{fail}}}" in out and "rule, B over A: {" + win in out
