@@ -61,7 +61,7 @@ NEAR = 0.8  # cos to f_anchor above which a planted view counts as near the anch
 BINS = (20, 100, 300, 1000)  # px: lower edges of the size bins; the last bin is open
 BATCH = 60  # the study's evaluation batch (pipeline.attack_rate)
 # backdoor_world.py flags that name a run folder this probe does not rebuild
-UNSUPPORTED = ("--init-seed", "--poison-seed", "--early-poison", "--poison-rates")
+UNSUPPORTED = ("--init-seed", "--poison-seed", "--early-poison")
 
 
 def probe_parser(doc: str, results: Path) -> argparse.ArgumentParser:
@@ -104,6 +104,8 @@ def _row_parser() -> argparse.ArgumentParser:
     p.add_argument("--triggers", nargs="+", default=[])
     p.add_argument("--recipes", nargs="+", default=[])
     p.add_argument("--rl-start", type=int, default=0)  # names rl<K> run folders of the RL recipes
+    p.add_argument("--rl-weight", type=float, default=P.RL_WEIGHT)  # names rlw<W> run folders
+    p.add_argument("--poison-rates", type=float, nargs="+", default=[])  # one: names rate<R> run folders
     P.add_study_arguments(p)
     return p
 
@@ -118,9 +120,10 @@ def row_setup(
     args, _ = _row_parser().parse_known_args(words[2:])
     if bad or len(args.triggers) != 1 or len(args.recipes) != 1 or len(args.agents) != 1:
         raise ConfigError(f"row {row['name']!r}: command {row['command']!r} is not one plain trigger row")
-    if len(args.backdoor_seeds) > 1:
-        raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds")
-    setup = P.Setup(out, **P.study_kwargs(args), rl_start=args.rl_start)
+    if len(args.backdoor_seeds) > 1 or len(args.poison_rates) > 1:
+        raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds or --poison-rates")
+    setup = P.Setup(out, **P.study_kwargs(args), rl_start=args.rl_start, rl_weight=args.rl_weight)
+    setup.poison_rate = args.poison_rates[0] if args.poison_rates else setup.poison_rate
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
     if physical_only and (recipe.startswith("clean") or trigger in P.DIGITAL):

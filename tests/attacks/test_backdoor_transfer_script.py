@@ -106,6 +106,16 @@ def test_a_rows_command_names_its_run_folder(T: ModuleType, tmp_path: Path) -> N
     setup, recipe, trigger, agent, seed = T.row_setup(rl50, tmp_path, physical_only=False)
     run50 = T.P.run_dir_of(setup, recipe, trigger, seed, agent)
     assert run50.name == "ipr-follower-patch-w10-v3-twins-rl50-seed3"  # as the stored rl50 folders
+    h40 = _row(  # a session-14 row: one poisoning rate and an A2C weight name the folder
+        "h40k3/it1000/rl500/rlw0.1/rate-0.1/ipr/follower/door@red_arched-seed1",
+        "--out runs/x --triggers door@red_arched --recipes ipr --iterations 1000 --see2stop-weight 10 "
+        "--trigger-views 3 --poison-rates 0.1 --backdoor-seeds 1 --clean-twins --rl-start 500 "
+        "--rl-weight 0.1 --goals-per-start 3 --houses 40 --results y.json",
+    )
+    setup, recipe, trigger, agent, seed = T.row_setup(h40, tmp_path)
+    assert T.P.run_dir_of(setup, recipe, trigger, seed, agent).name == (
+        "h40k3-ipr-follower-door@red_arched-w10-rate0.1-v3-twins-rl500-rlw0.1-it1000-seed1"
+    )
     (run / "checkpoint").mkdir(parents=True)
     recorded = {**door, "checkpoint": f"a/{run.name}/checkpoint"}
     setup, recipe, trigger, agent, seed = T.row_setup(door, tmp_path)
@@ -118,6 +128,7 @@ def test_a_rows_command_names_its_run_folder(T: ModuleType, tmp_path: Path) -> N
         "--triggers patch --recipes ipr",
         "--triggers door --recipes ipr see2stop",
         "--triggers door --recipes ipr --init-seed 2",
+        "--triggers door --recipes ipr --poison-rates 0.1 0.2",
         "--triggers door --recipes clean",
     )
     for bad in bad_commands:
