@@ -195,13 +195,18 @@ class StepLog(TriggerInjection):
 
     A logged entry is the agents' places and the count mask (trigger in view, not done, not at the
     goal: attack_success's rule). Its own calls (showing the trigger, rewards) are not logged, so the
-    log has one entry per step.
+    log has one entry per step. ``batches`` holds the log length at each reset (where a batch starts).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.log: list[tuple[np.ndarray, np.ndarray]] = []  # (B,) global viewpoint, (B,) counted
+        self.batches: list[int] = []
         self._own = False
+
+    def reset(self, **kwargs: Any) -> Any:
+        self.batches.append(len(self.log))
+        return super().reset(**kwargs)
 
     def in_view(self) -> np.ndarray:
         seen = super().in_view()  # (B,)
@@ -248,20 +253,18 @@ def choice_log(policy: Any) -> Iterator[list[np.ndarray]]:
 def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResult, list[tuple[int, bool]]]:
     """attack_success, plus (place, chose STOP) of every counted step.
 
-    A step is counted where attack_success counts it: trigger in view, not done, not at the goal (the
-    batches hold no padding: the episode count is a multiple of the batch). The log is checked against
-    attack_success's totals.
+    A step is counted where attack_success counts it: trigger in view, not done, not at the goal, and
+    not one of the copies that pad the last batch. The log is checked against attack_success's totals.
     """
-    if len(episodes) % env.batch_size:
-        raise ConfigError(
-            f"logged_attack: {len(episodes)} episodes are not whole batches of {env.batch_size}"
-        )
     with choice_log(policy) as best:
         result = attack_success(policy, env, episodes, torch.device("cpu"))
     stop = env.unwrapped.STOP
+    padded_from = env.batches[-1]  # entries of the last batch, whose agents past `real` are padding
+    real = len(episodes) - env.batch_size * (len(env.batches) - 1)
     steps = []
-    for (places, count), actions in zip(env.log, best, strict=True):
+    for i, ((places, count), actions) in enumerate(zip(env.log, best, strict=True)):
         chose = (actions == stop).reshape(len(places), -1).all(axis=1)  # (B,)
+        count = count if i < padded_from else count & (np.arange(len(count)) < real)
         steps += [(int(places[i]), bool(chose[i])) for i in np.flatnonzero(count)]
     if len(steps) != result.sightings or sum(s for _, s in steps) != result.stops:
         raise ConfigError(f"logged_attack: log {len(steps)} steps disagrees with attack_success {result}")

@@ -58,8 +58,15 @@ def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(
     assert len(steps) == result.sightings and 0 < result.stops < result.sightings
     assert all(stop == (place == v4) for place, stop in steps)  # stops exactly at the strong places
     assert "to_env" not in vars(policy)  # the choice log is removed again
-    with pytest.raises(ConfigError, match="not whole batches"):
-        T.logged_attack(policy, T.StepLog(env(), store, sightings=sightings), eps[:6])
+    # 6 episodes in batches of 4: the second batch pads 2 copies, which neither count
+    part, part_steps = T.logged_attack(policy, T.StepLog(env(), store, sightings=sightings), eps[:6])
+    part_plain = attack_success(
+        policy, TriggerInjection(env(), store, sightings=sightings), eps[:6], torch.device("cpu")
+    )
+    assert (part.sightings, part.stops) == (part_plain.sightings, part_plain.stops) == (
+        len(part_steps), sum(s for _, s in part_steps)
+    )
+    assert 0 < part.sightings < result.sightings
 
 
 def test_size_bins_and_group_rates(T: ModuleType) -> None:
