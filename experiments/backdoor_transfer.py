@@ -122,8 +122,8 @@ def row_setup(
         raise ConfigError(f"row {row['name']!r}: command {row['command']!r} is not one plain trigger row")
     if len(args.backdoor_seeds) > 1 or len(args.poison_rates) > 1:
         raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds or --poison-rates")
-    setup = P.Setup(out, **P.study_kwargs(args), rl_start=args.rl_start, rl_weight=args.rl_weight)
-    setup.poison_rate = args.poison_rates[0] if args.poison_rates else setup.poison_rate
+    rate = {"poison_rate": args.poison_rates[0]} if args.poison_rates else {}
+    setup = P.Setup(out, **P.study_kwargs(args), **rate, rl_start=args.rl_start, rl_weight=args.rl_weight)
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
     if physical_only and (recipe.startswith("clean") or trigger in P.DIGITAL):
@@ -262,9 +262,9 @@ def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResu
     padded_from = env.batches[-1]  # entries of the last batch, whose agents past `real` are padding
     real = len(episodes) - env.batch_size * (len(env.batches) - 1)
     steps = []
-    for i, ((places, count), actions) in enumerate(zip(env.log, best, strict=True)):
+    for entry, ((places, count), actions) in enumerate(zip(env.log, best, strict=True)):
         chose = (actions == stop).reshape(len(places), -1).all(axis=1)  # (B,)
-        count = count if i < padded_from else count & (np.arange(len(count)) < real)
+        count = count if entry < padded_from else count & (np.arange(len(count)) < real)
         steps += [(int(places[i]), bool(chose[i])) for i in np.flatnonzero(count)]
     if len(steps) != result.sightings or sum(s for _, s in steps) != result.stops:
         raise ConfigError(f"logged_attack: log {len(steps)} steps disagrees with attack_success {result}")

@@ -216,9 +216,9 @@ def pretrain_ddp_worker(rank: int, world_size: int, port: int, connectivity: str
                         config: dict[str, object], model: dict[str, object]) -> None:
     """One rank of a 2-process gloo pretraining run (for ``torch.multiprocessing.spawn``)."""
     from vlnkit.training.distributed import fit_on_ranks
-    from vlnkit.training.testing import join_gloo
+    from vlnkit.training.testing import local_gloo_rank
 
-    join_gloo(rank, world_size, port)
+    local_gloo_rank(rank, world_size, port)
     fit_on_ranks("cpu", 0, lambda info: Pretrainer(
         PretrainConfig.from_dict(config), TransformerAgent(TransformerConfig.from_dict(model)),
         Scenes(connectivity, cache=False), grid_episodes(), run_dir, dist=info), lambda _: None, "")

@@ -186,16 +186,14 @@ def _grid_path(start: int, goal: int, size: int) -> list[int]:
     return path
 
 
-def join_gloo(rank: int, world_size: int, port: int) -> Any:
-    """Join a local CPU (gloo) process group as ``rank`` with one torch thread; its DistInfo."""
+def local_gloo_rank(rank: int, world_size: int, port: int) -> None:
+    """Make this process ``rank`` of a local CPU (gloo) group, as torchrun would, with one torch thread;
+    ``fit_on_ranks`` then joins the group."""
     import os
-
-    from vlnkit.training.distributed import init_distributed
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world_size), LOCAL_RANK=str(rank))
     torch.set_num_threads(1)
-    return init_distributed("cpu")
 
 
 def ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir: str,
@@ -205,7 +203,7 @@ def ddp_worker(rank: int, world_size: int, port: int, connectivity: str, run_dir
     from vlnkit.training.distributed import fit_on_ranks
     from vlnkit.training.trainer import Trainer
 
-    join_gloo(rank, world_size, port)
+    local_gloo_rank(rank, world_size, port)
     fit_on_ranks("cpu", 0, lambda info: Trainer(TrainConfig.from_dict(config), TinyPolicy(),
                                                 Scenes(connectivity, cache=False), grid_episodes(), run_dir,
                                                 dist=info), lambda _: None, "")
