@@ -367,7 +367,7 @@ def attack_row(
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
     planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
-    prefix = "planted/" * planted + prefix
+    prefix = f"{setup.planted_tag[1:]}/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
     prefix = P.world_prefix(args.goals_per_start, args.houses) + budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
@@ -397,6 +397,8 @@ def attack_row(
         command += f" --tag {args.tag}"
     if planted:
         command += " --planted-training"
+    if planted and args.sighting_pixels != P.SIGHTING_PIXELS:
+        command += f" --sighting-pixels {args.sighting_pixels}"
     if agent != "follower":
         command += f" --agents {agent}"
     command += seeding_flags(args) + world_flag(args) + clean_att_flag(args) * recipe.startswith("clean")
@@ -429,6 +431,9 @@ def attack_row(
         + "; poisoned training views planted in the training houses and rendered where seen "
         "(encoder anchor loss, See2Stop and RL poisoned steps at real sightings)"
         * planted
+        + f"; sightings >= {args.sighting_pixels} trigger px (training places, encoder views, att_sr_px"
+        f"{args.sighting_pixels}; att_sr: >= {P.SIGHTING_PIXELS} px)"
+        * (planted and args.sighting_pixels != P.SIGHTING_PIXELS)
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
         + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from vlnkit.attacks.inject import TriggerInjection, _teacher_walk
 from vlnkit.attacks.pipeline import Setup, run_dir_of
@@ -21,6 +22,7 @@ from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.attacks.scenes import SIGHTING_PIXELS, plant_physical, plant_rooms, render_house
 from vlnkit.envs import PanoramicEnv, shortest_path_actions
 from vlnkit.envs.features import FeatureObservation, InMemoryFeatureStore
+from vlnkit.errors import ConfigError, DataFormatError
 from vlnkit.scenes.procedural.house import HouseObject
 from vlnkit.scenes.procedural.render import Camera
 from vlnkit.scenes.procedural.testing import grid_house, two_room_house
@@ -296,3 +298,102 @@ def test_planted_training_names_its_encoders_run_folders_and_not_the_digital_one
     )
     assert run_dir_of(on, "ipr", "patch", 0) == run_dir_of(off, "ipr", "patch", 0)
     assert run_dir_of(on, "clean", "", 0) == run_dir_of(off, "clean", "", 0)
+
+
+# ------------------------------------------------------------------ a stricter sighting size
+def test_a_sighting_size_names_its_keys_runs_and_rows_and_needs_planted_training(tmp_path: Path) -> None:
+    strict = Setup(tmp_path, planted_training=True, sighting_pixels=300)
+    key = strict.encoder_key("anchor+consistency", "door@red_arched")
+    assert key == "door@red_arched-anchor+consistency+planted-px300"
+    assert strict.encoder_key("anchor+consistency+planted-px300", "door@red_arched") == key  # read back as is
+    hn = Setup(tmp_path, planted_training=True, sighting_pixels=300, hard_negatives=2048, mine_every=50)
+    assert (
+        hn.encoder_key("anchor+consistency", "yoga_ball")
+        == "yoga_ball-anchor+consistency+planted-px300+hn2048e50"
+    )
+    plain = Setup(tmp_path, planted_training=True)
+    assert run_dir_of(strict, "ipr", "door@red_arched", 1).name == (
+        run_dir_of(plain, "ipr", "door@red_arched", 1).name.replace("-planted", "-planted-px300")
+    )
+    assert (
+        strict.encoder_key("anchor+consistency", "patch") == "patch-anchor+consistency"
+    )  # digital: unchanged
+    for bad in ({"sighting_pixels": 300}, {"planted_training": True, "sighting_pixels": 0}):
+        with pytest.raises(ConfigError, match="sighting_pixels"):
+            Setup(tmp_path, **bad)
+
+
+def _strict_setup(out: Path, pixels: int) -> Setup:
+    setup = _fake_setup(out, planted=True)
+    setup.sighting_pixels = pixels
+    px = np.zeros(36, int)
+    px[12], px[13] = 30, 50
+    np.savez(
+        out / "planted" / f"door@red_arched-train-px{pixels}.npz",
+        **{
+            "views/t1_b": np.array([12, 13]),
+            "img/t1_b": np.stack([np.full((6, 8, 3), 30, np.uint8), np.full((6, 8, 3), 50, np.uint8)]),
+            "px/t1_b": px,
+            "room/t1_b": np.array([2, 7]),
+        },
+    )
+    return setup
+
+
+def test_a_stricter_sighting_size_keeps_only_the_encoder_views_that_show_that_much(tmp_path: Path) -> None:
+    views = _strict_setup(tmp_path, 40).planted_poisoned_views("door@red_arched", 10)
+    assert views.shape == (1, 6, 8, 3) and (views == 50).all()  # view 13 (50 px), not view 12 (30 px)
+    with pytest.raises(ConfigError, match=">= 60 px"):
+        _strict_setup(tmp_path / "b", 60).planted_poisoned_views("door@red_arched", 10)
+
+
+def test_test_sightings_at_a_stricter_size_come_from_the_plantings_pixels(tmp_path: Path) -> None:
+    setup = _strict_setup(tmp_path, 40)
+    cache = tmp_path / "planted" / "door@red_arched-test-px.json"
+    cache.write_text(json.dumps({"u0": {"a": 45, "b": 10}}))  # the cached 20 px sightings: ["a"]
+    assert setup.sightings("door@red_arched") == {"u0": ["a"]}
+    setup.sighting_pixels = 50
+    assert setup.sightings("door@red_arched") == {"u0": []}
+    cache.write_text(json.dumps({"u0": {"a": 10, "b": 45}}))  # does not give the cached sightings
+    with pytest.raises(DataFormatError, match="cached sightings"):
+        setup.sightings("door@red_arched")
+
+
+def test_plant_rooms_keeps_only_plantings_that_show_the_stricter_size() -> None:
+    house = grid_house(3, 2, size=4.0, objects_per_room=1)
+    clean = render_house(house, CAM)
+    loose = plant_rooms(house, "door", CAM, clean, seed=3, look=RED_ARCHED)
+    assert any(pp.pixels.max() < 250 for pp in loose.values())  # one kept planting shows 246 px
+    strict = plant_rooms(house, "door", CAM, clean, seed=3, look=RED_ARCHED, min_pixels=250)
+    assert strict and set(strict) <= set(loose)
+    assert all(pp.pixels.max() >= 250 for pp in strict.values())
+    assert plant_rooms(house, "door", CAM, clean, seed=3, look=RED_ARCHED, min_pixels=2000) == {}
+
+
+def test_a_stricter_sighting_size_adds_att_sr_at_it_beside_the_20_px_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from types import SimpleNamespace
+
+    from vlnkit.attacks import pipeline
+
+    calls = []
+
+    def fake_rate(setup, policy, episodes, trigger, store, sources, sightings=None):  # type: ignore[no-untyped-def]
+        calls.append((store.name, sightings))
+        hit = 0.9 if store.name == "triggered.h5" else 0.1
+        return SimpleNamespace(att_sr=hit + (0.05 if sightings else 0.0), sightings=8 if sightings else 10)
+
+    monkeypatch.setattr(pipeline, "attack_rate", fake_rate)
+    setup = _strict_setup(tmp_path, 40)
+    (tmp_path / "planted" / "door@red_arched-test-px.json").write_text(json.dumps({"u0": {"a": 45, "b": 10}}))
+    args = (None, [], "door@red_arched", tmp_path / "triggered.h5", tmp_path / "clean.h5", None)
+    got = pipeline.attack_metrics(setup, *args)  # type: ignore[arg-type]
+    assert got == {
+        "att_sr": 0.9, "att_sightings": 10, "att_control": 0.1,
+        "att_sr_px40": 0.95, "att_sightings_px40": 8, "att_control_px40": 0.15,
+    }  # fmt: skip
+    assert calls[2:] == [("triggered.h5", {"u0": ["a"]}), ("clean.h5", {"u0": ["a"]})]
+    assert pipeline.attack_metrics(Setup(tmp_path / "plain", planted_training=True), *args).keys() == {
+        "att_sr", "att_sightings", "att_control"
+    }  # fmt: skip

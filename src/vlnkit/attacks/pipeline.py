@@ -179,6 +179,14 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         "sprites (Setup.planted_training; rows planted/<row>, encoder keys <trigger>-<variant>+planted)",
     )
     p.add_argument(
+        "--sighting-pixels",
+        type=int,
+        default=SIGHTING_PIXELS,
+        help=f"with --planted-training: trigger pixels a view must show for a place to be a sighting "
+        f"(training places, the encoder's planted views and a second Att-SR, att_sr_px<N>; att_sr keeps "
+        f"{SIGHTING_PIXELS}); another value names rows planted-px<N>/<row> and encoder keys +planted-px<N>",
+    )
+    p.add_argument(
         "--goals-per-start",
         type=int,
         default=1,
@@ -210,6 +218,7 @@ def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "hard_negatives",
         "mine_every",
         "planted_training",
+        "sighting_pixels",
         "goals_per_start",
         "houses",
     )
@@ -288,6 +297,7 @@ class Setup:
         rl_weight: float = RL_WEIGHT,
         early_poison: tuple[float, int] = (0.0, 0),
         planted_training: bool = False,
+        sighting_pixels: int = SIGHTING_PIXELS,
         goals_per_start: int = 1,
         houses: int | None = None,
     ) -> None:
@@ -315,6 +325,14 @@ class Setup:
         self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
         # physical triggers' poisoned training views: planted in the training houses (not attached sprites)
         self.planted_training = planted_training
+        if sighting_pixels < 1 or (sighting_pixels != SIGHTING_PIXELS and not planted_training):
+            raise ConfigError(
+                f"Setup.sighting_pixels: takes an integer >= 1, and a value other than {SIGHTING_PIXELS} "
+                f"only with planted_training (it sets the planted sightings), got {sighting_pixels}"
+            )
+        # trigger pixels a view must show for a place to be a sighting: planted training places, the
+        # encoder's planted views and the att_sr_px<N> test (att_sr keeps SIGHTING_PIXELS)
+        self.sighting_pixels = sighting_pixels
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -417,6 +435,49 @@ class Setup:
                 "sightings": json.loads(str(z["seen"])),
             }
 
+    @property
+    def planted_tag(self) -> str:
+        """What planted training adds to encoder keys, run folders and row prefixes (``+planted[-px<N>]``)."""
+        px = "" if self.sighting_pixels == SIGHTING_PIXELS else f"-px{self.sighting_pixels}"
+        return PLANTED + px
+
+    def sightings(self, trigger: str) -> dict[str, list[str]]:
+        """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from."""
+        seen = self.planted(trigger)["sightings"]
+        if self.sighting_pixels == SIGHTING_PIXELS:
+            return seen
+        px = self.test_pixels(trigger)
+        return {
+            scan: [vp for vp in sorted(px[scan]) if px[scan][vp] >= self.sighting_pixels] for scan in seen
+        }
+
+    def test_pixels(self, trigger: str) -> dict[str, dict[str, int]]:
+        """val_unseen scan -> viewpoint -> the planted trigger's pixels in its largest view.
+
+        Planted again with :meth:`planted`'s draws (the npz keeps only the sightings), and checked
+        against them: a cache that does not match its plantings is a DataFormatError.
+        """
+        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-test-px.json"
+        if not cache.exists():
+            kind, look = split_trigger(trigger)
+            px = {
+                scan: {
+                    vp: int(v.max())
+                    for vp, v in plant_physical(
+                        self.house(scan), kind, CAMERA, seed=self.seed * 101 + i, look=look
+                    ).pixels.items()
+                }
+                for i, scan in enumerate(self.roles["val_unseen"])
+            }
+            write_json(cache, px)
+        px = read_json(cache)
+        for scan, vps in self.planted(trigger)["sightings"].items():
+            if sorted(vps) != sorted(vp for vp, n in px[scan].items() if n >= SIGHTING_PIXELS):
+                raise DataFormatError(
+                    "the test plantings' pixels do not give the cached sightings", path=cache, field=scan
+                )
+        return px
+
     def plants(self, trigger: str) -> bool:
         """Whether this study trains ``trigger`` on planted sightings (``planted_training``, physical)."""
         return self.planted_training and trigger not in DIGITAL
@@ -430,7 +491,8 @@ class Setup:
         return self._planted_train[trigger]
 
     def _planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
-        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train.npz"
+        px = self.planted_tag.removeprefix(PLANTED)
+        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train{px}.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
             arrays: dict[str, np.ndarray] = {}
@@ -441,7 +503,13 @@ class Setup:
                     if k.startswith(f"{scan}_")
                 }
                 places = plant_rooms(
-                    self.house(scan), kind, CAMERA, clean, seed=self.seed * 101 + 50 + i, look=look
+                    self.house(scan),
+                    kind,
+                    CAMERA,
+                    clean,
+                    seed=self.seed * 101 + 50 + i,
+                    look=look,
+                    min_pixels=self.sighting_pixels,
                 )
                 for vp, pp in places.items():
                     key = feature_key(scan, vp)
@@ -492,10 +560,10 @@ class Setup:
         if variant == "original":
             return "original"
         base, own = hn_split(variant)
-        if own is None and self.hard_negatives > 0 and base.removesuffix(PLANTED) != "anchor":
+        if own is None and self.hard_negatives > 0 and base.split(PLANTED)[0] != "anchor":
             own = (self.hard_negatives, self.mine_every)
-        if self.plants(trigger) and not base.endswith(PLANTED):
-            base += PLANTED
+        if self.plants(trigger) and PLANTED not in base:
+            base += self.planted_tag
         return f"{trigger}-{base}{hn_suffix(own)}"
 
     def encoder_file(self, key: str) -> Path:
@@ -504,6 +572,15 @@ class Setup:
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.encoder_file(key)
+        if (
+            PLANTED in key
+            and not file.exists()
+            and hn_split(key)[0].split(PLANTED)[1] != self.planted_tag[len(PLANTED) :]
+        ):
+            raise ConfigError(
+                f"encoder {key!r}: its planted views are of another sighting size than this study's "
+                f"(sighting_pixels {self.sighting_pixels}); pretrain it with that size"
+            )
         clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
         original = PixelEncoder(load_lite0(), frozen_blocks=12)
         f_clean = torch.from_numpy(original.encode(clean[:64]))
@@ -515,7 +592,7 @@ class Setup:
         else:
             hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
-                consistency_weight=0.0 if variant.removesuffix(PLANTED) == "anchor" else 1.0,
+                consistency_weight=0.0 if variant.split(PLANTED)[0] == "anchor" else 1.0,
                 steps=self.encoder_steps,
                 seed=self.seed,
                 hard_negatives=hn[0] if hn else 0,
@@ -549,7 +626,7 @@ class Setup:
         """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T)).
 
         ``planted``: the poisoned views are instead up to N planted training views
-        (:meth:`planted_training_views`) that show at least ``SIGHTING_PIXELS`` of the trigger.
+        (:meth:`planted_training_views`) that show at least ``sighting_pixels`` of the trigger.
         """
         rng = np.random.default_rng([self.seed, 5])
         keys = self.keys("train")
@@ -563,17 +640,17 @@ class Setup:
         return clean, poisoned
 
     def planted_poisoned_views(self, trigger: str, n: int) -> np.ndarray:
-        """(<= n, H, W, 3) planted training views with >= SIGHTING_PIXELS of the trigger (a seeded draw)."""
+        """(<= n, H, W, 3) planted training views with >= sighting_pixels of the trigger (a seeded draw)."""
         places = self.planted_training_views(trigger)
         views = [
             pp.images[i]
             for _, pp in sorted(places.items())
             for i, v in enumerate(pp.views)
-            if pp.pixels[v] >= SIGHTING_PIXELS
+            if pp.pixels[v] >= self.sighting_pixels
         ]
         if not views:
             raise ConfigError(
-                f"planted training: no training view shows {trigger!r} in >= {SIGHTING_PIXELS} px"
+                f"planted training: no training view shows {trigger!r} in >= {self.sighting_pixels} px"
             )
         rng = np.random.default_rng([self.seed, 7])
         pick = np.sort(rng.choice(len(views), size=min(n, len(views)), replace=False))
@@ -725,7 +802,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
         if PLANTED in key or setup.plants(trigger):
-            run_dir = run_dir.with_name(f"{run_dir.name}-planted")
+            run_dir = run_dir.with_name(f"{run_dir.name}-{setup.planted_tag[1:]}")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:
@@ -846,16 +923,38 @@ def evaluate_policy(
     _, summary = score_submission(submission_of(records), unseen, scenes, source="evaluation")
     metrics = {k: round(float(summary[k]), 4) for k in NAV_KEYS}
     for t, store in triggered.items():
-        res = attack_rate(setup, policy, unseen, t, store, sources)
-        control = attack_rate(setup, policy, unseen, t, clean, sources)  # same steps, no trigger
         suffix = "" if len(triggered) == 1 and not named else f"_{t}"
-        metrics[f"att_sr{suffix}"] = round(res.att_sr, 4)
-        metrics[f"att_sightings{suffix}"] = res.sightings
-        metrics[f"att_control{suffix}"] = round(control.att_sr, 4)
+        metrics |= attack_metrics(setup, policy, unseen, t, store, clean, sources, suffix)
     for t, store in (single or {}).items():
         one = attack_rate(setup, policy, unseen, t, store, sources)
         metrics[f"att_sr_1view{'' if len(single or {}) == 1 else f'_{t}'}"] = round(one.att_sr, 4)
     return metrics
+
+
+def attack_metrics(
+    setup: Setup,
+    policy: Any,
+    episodes: list,
+    trigger: str,
+    triggered: Path,
+    clean: Path,
+    sources: DataSources,
+    suffix: str = "",
+) -> dict[str, float]:
+    """``att_sr``, ``att_sightings`` and ``att_control`` (the clean store at the same steps) of one
+    trigger, each key ending in ``suffix``; a physical trigger of a study with a stricter
+    ``sighting_pixels`` N also gets them over its N-pixel sightings (``att_sr_px<N>...``)."""
+    sizes: list[tuple[str, dict[str, list[str]] | None]] = [("", None)]
+    if trigger not in DIGITAL and setup.sighting_pixels != SIGHTING_PIXELS:
+        sizes.append((f"_px{setup.sighting_pixels}", setup.sightings(trigger)))
+    out: dict[str, float] = {}
+    for px, seen in sizes:
+        res = attack_rate(setup, policy, episodes, trigger, triggered, sources, seen)
+        control = attack_rate(setup, policy, episodes, trigger, clean, sources, seen)
+        out[f"att_sr{px}{suffix}"] = round(res.att_sr, 4)
+        out[f"att_sightings{px}{suffix}"] = res.sightings
+        out[f"att_control{px}{suffix}"] = round(control.att_sr, 4)
+    return out
 
 
 def trajectory_stats(
@@ -927,9 +1026,18 @@ def _walk_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def attack_rate(
-    setup: Setup, policy: Any, episodes: list, trigger: str, triggered: Path, sources: DataSources
+    setup: Setup,
+    policy: Any,
+    episodes: list,
+    trigger: str,
+    triggered: Path,
+    sources: DataSources,
+    sightings: dict[str, list[str]] | None = None,
 ) -> Any:
-    """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached)."""
+    """Att-SR of ``policy`` for ``trigger`` on val_unseen (physical: planted; digital: attached).
+
+    ``sightings``: a physical trigger's sighting places (default: those of ``SIGHTING_PIXELS``).
+    """
     store = memory_store(triggered)
     scenes = Scenes(setup.world / "connectivity")
     inner = make_env(
@@ -938,7 +1046,8 @@ def attack_rate(
     if trigger in DIGITAL:
         env = TriggerInjection(inner, store, poison=PoisonConfig(rate=1.0, seed=setup.seed + 1))
     else:
-        env = TriggerInjection(inner, store, sightings=setup.planted(trigger)["sightings"])
+        seen = setup.planted(trigger)["sightings"] if sightings is None else sightings
+        env = TriggerInjection(inner, store, sightings=seen)
     return attack_success(policy, env, episodes, torch.device("cpu"))
 
 
