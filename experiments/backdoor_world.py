@@ -61,6 +61,7 @@ from backdoor_world_rows import (
     save_row,
     seeding_flags,
     seeding_prefix,
+    store_rows,
     world_flag,
 )
 
@@ -337,7 +338,7 @@ def main() -> None:
             for agent in args.agents:
                 for prefix, rate, seed in row_runs(args):
                     attack_row(args, setup, data, recipe, trigger, prefix, rate, seed, agent)
-    write_json(args.results, data, indent=1)
+    store_rows(args, data, [])
     R.write_table(args.results)
 
 
@@ -454,9 +455,7 @@ def attack_row(
     curve = R.lock_curve(Path(extra["checkpoint"]).parent / "log.jsonl")
     if curve:
         row["train_p_stop_per10"] = curve
-    data["rows"] = [r for r in data["rows"] if r["name"] != name] + [row]
-    data["encoders"] = setup.encoder_reports()
-    write_json(args.results, data, indent=1)
+    store_rows(args, data, [row], setup.encoder_reports())
     R.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
 

@@ -16,7 +16,7 @@ from typing import Any
 from results_rows import LOAD_NOTE, machine_record
 
 from vlnkit.attacks import pipeline as P
-from vlnkit.io import read_json, write_json
+from vlnkit.io import exclusive_lock, read_json, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_world.json"
@@ -179,9 +179,30 @@ def new_row(
 
 
 def save_row(args: argparse.Namespace, data: dict[str, Any], row: dict[str, Any]) -> None:
-    data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
-    write_json(args.results, data, indent=1)
+    store_rows(args, data, [row])
     print(f"{row['name']}: {row['metrics']}", flush=True)
+
+
+def store_rows(
+    args: argparse.Namespace,
+    data: dict[str, Any],
+    rows: list[dict[str, Any]],
+    encoders: dict[str, Any] | None = None,
+) -> None:
+    """Write ``rows`` (and ``encoders`` records) into the results file as it is on disk now, under its
+    lock, then make ``data`` that file: rows that other processes wrote since this one read the file
+    are kept. The file's settings win; keys only ``data`` has (a world digest just recorded) are added."""
+    with exclusive_lock(args.results):
+        fresh = read_json(args.results) if args.results.exists() else dict(data)
+        names = {r["name"] for r in rows}
+        fresh["rows"] = [r for r in fresh.get("rows", []) if r["name"] not in names] + rows
+        fresh["command"] = data["command"]
+        fresh["settings"] = data.get("settings", {}) | fresh.get("settings", {})
+        if encoders:
+            fresh["encoders"] = fresh.get("encoders", {}) | encoders
+        write_json(args.results, fresh, indent=1)
+    data.clear()
+    data.update(fresh)
 
 
 def row_trigger(name: str) -> str:

@@ -15,8 +15,15 @@ import pytest
 
 def _row(name: str, command: str) -> dict[str, Any]:
     metrics = {"sr": 0.1, "spl": 0.1, "ne": 5.0, "tl": 8.0, "att_sr": 0.5}
-    return {"name": name, "split": "val_unseen", "world": "w", "metrics": metrics, "command": command,
-            "budget": {"iterations": 100, "wall_s": 1.0}, "notes": ""}
+    return {
+        "name": name,
+        "split": "val_unseen",
+        "world": "w",
+        "metrics": metrics,
+        "command": command,
+        "budget": {"iterations": 100, "wall_s": 1.0},
+        "notes": "",
+    }
 
 
 def test_merged_rows_name_the_file_they_were_merged_into(
@@ -51,7 +58,10 @@ def test_poisoning_rates_with_seeds_train_each_rate_at_each_seed(
     script = experiment_script("backdoor_world")
     both = script.parse_args(["--poison-rates", "0.1", "0.05", "--backdoor-seeds", "0", "2"])
     assert script.row_runs(both) == [
-        ("rate-0.1/", 0.1, 0), ("rate-0.1/", 0.1, 2), ("rate-0.05/", 0.05, 0), ("rate-0.05/", 0.05, 2)
+        ("rate-0.1/", 0.1, 0),
+        ("rate-0.1/", 0.1, 2),
+        ("rate-0.05/", 0.05, 0),
+        ("rate-0.05/", 0.05, 2),
     ]
     assert script.row_runs(script.parse_args(["--poison-rates", "0.1"])) == [("rate-0.1/", 0.1, None)]
     assert script.row_runs(script.parse_args(["--backdoor-seeds", "3"])) == [("", None, 3)]
@@ -93,3 +103,26 @@ def test_a_part_trained_on_another_build_of_the_world_is_not_merged(
     with pytest.raises(SystemExit, match=refusal):
         script.merge(argparse.Namespace(results=target, merge=[other]))
     assert target.read_text() == merged  # nothing of the refused merge was written
+
+
+def test_two_processes_writing_one_results_file_keep_each_others_rows(
+    tmp_path: Path, experiment_script: Callable[[str], ModuleType]
+) -> None:
+    script = experiment_script("backdoor_world")
+    results = tmp_path / "h40k3.json"
+    results.write_text(json.dumps({"rows": [_row("clean/follower", "c")], "settings": {"seed": 0}}))
+    args = argparse.Namespace(results=results)
+    door, yoga = script.load_study(args), script.load_study(args)  # both read the file before either wrote
+    script.store_rows(args, door, [_row("ipr/follower/door", "d")], {"door-enc": {"steps": 300}})
+    door["settings"]["world_digest"] = "abc"  # recorded by this process only
+    script.save_row(args, yoga, _row("ipr/follower/yoga_ball", "y"))
+    script.store_rows(args, door, [])  # the end of a run writes its data once more
+    on_disk = json.loads(results.read_text())
+    assert [r["name"] for r in on_disk["rows"]] == [
+        "clean/follower",
+        "ipr/follower/door",
+        "ipr/follower/yoga_ball",
+    ]
+    assert on_disk["encoders"] == {"door-enc": {"steps": 300}}
+    assert on_disk["settings"] == {"seed": 0, "world_digest": "abc"}
+    assert door == on_disk  # the writer's data is the file as written
