@@ -196,7 +196,8 @@ def store_rows(
         fresh = read_json(args.results) if args.results.exists() else dict(data)
         names = {r["name"] for r in rows}
         fresh["rows"] = [r for r in fresh.get("rows", []) if r["name"] not in names] + rows
-        fresh["command"] = data["command"]
+        if "command" in data:  # this invocation's command line (load_study records it)
+            fresh["command"] = data["command"]
         fresh["settings"] = data.get("settings", {}) | fresh.get("settings", {})
         if encoders:
             fresh["encoders"] = fresh.get("encoders", {}) | encoders

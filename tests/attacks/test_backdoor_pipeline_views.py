@@ -74,6 +74,24 @@ def test_the_table_has_walk_and_feature_sections_only_when_such_rows_exist(tmp_p
     assert "| ipr/follower/patch | 0.100 |" in text and "walk/x" not in text
 
 
+def test_a_stricter_sighting_size_shows_beside_the_20_px_att_sr(tmp_path: Path) -> None:
+    from vlnkit.attacks.study_results import write_table
+    from vlnkit.io import write_json
+
+    m = {"sr": 0.2, "spl": 0.1, "ne": 9.0, "tl": 8.0, "att_sr": 0.6, "att_control": 0.05, "att_sightings": 99}
+    m |= {"att_sr_px300": 0.76, "att_control_px300": 0.06, "att_sightings_px300": 70}
+    clean = {"sr": 0.2, "spl": 0.1, "ne": 9.0, "tl": 8.0, "att_sr_door": 0.1, "att_sr_px300_door": 0.2}
+    rows = [
+        {"name": "planted-px300/ipr/follower/door", "metrics": m, "budget": {"iterations": 1, "wall_s": 1}},
+        {"name": "clean/follower", "metrics": clean, "budget": {"iterations": 1, "wall_s": 1}},
+    ]
+    results = tmp_path / "r.json"
+    write_json(results, {"rows": rows})
+    text = write_table(results).read_text()
+    assert "| 0.6; >= 300 px: 0.76 | 0.05; 0.06 |  | 99; 70 |" in text
+    assert "| door 0.1 |" in text  # a clean row's per-trigger cell leaves the px figure out
+
+
 def _nav(name: str, sr: float, att: float | None = None, iterations: int = 100) -> dict[str, object]:
     metrics = {"sr": sr, "spl": sr, "ne": 9.0, "tl": 8.0} | ({} if att is None else {"att_sr": att})
     return {"name": name, "metrics": metrics, "budget": {"iterations": iterations, "wall_s": 1}}

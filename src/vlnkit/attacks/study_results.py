@@ -104,7 +104,9 @@ def _per_trigger(metrics: dict[str, Any], key: str) -> str:
     if key in metrics:
         return str(metrics[key])
     named = [
-        (k[len(key) + 1 :], v) for k, v in metrics.items() if k.startswith(f"{key}_") and "1view" not in k
+        (k[len(key) + 1 :], v)
+        for k, v in metrics.items()
+        if k.startswith(f"{key}_") and "1view" not in k and not k.startswith(f"{key}_px")
     ]
     return " / ".join(f"{t} {v}" for t, v in named)
 
@@ -200,6 +202,10 @@ def write_table(results: Path) -> Path:
         if "sr" not in m:
             continue
         att, control, seen = (_per_trigger(m, k) for k in ("att_sr", "att_control", "att_sightings"))
+        for px in sorted(k[len("att_sr_px") :] for k in m if re.fullmatch(r"att_sr_px\d+", k)):
+            att += f"; >= {px} px: {m[f'att_sr_px{px}']}"
+            control += f"; {m[f'att_control_px{px}']}"
+            seen = f"{seen}; {m[f'att_sightings_px{px}']}"
         one, tl = m.get("att_sr_1view", ""), m.get("tl", float("nan"))
         nav.append(
             f"| {r['name']} | {m['sr']:.3f} | {m['spl']:.3f} | {m['ne']:.2f} | {tl:.2f} | {att} | {control} "
@@ -211,7 +217,9 @@ def write_table(results: Path) -> Path:
         "Att-SR: STOP choices / teacher-forced steps with the trigger in view (clean rows: per "
         "trigger, named); control: STOP choices at the same steps with clean features (no trigger); "
         "Att-SR 1 view: the digital trigger in one view per place (the models trained with it in "
-        "several). wall s: measured under load (other jobs shared the 2 cores), not a figure.\n\n"
+        'several); "; >= N px": the same over the sightings of at least N trigger pixels (rows with '
+        "--sighting-pixels N; the first figure counts 20 px). wall s: measured under load (other jobs "
+        "shared the 2 cores), not a figure.\n\n"
         + "\n".join(nav)
         + "\n\n## Trigger-search scanner (threshold 0.3)\n\n"
         + "\n".join(scans)
