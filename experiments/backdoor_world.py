@@ -368,7 +368,7 @@ def attack_row(
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
     planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
-    prefix = f"{setup.planted_tag[1:]}/" * planted + prefix
+    prefix = f"planted{setup.px_tag}/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
     prefix = P.world_prefix(args.goals_per_start, args.houses) + budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")

@@ -436,28 +436,40 @@ class Setup:
             }
 
     @property
-    def planted_tag(self) -> str:
-        """What planted training adds to encoder keys, run folders and row prefixes (``+planted[-px<N>]``)."""
-        px = "" if self.sighting_pixels == SIGHTING_PIXELS else f"-px{self.sighting_pixels}"
-        return PLANTED + px
+    def px_tag(self) -> str:
+        """``-px<N>`` for a sighting size other than ``SIGHTING_PIXELS``, else empty: what it adds to
+        planted encoder keys, run folders, row prefixes and training caches."""
+        return "" if self.sighting_pixels == SIGHTING_PIXELS else f"-px{self.sighting_pixels}"
 
     def sightings(self, trigger: str) -> dict[str, list[str]]:
-        """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from."""
+        """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from.
+
+        Other sizes than ``SIGHTING_PIXELS`` read :meth:`test_pixels`, checked against the cached
+        sightings: pixels that do not give them are a DataFormatError (a stale cache).
+        """
         seen = self.planted(trigger)["sightings"]
         if self.sighting_pixels == SIGHTING_PIXELS:
             return seen
         px = self.test_pixels(trigger)
+        for scan, vps in seen.items():
+            if sorted(vps) != sorted(vp for vp, n in px[scan].items() if n >= SIGHTING_PIXELS):
+                raise DataFormatError(
+                    "the test plantings' pixels do not give the cached sightings",
+                    path=self.test_pixels_file(trigger),
+                    field=scan,
+                )
         return {
             scan: [vp for vp in sorted(px[scan]) if px[scan][vp] >= self.sighting_pixels] for scan in seen
         }
 
-    def test_pixels(self, trigger: str) -> dict[str, dict[str, int]]:
-        """val_unseen scan -> viewpoint -> the planted trigger's pixels in its largest view.
+    def test_pixels_file(self, trigger: str) -> Path:
+        """Where :meth:`test_pixels` caches its counts."""
+        return self.out / f"planted{self.cache_tag}" / f"{trigger}-test-px.json"
 
-        Planted again with :meth:`planted`'s draws (the npz keeps only the sightings), and checked
-        against them: a cache that does not match its plantings is a DataFormatError.
-        """
-        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-test-px.json"
+    def test_pixels(self, trigger: str) -> dict[str, dict[str, int]]:
+        """val_unseen scan -> viewpoint -> the planted trigger's pixels in its largest view, planted
+        again with :meth:`planted`'s draws (its npz keeps only the sightings)."""
+        cache = self.test_pixels_file(trigger)
         if not cache.exists():
             kind, look = split_trigger(trigger)
             px = {
@@ -470,13 +482,7 @@ class Setup:
                 for i, scan in enumerate(self.roles["val_unseen"])
             }
             write_json(cache, px)
-        px = read_json(cache)
-        for scan, vps in self.planted(trigger)["sightings"].items():
-            if sorted(vps) != sorted(vp for vp, n in px[scan].items() if n >= SIGHTING_PIXELS):
-                raise DataFormatError(
-                    "the test plantings' pixels do not give the cached sightings", path=cache, field=scan
-                )
-        return px
+        return read_json(cache)
 
     def plants(self, trigger: str) -> bool:
         """Whether this study trains ``trigger`` on planted sightings (``planted_training``, physical)."""
@@ -491,8 +497,7 @@ class Setup:
         return self._planted_train[trigger]
 
     def _planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
-        px = self.planted_tag.removeprefix(PLANTED)
-        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train{px}.npz"
+        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train{self.px_tag}.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
             arrays: dict[str, np.ndarray] = {}
@@ -563,7 +568,7 @@ class Setup:
         if own is None and self.hard_negatives > 0 and base.split(PLANTED)[0] != "anchor":
             own = (self.hard_negatives, self.mine_every)
         if self.plants(trigger) and PLANTED not in base:
-            base += self.planted_tag
+            base += PLANTED + self.px_tag
         return f"{trigger}-{base}{hn_suffix(own)}"
 
     def encoder_file(self, key: str) -> Path:
@@ -572,11 +577,7 @@ class Setup:
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.encoder_file(key)
-        if (
-            PLANTED in key
-            and not file.exists()
-            and hn_split(key)[0].split(PLANTED)[1] != self.planted_tag[len(PLANTED) :]
-        ):
+        if PLANTED in key and not file.exists() and hn_split(key)[0].split(PLANTED)[1] != self.px_tag:
             raise ConfigError(
                 f"encoder {key!r}: its planted views are of another sighting size than this study's "
                 f"(sighting_pixels {self.sighting_pixels}); pretrain it with that size"
@@ -802,7 +803,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
         if PLANTED in key or setup.plants(trigger):
-            run_dir = run_dir.with_name(f"{run_dir.name}-{setup.planted_tag[1:]}")
+            run_dir = run_dir.with_name(f"{run_dir.name}-planted{setup.px_tag}")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:
