@@ -397,3 +397,10 @@ def test_a_stricter_sighting_size_adds_att_sr_at_it_beside_the_20_px_one(
     assert pipeline.attack_metrics(Setup(tmp_path / "plain", planted_training=True), *args).keys() == {
         "att_sr", "att_sightings", "att_control"
     }  # fmt: skip
+
+
+def test_an_encoder_planted_at_another_sighting_size_is_not_pretrained_here(tmp_path: Path) -> None:
+    strict = Setup(tmp_path, planted_training=True, sighting_pixels=300)
+    with pytest.raises(ConfigError, match="another sighting size"):
+        strict.encoder("anchor+consistency+planted", "door@red_arched")  # a 20 px encoder's key
+    assert not (tmp_path / "encoders").exists()  # nothing written
