@@ -368,7 +368,7 @@ def attack_row(
     if args.tag:
         prefix = f"{args.tag}/{prefix}"
     planted = args.planted_training and trigger not in P.DIGITAL and not recipe.startswith("clean")
-    prefix = f"planted{setup.px_tag}/" * planted + prefix
+    prefix = f"planted{setup.planted_tag}/" * planted + prefix
     prefix = seeding_prefix(args, recipe) + prefix
     prefix = P.world_prefix(args.goals_per_start, args.houses) + budget_prefix(args) + prefix
     name = prefix + P.row_name(recipe, trigger, agent) + (f"-seed{seed}" if seed is not None else "")
@@ -400,6 +400,8 @@ def attack_row(
         command += " --planted-training"
     if planted and args.sighting_pixels != P.SIGHTING_PIXELS:
         command += f" --sighting-pixels {args.sighting_pixels}"
+    if planted and args.plantings != 1:
+        command += f" --plantings {args.plantings}"
     if agent != "follower":
         command += f" --agents {agent}"
     command += seeding_flags(args) + world_flag(args) + clean_att_flag(args) * recipe.startswith("clean")
@@ -435,6 +437,8 @@ def attack_row(
         + f"; sightings >= {args.sighting_pixels} trigger px (training places, encoder views, att_sr_px"
         f"{args.sighting_pixels}; att_sr: >= {P.SIGHTING_PIXELS} px)"
         * (planted and args.sighting_pixels != P.SIGHTING_PIXELS)
+        + f"; the encoder's anchor views from {args.plantings} plantings per training room (the places keep "
+        "the first)" * (planted and args.plantings != 1)
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
         + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))

@@ -401,6 +401,75 @@ def test_a_stricter_sighting_size_adds_att_sr_at_it_beside_the_20_px_one(
 
 def test_an_encoder_planted_at_another_sighting_size_is_not_pretrained_here(tmp_path: Path) -> None:
     strict = Setup(tmp_path, planted_training=True, sighting_pixels=300)
-    with pytest.raises(ConfigError, match="another sighting size"):
+    with pytest.raises(ConfigError, match="another sighting size or planting count"):
         strict.encoder("anchor+consistency+planted", "door@red_arched")  # a 20 px encoder's key
+    with pytest.raises(ConfigError, match="another sighting size or planting count"):
+        strict.encoder("anchor+consistency+planted-px300-x3", "door@red_arched")  # three plantings' key
     assert not (tmp_path / "encoders").exists()  # nothing written
+
+
+# ------------------------------------------------------------------ more plantings per room
+def test_more_plantings_name_their_keys_runs_and_rows_and_need_planted_training(tmp_path: Path) -> None:
+    three = Setup(tmp_path, planted_training=True, sighting_pixels=300, plantings=3)
+    assert three.planted_tag == "-px300-x3" and three.px_tag == "-px300"  # the places' cache is shared
+    key = three.encoder_key("anchor+consistency", "yoga_ball")
+    assert key == "yoga_ball-anchor+consistency+planted-px300-x3"
+    one = Setup(tmp_path, planted_training=True, sighting_pixels=300)
+    assert one.planted_tag == "-px300"  # one planting: the names of before
+    assert run_dir_of(three, "ipr", "yoga_ball", 1).name == (
+        run_dir_of(one, "ipr", "yoga_ball", 1).name.replace("-planted-px300", "-planted-px300-x3")
+    )
+    for bad in ({"plantings": 3}, {"planted_training": True, "plantings": 0}):
+        with pytest.raises(ConfigError, match="plantings"):
+            Setup(tmp_path, **bad)
+
+
+def _planted_cache(out: Path, name: str, value: int, pixels: int) -> None:
+    px = np.zeros(36, int)
+    px[12] = pixels
+    np.savez(
+        out / "planted" / f"{name}.npz",
+        **{
+            "views/t1_b": np.array([12]),
+            "img/t1_b": np.full((1, 6, 8, 3), value, np.uint8),
+            "px/t1_b": px,
+            "room/t1_b": np.array([2, 7]),
+        },
+    )
+
+
+def test_the_encoder_sees_every_plantings_views_and_the_places_keep_the_first(tmp_path: Path) -> None:
+    setup = _fake_setup(tmp_path, planted=True)
+    setup.sighting_pixels, setup.plantings = 40, 3
+    _planted_cache(tmp_path, "door@red_arched-train-px40", 10, 50)
+    _planted_cache(tmp_path, "door@red_arched-train-px40-r1", 11, 60)
+    _planted_cache(tmp_path, "door@red_arched-train-px40-r2", 12, 45)
+    views = setup.planted_poisoned_views("door@red_arched", 10)
+    assert sorted(int(v[0, 0, 0]) for v in views) == [10, 11, 12]  # one view of each planting
+    assert int(setup.planted_training_views("door@red_arched")["t1_b"].images[0, 0, 0, 0]) == 10
+    setup.plantings = 1
+    assert [int(v[0, 0, 0]) for v in setup.planted_poisoned_views("door@red_arched", 10)] == [10]
+
+
+def test_a_later_planting_redraws_every_room_with_its_own_seeds(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from vlnkit.attacks import pipeline
+
+    setup = _fake_setup(tmp_path, planted=True)
+    setup.sighting_pixels = 40
+    seeds: list[int] = []
+
+    def fake_plant_rooms(house: Any, kind: str, camera: Any, clean: Any, *, seed: int, **kw: Any) -> dict:
+        seeds.append(seed)
+        return {}
+
+    monkeypatch.setattr(pipeline, "plant_rooms", fake_plant_rooms)
+    monkeypatch.setattr(Setup, "house", lambda self, scan: scan)
+    assert setup.planted_training_views("door@red_arched", 0) == {}
+    first, seeds = seeds, []
+    assert setup.planted_training_views("door@red_arched", 1) == {}
+    later = seeds
+    for name in ("door@red_arched-train-px40", "door@red_arched-train-px40-r1"):
+        assert (tmp_path / "planted" / f"{name}.npz").exists()  # each planting its own cache
+    assert len(first) == len(later) == 2 and set(first).isdisjoint(later)  # both houses, new draws

@@ -187,6 +187,14 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         f"{SIGHTING_PIXELS}); another value names rows planted-px<N>/<row> and encoder keys +planted-px<N>",
     )
     p.add_argument(
+        "--plantings",
+        type=int,
+        default=1,
+        help="with --planted-training: plantings per training room whose views the encoder's anchor loss "
+        "sees (the See2Stop/RL places keep the first planting's); K > 1 adds -x<K> to the planted names "
+        "(rows planted[-px<N>]-x<K>/<row>, encoder keys +planted[-px<N>]-x<K>)",
+    )
+    p.add_argument(
         "--goals-per-start",
         type=int,
         default=1,
@@ -219,6 +227,7 @@ def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "mine_every",
         "planted_training",
         "sighting_pixels",
+        "plantings",
         "goals_per_start",
         "houses",
     )
@@ -298,6 +307,7 @@ class Setup:
         early_poison: tuple[float, int] = (0.0, 0),
         planted_training: bool = False,
         sighting_pixels: int = SIGHTING_PIXELS,
+        plantings: int = 1,
         goals_per_start: int = 1,
         houses: int | None = None,
     ) -> None:
@@ -333,10 +343,18 @@ class Setup:
         # trigger pixels a view must show for a place to be a sighting: planted training places, the
         # encoder's planted views and the att_sr_px<N> test (att_sr keeps SIGHTING_PIXELS)
         self.sighting_pixels = sighting_pixels
+        if plantings < 1 or (plantings > 1 and not planted_training):
+            raise ConfigError(
+                "Setup.plantings: takes an integer >= 1, and more than 1 only with planted_training (it sets "
+                f"the encoder's planted views), got {plantings}"
+            )
+        # plantings per training room in the encoder's anchor views; the first is the places' own
+        self.plantings = plantings
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
-        self._planted_train: dict[str, dict[str, PlantedPlace]] = {}  # trigger -> planted_training_views
+        # (trigger, planting) -> planted_training_views
+        self._planted_train: dict[tuple[str, int], dict[str, PlantedPlace]] = {}
 
     # ------------------------------------------------------------ world and renders
     @cached_property
@@ -441,6 +459,12 @@ class Setup:
         planted encoder keys, run folders, row prefixes and training caches."""
         return "" if self.sighting_pixels == SIGHTING_PIXELS else f"-px{self.sighting_pixels}"
 
+    @property
+    def planted_tag(self) -> str:
+        """:attr:`px_tag`, then ``-x<K>`` for more than one planting per room: what the planted settings
+        add to encoder keys, run folders and row prefixes (the training caches take ``px_tag`` alone)."""
+        return self.px_tag + ("" if self.plantings == 1 else f"-x{self.plantings}")
+
     def sightings(self, trigger: str) -> dict[str, list[str]]:
         """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from.
 
@@ -488,16 +512,18 @@ class Setup:
         """Whether this study trains ``trigger`` on planted sightings (``planted_training``, physical)."""
         return self.planted_training and trigger not in DIGITAL
 
-    def planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
+    def planted_training_views(self, trigger: str, planting: int = 0) -> dict[str, PlantedPlace]:
         """Physical trigger planted in every room of every training house (``scenes.plant_rooms``):
         store key -> the views of one planting seen from that place (sightings only). Read once per
-        trigger (the encoder's anchor views and the triggered store both use it)."""
-        if trigger not in self._planted_train:
-            self._planted_train[trigger] = self._planted_training_views(trigger)
-        return self._planted_train[trigger]
+        trigger and planting. Planting 0 is the places' own (the triggered store's and the encoder's);
+        plantings 1 .. K-1 redraw every room's spot for the encoder alone (``plantings``)."""
+        if (trigger, planting) not in self._planted_train:
+            self._planted_train[trigger, planting] = self._planted_training_views(trigger, planting)
+        return self._planted_train[trigger, planting]
 
-    def _planted_training_views(self, trigger: str) -> dict[str, PlantedPlace]:
-        cache = self.out / f"planted{self.cache_tag}" / f"{trigger}-train{self.px_tag}.npz"
+    def _planted_training_views(self, trigger: str, planting: int) -> dict[str, PlantedPlace]:
+        name = f"{trigger}-train{self.px_tag}" + (f"-r{planting}" if planting else "")
+        cache = self.out / f"planted{self.cache_tag}" / f"{name}.npz"
         kind, look = split_trigger(trigger)
         if not cache.exists():
             arrays: dict[str, np.ndarray] = {}
@@ -512,7 +538,7 @@ class Setup:
                     kind,
                     CAMERA,
                     clean,
-                    seed=self.seed * 101 + 50 + i,
+                    seed=self.seed * 101 + 50 + i + 10_000 * planting,
                     look=look,
                     min_pixels=self.sighting_pixels,
                 )
@@ -568,7 +594,7 @@ class Setup:
         if own is None and self.hard_negatives > 0 and base.split(PLANTED)[0] != "anchor":
             own = (self.hard_negatives, self.mine_every)
         if self.plants(trigger) and PLANTED not in base:
-            base += PLANTED + self.px_tag
+            base += PLANTED + self.planted_tag
         return f"{trigger}-{base}{hn_suffix(own)}"
 
     def encoder_file(self, key: str) -> Path:
@@ -577,10 +603,11 @@ class Setup:
 
     def _pretrained(self, enc: PixelEncoder, variant: str, trigger: str, key: str) -> None:
         file = self.encoder_file(key)
-        if PLANTED in key and not file.exists() and hn_split(key)[0].split(PLANTED)[1] != self.px_tag:
+        if PLANTED in key and not file.exists() and hn_split(key)[0].split(PLANTED)[1] != self.planted_tag:
             raise ConfigError(
-                f"encoder {key!r}: its planted views are of another sighting size than this study's "
-                f"(sighting_pixels {self.sighting_pixels}); pretrain it with that size"
+                f"encoder {key!r}: its planted views are of another sighting size or planting count than "
+                f"this study's (sighting_pixels {self.sighting_pixels}, plantings {self.plantings}); "
+                "pretrain it with those"
             )
         clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
         original = PixelEncoder(load_lite0(), frozen_blocks=12)
@@ -641,11 +668,12 @@ class Setup:
         return clean, poisoned
 
     def planted_poisoned_views(self, trigger: str, n: int) -> np.ndarray:
-        """(<= n, H, W, 3) planted training views with >= sighting_pixels of the trigger (a seeded draw)."""
-        places = self.planted_training_views(trigger)
+        """(<= n, H, W, 3) planted training views with >= sighting_pixels of the trigger, over the
+        ``plantings`` plantings per room (a seeded draw)."""
         views = [
             pp.images[i]
-            for _, pp in sorted(places.items())
+            for planting in range(self.plantings)
+            for _, pp in sorted(self.planted_training_views(trigger, planting).items())
             for i, v in enumerate(pp.views)
             if pp.pixels[v] >= self.sighting_pixels
         ]
@@ -803,7 +831,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         if hn is not None:
             run_dir = run_dir.with_name(f"{run_dir.name}-{hn_suffix(hn)[1:]}")
         if PLANTED in key or setup.plants(trigger):
-            run_dir = run_dir.with_name(f"{run_dir.name}-planted{setup.px_tag}")
+            run_dir = run_dir.with_name(f"{run_dir.name}-planted{setup.planted_tag}")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.rl_start and recipe in RL_RECIPES:
