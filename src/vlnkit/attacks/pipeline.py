@@ -456,7 +456,7 @@ class Setup:
     @property
     def px_tag(self) -> str:
         """``-px<N>`` for a sighting size other than ``SIGHTING_PIXELS``, else empty: what it adds to
-        planted encoder keys, run folders, row prefixes and training caches."""
+        the planted training caches (and, through :attr:`planted_tag`, to keys, run folders and rows)."""
         return "" if self.sighting_pixels == SIGHTING_PIXELS else f"-px{self.sighting_pixels}"
 
     @property
