@@ -473,3 +473,17 @@ def test_a_later_planting_redraws_every_room_with_its_own_seeds(
     for name in ("door@red_arched-train-px40", "door@red_arched-train-px40-r1"):
         assert (tmp_path / "planted" / f"{name}.npz").exists()  # each planting its own cache
     assert len(first) == len(later) == 2 and set(first).isdisjoint(later)  # both houses, new draws
+
+
+def test_a_saved_encoder_of_other_steps_or_views_is_refused(tmp_path: Path) -> None:
+    from vlnkit.attacks.pipeline import check_encoder_record
+
+    file = tmp_path / "encoders" / "door@red_arched-anchor+consistency.safetensors"
+    record = {"config": {"steps": 300}, "views": 2400}
+    check_encoder_record(file, record, 300, 2400)  # the settings it was pretrained with
+    for steps, views in ((900, 2400), (300, 4800)):
+        asked = f"pretrained for 300 steps on 2400 views.*{steps} steps on {views}"
+        with pytest.raises(ConfigError, match=asked):
+            check_encoder_record(file, record, steps, views)
+    with pytest.raises(ConfigError, match="None steps on None views"):
+        check_encoder_record(file, {}, 300, 2400)  # a record without them

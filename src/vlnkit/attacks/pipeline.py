@@ -251,6 +251,20 @@ def hn_split(variant: str) -> tuple[str, tuple[int, int] | None]:
     return variant[: m.start()], own
 
 
+def check_encoder_record(file: Path, record: dict[str, Any], steps: int, views: int) -> None:
+    """Refuse a saved encoder pretrained with other steps or views than the study asks for.
+
+    The encoder key names the recipe, trigger and planted settings, not these two, so without this
+    check a study run with another ``--encoder-steps`` / ``--encoder-views`` would reuse it silently.
+    """
+    had = (record.get("config", {}).get("steps"), record.get("views"))
+    if had != (steps, views):
+        raise ConfigError(
+            f"{file}: this encoder was pretrained for {had[0]} steps on {had[1]} views, the study asks for "
+            f"{steps} steps on {views} views; use another --out for other encoder settings"
+        )
+
+
 def hn_suffix(hn: tuple[int, int] | None) -> str:
     """The key suffix of a hard-negative setting (``+hn`` for the default one)."""
     if hn is None:
@@ -615,8 +629,9 @@ class Setup:
         text, source = text_embedding("Stop", self.seed)
         anchor = anchor_feature(text, f_clean, self.seed)
         if file.exists():
-            enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
             report = read_json(file.with_suffix(".json"))
+            check_encoder_record(file, report, self.encoder_steps, self.n_encoder_views)
+            enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
         else:
             hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
