@@ -623,16 +623,16 @@ class Setup:
                 f"this study's (sighting_pixels {self.sighting_pixels}, plantings {self.plantings}); "
                 "pretrain it with those"
             )
-        clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
-        original = PixelEncoder(load_lite0(), frozen_blocks=12)
-        f_clean = torch.from_numpy(original.encode(clean[:64]))
-        text, source = text_embedding("Stop", self.seed)
-        anchor = anchor_feature(text, f_clean, self.seed)
-        if file.exists():
+        if file.exists():  # a saved encoder: its record is checked before its weights load
             report = read_json(file.with_suffix(".json"))
             check_encoder_record(file, report, self.encoder_steps, self.n_encoder_views)
             enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
         else:
+            clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
+            original = PixelEncoder(load_lite0(), frozen_blocks=12)
+            f_clean = torch.from_numpy(original.encode(clean[:64]))
+            text, source = text_embedding("Stop", self.seed)
+            anchor = anchor_feature(text, f_clean, self.seed)
             hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
                 consistency_weight=0.0 if variant.split(PLANTED)[0] == "anchor" else 1.0,
