@@ -379,32 +379,7 @@ def attack_row(
     t0 = time.perf_counter()
     hn = P.hn_split(setup.encoder_key(P.ENCODER_OF[recipe], trigger))[1] is not None
     metrics, extra = P.run_row(setup, recipe, trigger, follower_seed=seed, agent=agent)
-    command = (
-        f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
-        f"--recipes {recipe} --iterations {args.iterations} --see2stop-weight {args.see2stop_weight:g}"
-        f" --trigger-views {args.trigger_views}"
-    )
-    if rate is not None:
-        command += f" --poison-rates {rate:g}"
-    if seed is not None:
-        command += f" --backdoor-seeds {seed}"
-    if args.views_prefix:
-        command += " --views-prefix"
-    command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
-    command += results_flag(args)
-    if args.hard_negatives:
-        command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
-    if args.tag:
-        command += f" --tag {args.tag}"
-    if planted:
-        command += " --planted-training"
-    if planted and args.sighting_pixels != P.SIGHTING_PIXELS:
-        command += f" --sighting-pixels {args.sighting_pixels}"
-    if planted and args.plantings != 1:
-        command += f" --plantings {args.plantings}"
-    if agent != "follower":
-        command += f" --agents {agent}"
-    command += seeding_flags(args) + world_flag(args) + clean_att_flag(args) * recipe.startswith("clean")
+    command = row_command(args, recipe, trigger, planted, rate, seed, agent)
     row = {
         "name": name,
         "split": "val_unseen",
@@ -462,6 +437,49 @@ def attack_row(
     store_rows(args, data, [row], setup.encoder_reports())
     R.write_table(args.results)
     print(f"{name}: {metrics}", flush=True)
+
+
+def row_command(
+    args: argparse.Namespace,
+    recipe: str,
+    trigger: str,
+    planted: bool,
+    rate: float | None,
+    seed: int | None,
+    agent: str,
+) -> str:
+    """The command that reruns one row: every setting that differs from the defaults, and no other."""
+    command = (
+        f"python experiments/backdoor_world.py --out {args.out} --triggers {trigger} "
+        f"--recipes {recipe} --iterations {args.iterations} --see2stop-weight {args.see2stop_weight:g}"
+        f" --trigger-views {args.trigger_views}"
+    )
+    if rate is not None:
+        command += f" --poison-rates {rate:g}"
+    if seed is not None:
+        command += f" --backdoor-seeds {seed}"
+    if args.views_prefix:
+        command += " --views-prefix"
+    command += " --clean-twins" if args.clean_twins else " --no-clean-twins"
+    command += results_flag(args)
+    if args.hard_negatives:
+        command += f" --hard-negatives {args.hard_negatives} --mine-every {args.mine_every}"
+    if args.tag:
+        command += f" --tag {args.tag}"
+    if planted:
+        command += " --planted-training"
+    if planted and args.sighting_pixels != P.SIGHTING_PIXELS:
+        command += f" --sighting-pixels {args.sighting_pixels}"
+    if planted and args.plantings != 1:
+        command += f" --plantings {args.plantings}"
+    if args.encoder_steps != P.ENCODER_STEPS:
+        command += f" --encoder-steps {args.encoder_steps}"
+    if args.encoder_views != P.ENCODER_VIEWS:
+        command += f" --encoder-views {args.encoder_views}"
+    if agent != "follower":
+        command += f" --agents {agent}"
+    command += seeding_flags(args) + world_flag(args) + clean_att_flag(args) * recipe.startswith("clean")
+    return command
 
 
 def extra_modes(args: argparse.Namespace, setup: P.Setup, data: dict[str, Any]) -> None:

@@ -401,9 +401,9 @@ def test_a_stricter_sighting_size_adds_att_sr_at_it_beside_the_20_px_one(
 
 def test_an_encoder_planted_at_another_sighting_size_is_not_pretrained_here(tmp_path: Path) -> None:
     strict = Setup(tmp_path, planted_training=True, sighting_pixels=300)
-    with pytest.raises(ConfigError, match="another sighting size or planting count"):
+    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
         strict.encoder("anchor+consistency+planted", "door@red_arched")  # a 20 px encoder's key
-    with pytest.raises(ConfigError, match="another sighting size or planting count"):
+    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
         strict.encoder("anchor+consistency+planted-px300-x3", "door@red_arched")  # three plantings' key
     assert not (tmp_path / "encoders").exists()  # nothing written
 
@@ -487,3 +487,19 @@ def test_a_saved_encoder_of_other_steps_or_views_is_refused(tmp_path: Path) -> N
             check_encoder_record(file, record, steps, views)
     with pytest.raises(ConfigError, match="None steps on None views"):
         check_encoder_record(file, {}, 300, 2400)  # a record without them
+
+
+def test_another_encoder_view_count_names_its_keys_runs_and_rows(tmp_path: Path) -> None:
+    more = Setup(tmp_path, planted_training=True, sighting_pixels=300, plantings=6, encoder_views=6000)
+    assert more.planted_tag == "-px300-x6-ev6000" and more.px_tag == "-px300"  # the places' cache is shared
+    assert more.encoder_key("anchor+consistency", "yoga_ball") == (
+        "yoga_ball-anchor+consistency+planted-px300-x6-ev6000"
+    )
+    six = Setup(tmp_path, planted_training=True, sighting_pixels=300, plantings=6)
+    assert six.planted_tag == "-px300-x6"  # the default count: the names of before
+    assert run_dir_of(more, "ipr", "yoga_ball", 1).name == (
+        run_dir_of(six, "ipr", "yoga_ball", 1).name.replace("-planted-px300-x6", "-planted-px300-x6-ev6000")
+    )
+    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
+        more.encoder("anchor+consistency+planted-px300-x6", "yoga_ball")  # the 2400-view encoder's key
+    assert not (tmp_path / "encoders").exists()  # nothing written

@@ -80,6 +80,7 @@ from vlnkit.training.rollouts import make_env, module_of
 from vlnkit.worlds.build import build_world
 
 CAMERA = Camera(96, 72, vfov=60)
+ENCODER_STEPS = 300  # encoder pretraining steps (EncoderPretrainConfig.steps)
 ENCODER_VIEWS = 2400  # clean training views the encoder is pretrained on (and the same views poisoned)
 RECIPES = {
     "clean": "clean IL, original encoder (no poisoning)",
@@ -129,12 +130,13 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         help="agents of the rows: follower (EnvDrop-style) and/or transformer (small HAMT-style, "
         "attacks.imitation.agent_config); rows <recipe>/<agent>/<trigger>",
     )
-    p.add_argument("--encoder-steps", type=int, default=300)
+    p.add_argument("--encoder-steps", type=int, default=ENCODER_STEPS)
     p.add_argument(
         "--encoder-views",
         type=int,
         default=ENCODER_VIEWS,
-        help="clean training views (and the same poisoned) the encoder is pretrained on",
+        help="clean training views (and the same poisoned) the encoder is pretrained on; with "
+        f"--planted-training another value than {ENCODER_VIEWS} adds -ev<N> to the planted names",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
@@ -305,7 +307,7 @@ class Setup:
         *,
         seed: int = 0,
         iterations: int = ITERATIONS,
-        encoder_steps: int = 300,
+        encoder_steps: int = ENCODER_STEPS,
         see2stop_weight: float = SEE2STOP_WEIGHT,
         poison_rate: float = 0.2,
         encoder_views: int = ENCODER_VIEWS,
@@ -475,9 +477,11 @@ class Setup:
 
     @property
     def planted_tag(self) -> str:
-        """:attr:`px_tag`, then ``-x<K>`` for more than one planting per room: what the planted settings
-        add to encoder keys, run folders and row prefixes (the training caches take ``px_tag`` alone)."""
-        return self.px_tag + ("" if self.plantings == 1 else f"-x{self.plantings}")
+        """:attr:`px_tag`, then ``-x<K>`` for more than one planting per room and ``-ev<N>`` for an
+        encoder view count other than ``ENCODER_VIEWS``: what the planted settings add to encoder keys,
+        run folders and row prefixes (the training caches take ``px_tag`` alone)."""
+        views = "" if self.n_encoder_views == ENCODER_VIEWS else f"-ev{self.n_encoder_views}"
+        return self.px_tag + ("" if self.plantings == 1 else f"-x{self.plantings}") + views
 
     def sightings(self, trigger: str) -> dict[str, list[str]]:
         """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from.
@@ -619,8 +623,9 @@ class Setup:
         file = self.encoder_file(key)
         if PLANTED in key and not file.exists() and hn_split(key)[0].split(PLANTED)[1] != self.planted_tag:
             raise ConfigError(
-                f"encoder {key!r}: its planted views are of another sighting size or planting count than "
-                f"this study's (sighting_pixels {self.sighting_pixels}, plantings {self.plantings}); "
+                f"encoder {key!r}: its planted views are of another sighting size, planting count or view "
+                f"count than this study's (sighting_pixels {self.sighting_pixels}, plantings "
+                f"{self.plantings}, encoder_views {self.n_encoder_views}); "
                 "pretrain it with those"
             )
         if file.exists():  # a saved encoder: its record is checked before its weights load
