@@ -472,6 +472,8 @@ def row_command(
         command += f" --sighting-pixels {args.sighting_pixels}"
     if planted and args.plantings != 1:
         command += f" --plantings {args.plantings}"
+    if planted and args.encoder_seed not in (-1, args.seed):
+        command += f" --encoder-seed {args.encoder_seed}"
     if args.encoder_steps != P.ENCODER_STEPS:
         command += f" --encoder-steps {args.encoder_steps}"
     if args.encoder_views != P.ENCODER_VIEWS:

@@ -401,9 +401,9 @@ def test_a_stricter_sighting_size_adds_att_sr_at_it_beside_the_20_px_one(
 
 def test_an_encoder_planted_at_another_sighting_size_is_not_pretrained_here(tmp_path: Path) -> None:
     strict = Setup(tmp_path, planted_training=True, sighting_pixels=300)
-    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
+    with pytest.raises(ConfigError, match="another sighting size, planting count, view count or seed"):
         strict.encoder("anchor+consistency+planted", "door@red_arched")  # a 20 px encoder's key
-    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
+    with pytest.raises(ConfigError, match="another sighting size, planting count, view count or seed"):
         strict.encoder("anchor+consistency+planted-px300-x3", "door@red_arched")  # three plantings' key
     assert not (tmp_path / "encoders").exists()  # nothing written
 
@@ -500,6 +500,35 @@ def test_another_encoder_view_count_names_its_keys_runs_and_rows(tmp_path: Path)
     assert run_dir_of(more, "ipr", "yoga_ball", 1).name == (
         run_dir_of(six, "ipr", "yoga_ball", 1).name.replace("-planted-px300-x6", "-planted-px300-x6-ev6000")
     )
-    with pytest.raises(ConfigError, match="another sighting size, planting count or view count"):
+    with pytest.raises(ConfigError, match="another sighting size, planting count, view count or seed"):
         more.encoder("anchor+consistency+planted-px300-x6", "yoga_ball")  # the 2400-view encoder's key
     assert not (tmp_path / "encoders").exists()  # nothing written
+
+
+def test_another_encoder_seed_names_its_keys_and_redraws_the_planted_views_only(tmp_path: Path) -> None:
+    other = Setup(tmp_path, planted_training=True, sighting_pixels=300, plantings=3, encoder_seed=1)
+    assert other.planted_tag == "-px300-x3-es1"
+    key = other.encoder_key("anchor+consistency", "yoga_ball")
+    assert key == "yoga_ball-anchor+consistency+planted-px300-x3-es1"
+    same = Setup(tmp_path, planted_training=True, sighting_pixels=300, plantings=3, encoder_seed=0)
+    assert same.planted_tag == "-px300-x3"  # the study's own seed: the names of before
+    for bad in ({"encoder_seed": 1}, {"planted_training": True, "encoder_seed": -2}):
+        with pytest.raises(ConfigError, match="encoder_seed"):
+            Setup(tmp_path, **bad)
+    setup = _fake_setup(tmp_path, planted=True)
+    setup.sighting_pixels, setup.plantings = 40, 3
+    for j, value in enumerate(range(10, 16)):  # six plantings' caches, one view each; three are drawn
+        _planted_cache(tmp_path, "door@red_arched-train-px40" + (f"-r{j}" if j else ""), value, 50)
+    setup.plantings = 6
+    draws = {}
+    for seed in (0, 1, 2):
+        setup.encoder_seed = seed
+        draws[seed] = sorted(int(v[0, 0, 0]) for v in setup.planted_poisoned_views("door@red_arched", 3))
+        assert len(draws[seed]) == 3
+    assert len({tuple(d) for d in draws.values()}) > 1  # another seed, another draw of planted views
+    setup.encoder_seed = 0
+    assert draws[0] == sorted(int(v[0, 0, 0]) for v in setup.planted_poisoned_views("door@red_arched", 3))
+    clean_0 = setup.encoder_views("door@red_arched", planted=True)[0]
+    setup.encoder_seed = 1
+    clean_1 = setup.encoder_views("door@red_arched", planted=True)[0]
+    np.testing.assert_array_equal(clean_0, clean_1)  # the clean views (and so the anchor) are the study's

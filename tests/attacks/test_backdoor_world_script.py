@@ -133,11 +133,14 @@ def test_a_row_command_names_every_encoder_setting_off_its_default(
 ) -> None:
     script = experiment_script("backdoor_world")
     base = ["--planted-training", "--sighting-pixels", "300", "--plantings", "6"]
-    more = script.parse_args([*base, "--encoder-views", "6000", "--encoder-steps", "600"])
+    encoder = ["--encoder-views", "6000", "--encoder-steps", "600", "--encoder-seed", "2"]
+    more = script.parse_args([*base, *encoder])
     command = script.row_command(more, "ipr", "yoga_ball", True, 0.1, 0, "follower")
     for flag in ("--plantings 6", "--sighting-pixels 300", "--encoder-views 6000", "--encoder-steps 600"):
         assert flag in command
+    assert "--encoder-seed 2" in command
     default = script.row_command(script.parse_args(base), "ipr", "yoga_ball", True, 0.1, 0, "follower")
     assert "--encoder-views" not in default and "--encoder-steps" not in default
+    assert "--encoder-seed" not in default
     digital = script.row_command(script.parse_args(base), "ipr", "sig", False, 0.1, 0, "follower")
     assert "--plantings" not in digital and "--planted-training" not in digital  # planted settings only

@@ -197,6 +197,14 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
         "(rows planted[-px<N>]-x<K>/<row>, encoder keys +planted[-px<N>]-x<K>)",
     )
     p.add_argument(
+        "--encoder-seed",
+        type=int,
+        default=-1,
+        help="with --planted-training: seeds the encoder's pretraining batches and its draw of planted "
+        "views (-1: --seed; the anchor and the clean views stay --seed's); another seed than --seed adds "
+        "-es<N> to the planted names",
+    )
+    p.add_argument(
         "--goals-per-start",
         type=int,
         default=1,
@@ -230,6 +238,7 @@ def study_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "planted_training",
         "sighting_pixels",
         "plantings",
+        "encoder_seed",
         "goals_per_start",
         "houses",
     )
@@ -324,6 +333,7 @@ class Setup:
         planted_training: bool = False,
         sighting_pixels: int = SIGHTING_PIXELS,
         plantings: int = 1,
+        encoder_seed: int = -1,
         goals_per_start: int = 1,
         houses: int | None = None,
     ) -> None:
@@ -366,6 +376,13 @@ class Setup:
             )
         # plantings per training room in the encoder's anchor views; the first is the places' own
         self.plantings = plantings
+        if encoder_seed < -1 or (encoder_seed not in (-1, seed) and not planted_training):
+            raise ConfigError(
+                "Setup.encoder_seed: takes -1 (the study's seed) or a seed >= 0, and another seed than the "
+                f"study's only with planted_training, got {encoder_seed}"
+            )
+        # the planted encoder's pretraining batches and planted-view draw (the anchor keeps ``seed``)
+        self.encoder_seed = seed if encoder_seed == -1 else encoder_seed
         self._encoders: dict[str, PixelEncoder] = {}
         self._reports: dict[str, Any] = {}
         self._trunk: dict[str, np.ndarray] | None = None
@@ -477,11 +494,13 @@ class Setup:
 
     @property
     def planted_tag(self) -> str:
-        """:attr:`px_tag`, then ``-x<K>`` for more than one planting per room and ``-ev<N>`` for an
-        encoder view count other than ``ENCODER_VIEWS``: what the planted settings add to encoder keys,
-        run folders and row prefixes (the training caches take ``px_tag`` alone)."""
+        """:attr:`px_tag`, then ``-x<K>`` for more than one planting per room, ``-ev<N>`` for an encoder
+        view count other than ``ENCODER_VIEWS`` and ``-es<N>`` for an encoder seed other than the study's:
+        what the planted settings add to encoder keys, run folders and row prefixes (the training caches
+        take ``px_tag`` alone)."""
         views = "" if self.n_encoder_views == ENCODER_VIEWS else f"-ev{self.n_encoder_views}"
-        return self.px_tag + ("" if self.plantings == 1 else f"-x{self.plantings}") + views
+        seed = "" if self.encoder_seed == self.seed else f"-es{self.encoder_seed}"
+        return self.px_tag + ("" if self.plantings == 1 else f"-x{self.plantings}") + views + seed
 
     def sightings(self, trigger: str) -> dict[str, list[str]]:
         """val_unseen scan -> viewpoints the planted ``trigger`` shows >= ``sighting_pixels`` from.
@@ -623,9 +642,9 @@ class Setup:
         file = self.encoder_file(key)
         if PLANTED in key and not file.exists() and hn_split(key)[0].split(PLANTED)[1] != self.planted_tag:
             raise ConfigError(
-                f"encoder {key!r}: its planted views are of another sighting size, planting count or view "
-                f"count than this study's (sighting_pixels {self.sighting_pixels}, plantings "
-                f"{self.plantings}, encoder_views {self.n_encoder_views}); "
+                f"encoder {key!r}: its planted views are of another sighting size, planting count, view "
+                f"count or seed than this study's (sighting_pixels {self.sighting_pixels}, plantings "
+                f"{self.plantings}, encoder_views {self.n_encoder_views}, encoder_seed {self.encoder_seed}); "
                 "pretrain it with those"
             )
         if file.exists():  # a saved encoder: its record is checked before its weights load
@@ -642,7 +661,7 @@ class Setup:
             cfg = EncoderPretrainConfig(
                 consistency_weight=0.0 if variant.split(PLANTED)[0] == "anchor" else 1.0,
                 steps=self.encoder_steps,
-                seed=self.seed,
+                seed=self.encoder_seed,
                 hard_negatives=hn[0] if hn else 0,
                 mine_every=hn[1] if hn else 100,
             )
@@ -701,7 +720,7 @@ class Setup:
             raise ConfigError(
                 f"planted training: no training view shows {trigger!r} in >= {self.sighting_pixels} px"
             )
-        rng = np.random.default_rng([self.seed, 7])
+        rng = np.random.default_rng([self.encoder_seed, 7])
         pick = np.sort(rng.choice(len(views), size=min(n, len(views)), replace=False))
         return np.stack([views[i] for i in pick])
 
