@@ -7,7 +7,8 @@ sr_stop, SPL) points, its mean and paired SE (sd of the per-seed differences / s
 1d01db7: mean >= 5 points, > 2 paired SE, positive on every seed), and the same rule for B over A.
 With ``--runs`` (the rows' run folders, holding ``val_unseen_outcomes.json``) also the goals each
 row reaches beyond the first at a start pose: on a world with K goals per start a policy that
-ignores the instruction reaches at most one, so these need the words.
+ignores the instruction reaches at most one, so these need the words; and the wrong-goal rate
+(``goal_choice``: episodes that end within 3 m of another goal of their start pose), against SR.
 
     python experiments/intuit_paired.py --budgets 150 300 450 --runs runs/issue11/intuitk3/runs
     python experiments/intuit_paired.py --results experiments/results/intuit_world_k3_s15.json --seeds 0 1 2 \
@@ -79,14 +80,35 @@ def extra_goals(episodes: list[dict[str, Any]]) -> int:
     """Goals reached beyond the first per start pose, summed over the poses."""
     reached: dict[tuple[Any, ...], set[tuple[float, ...]]] = defaultdict(set)
     for e in episodes:
-        pose = (
-            e["scan"],
-            tuple(round(x, 3) for x in e["start_position"]),
-            tuple(round(x, 4) for x in e["start_rotation"]),
-        )
         if e["sr"]:
-            reached[pose].add(tuple(round(x, 3) for x in e["goal_position"]))
+            reached[_pose(e)].add(tuple(round(x, 3) for x in e["goal_position"]))
     return sum(max(0, len(goals) - 1) for goals in reached.values())
+
+
+WRONG_GOAL_RADIUS = 3.0  # m, the success radius, measured in a straight line to the other goals
+
+
+def goal_choice(episodes: list[dict[str, Any]]) -> tuple[float, float]:
+    """(SR, wrong-goal rate): the share of episodes that end, unsuccessfully, within 3 m (straight line)
+    of another goal of their start pose. A policy blind to the instruction that reaches one of a pose's
+    K goals has K - 1 wrong ends per right one; one that reads it perfectly has none."""
+    goals: dict[tuple[Any, ...], set[tuple[float, ...]]] = defaultdict(set)
+    for e in episodes:
+        goals[_pose(e)].add(tuple(round(x, 3) for x in e["goal_position"]))
+    wrong = 0
+    for e in episodes:
+        own = tuple(round(x, 3) for x in e["goal_position"])
+        others = (g for g in goals[_pose(e)] if g != own)
+        wrong += not e["sr"] and any(math.dist(e["end_position"], g) <= WRONG_GOAL_RADIUS for g in others)
+    return sum(e["sr"] for e in episodes) / len(episodes), wrong / len(episodes)
+
+
+def _pose(e: dict[str, Any]) -> tuple[Any, ...]:
+    return (
+        e["scan"],
+        tuple(round(x, 3) for x in e["start_position"]),
+        tuple(round(x, 4) for x in e["start_rotation"]),
+    )
 
 
 def run_folder(name: str, budget: int, seed: int) -> str:
@@ -125,9 +147,14 @@ def compare(args: argparse.Namespace, rows: dict[str, dict[int, dict[str, float]
         if not all(f.is_file() for fs in files.values() for f in fs):
             print(f"TF@{k}: not every run folder has val_unseen_outcomes.json (older rows)")
             continue
-        counts = {n: [extra_goals(read_json(f)["episodes"]) for f in fs] for n, fs in files.items()}
+        episodes = {n: [read_json(f)["episodes"] for f in fs] for n, fs in files.items()}
+        counts = {n: [extra_goals(e) for e in eps] for n, eps in episodes.items()}
         print(f"TF@{k}: {a} {counts[a]}, {b} {counts[b]}")
         print(line(f"  {a} - {b}", [float(c - q) for c, q in zip(counts[a], counts[b], strict=True)]))
+        for n, eps in episodes.items():
+            sr, wrong = (st.mean(x) for x in zip(*(goal_choice(e) for e in eps), strict=True))
+            ratio = f"{wrong / sr:.2f}" if sr else "-"
+            print(f"  {n}: SR {sr:.3f}, ends near another goal {wrong:.3f} (wrong / right {ratio})")
 
 
 if __name__ == "__main__":

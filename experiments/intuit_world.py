@@ -40,6 +40,9 @@ issue fixes the env and agent, not the world size. Rows carry their world in ``w
 ``short80`` is ``short`` with 80 houses (56 train, 16 val_unseen); ``short80k3`` is ``short80`` with
 ``WorldConfig.goals_per_start`` 3 (each start pose has 3 goals more than 6 m apart, so that without
 the instruction an agent finds its goal only by chance; world ``procedural-80-seed1-short-k3``).
+``short160k3`` is ``short80k3`` with 160 houses (112 train, 32 val_unseen; world
+``procedural-160-seed1-short-k3``), for the question whether more training houses let the agents
+read the instruction.
 
 Rows of training seed N > 0 are ``NAME/seedN``; ``seed_means`` (and a table in the markdown)
 gives each row's mean and sample sd over its seeds, derived from the rows. ``--tag-iterations``
@@ -104,6 +107,9 @@ WORLDS["short80"] = {**WORLDS["short"], "houses": 80}  # twice the houses: 56 tr
 # The same 80 houses and splits (same seed and generator), but the 6 paths of a house are 2 groups of 3
 # that share a start pose and end > 6 m apart: without the instruction the goal is a 1-in-3 guess.
 WORLDS["short80k3"] = {**WORLDS["short80"], "goals_per_start": 3}
+# Twice the houses again (112 train, 32 val_unseen): house i is the same house in every world of seed 1,
+# the roles are drawn anew (val_unseen houses the depth encoder trained on are dropped from scoring).
+WORLDS["short160k3"] = {**WORLDS["short80k3"], "houses": 160}
 OMEGAS: dict[str, float] = {}  # oracle -> inflection coefficient on the training episodes
 CHECKPOINT_EVERY = 25
 DAGGER_ROUNDS, DAGGER_EPISODES = 3, 15  # the defaults the 40-house DAgger rows ran with

@@ -79,3 +79,25 @@ def test_any_pair_of_rows_compares_both_ways(
     assert "seeds with every row: [0, 1, 2]" in out and "TF@300" in out and "-8.0 (SE" in out
     fail, win = "'mean >= 5': False, '> 2 SE': False, 'positive on every seed': False", "'mean >= 5': True"
     assert f"rule, A over B: {{{fail}}}" in out and "rule, B over A: {" + win in out
+
+
+def test_goal_choice_counts_the_ends_near_another_goal_of_the_start_pose(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    X = experiment_script("intuit_paired")
+
+    def ep(goal: float, end: float, sr: float) -> dict:
+        return {
+            "scan": "s",
+            "start_position": [0, 0, 0],
+            "start_rotation": [0, 0, 0, 1],
+            "goal_position": [goal, 0, 0],
+            "end_position": [end, 0, 0],
+            "sr": sr,
+        }
+
+    blind = [ep(10, 10.5, 1), ep(20, 10.5, 0), ep(30, 10.5, 0)]  # one place for every instruction
+    assert X.goal_choice(blind) == (1 / 3, 2 / 3)
+    reader = [ep(10, 10.5, 1), ep(20, 19.0, 1), ep(30, 24.0, 0)]  # the miss ends 6 m from either goal
+    assert X.goal_choice(reader) == (2 / 3, 0.0)
+    assert X.goal_choice([ep(10, 22.9, 0), ep(20, 40.0, 0)]) == (0.0, 0.5)  # 2.9 m from the other goal
