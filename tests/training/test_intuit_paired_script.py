@@ -8,6 +8,18 @@ from pathlib import Path
 from types import ModuleType
 
 
+def _episode(goal: float, end: float, sr: float, start: float = 0.0) -> dict:
+    """One scored episode on a line: start, goal and end at these x positions."""
+    return {
+        "scan": "s",
+        "start_position": [start, 0, 0],
+        "start_rotation": [0, 0, 0, 1],
+        "goal_position": [goal, 0, 0],
+        "end_position": [end, 0, 0],
+        "sr": sr,
+    }
+
+
 def test_seeds_pair_and_the_rule_needs_every_seed_positive(
     tmp_path: Path, experiment_script: Callable[[str], ModuleType]
 ) -> None:
@@ -45,13 +57,7 @@ def test_extra_goals_count_goals_beyond_the_first_per_start_pose(
     X = experiment_script("intuit_paired")
 
     def ep(start: float, goal: float, sr: float) -> dict:
-        return {
-            "scan": "s",
-            "start_position": [start, 0, 0],
-            "start_rotation": [0, 0, 0, 1],
-            "goal_position": [goal, 0, 0],
-            "sr": sr,
-        }
+        return _episode(goal, goal, sr, start)
 
     pose_a = [ep(0, 10, 1), ep(0, 20, 1), ep(0, 30, 1), ep(0, 10, 1)]  # 3 goals reached: 2 beyond the first
     pose_b = [ep(5, 10, 0), ep(5, 20, 1)]  # 1 goal: none beyond
@@ -85,17 +91,7 @@ def test_goal_choice_counts_the_ends_near_another_goal_of_the_start_pose(
     experiment_script: Callable[[str], ModuleType],
 ) -> None:
     X = experiment_script("intuit_paired")
-
-    def ep(goal: float, end: float, sr: float) -> dict:
-        return {
-            "scan": "s",
-            "start_position": [0, 0, 0],
-            "start_rotation": [0, 0, 0, 1],
-            "goal_position": [goal, 0, 0],
-            "end_position": [end, 0, 0],
-            "sr": sr,
-        }
-
+    ep = _episode
     blind = [ep(10, 10.5, 1), ep(20, 10.5, 0), ep(30, 10.5, 0)]  # one place for every instruction
     assert X.goal_choice(blind) == (1 / 3, 2 / 3)
     reader = [ep(10, 10.5, 1), ep(20, 19.0, 1), ep(30, 24.0, 0)]  # the miss ends 6 m from either goal
