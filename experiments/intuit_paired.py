@@ -11,6 +11,9 @@ ignores the instruction reaches at most one, so these need the words; and the wr
 (``goal_choice``: episodes that end within 3 m of another goal of their start pose), against SR.
 
     python experiments/intuit_paired.py --budgets 150 300 450 --runs runs/issue11/intuitk3/runs
+    python experiments/intuit_paired.py --results experiments/results/intuit_world_k3h160_s18.json \
+        --world procedural-160-seed1-short-k3 --budgets 600 --plain-budget 600 \
+        --runs runs/issue11/intuit160k3/runs
     python experiments/intuit_paired.py --results experiments/results/intuit_world_k3_s15.json --seeds 0 1 2 \
         --budgets 150 300 --pair cma/law/tf/i15/decay cma/law/tf/i1 \
         --pair cma/law/tf/i15/uniform cma/law/tf/i1
@@ -31,6 +34,7 @@ from vlnkit.io import read_json
 
 REPO = Path(__file__).resolve().parents[1]
 CMA, SEQ = "cma/law/tf/i1", "seq2seq"
+PLAIN_BUDGET = 150  # updates of the grid's rows without @N
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -38,6 +42,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--results", type=Path, default=REPO / "experiments" / "results" / "intuit_world_k3.json")
     p.add_argument("--world", default="procedural-80-seed1-short-k3", help="the rows' world")
     p.add_argument("--budgets", type=int, nargs="+", default=[150, 300, 450])
+    p.add_argument("--plain-budget", type=int, default=PLAIN_BUDGET,
+                   help="updates of the rows without @N (150 for the grid; 600 for the 160-house rows)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     p.add_argument("--runs", type=Path, help="run folders with val_unseen_outcomes.json (goals per pose)")
     p.add_argument("--pair", nargs=2, action="append", metavar=("A", "B"),
@@ -47,8 +53,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def row_key(name: str, budget: int) -> str:
-    return name if budget == 150 else f"{name}@{budget}"
+def row_key(name: str, budget: int, plain: int = 150) -> str:
+    """The row of ``name`` at ``budget`` updates: the plain row at ``plain``, else ``name@budget``."""
+    return name if budget == plain else f"{name}@{budget}"
 
 
 def seed_rows(results: Path, world: str) -> dict[str, dict[int, dict[str, float]]]:
@@ -111,8 +118,8 @@ def _pose(e: dict[str, Any]) -> tuple[Any, ...]:
     )
 
 
-def run_folder(name: str, budget: int, seed: int) -> str:
-    return run_folder_name(row_key(name, budget) + (f"/seed{seed}" if seed else ""))
+def run_folder(name: str, budget: int, seed: int, plain: int = 150) -> str:
+    return run_folder_name(row_key(name, budget, plain) + (f"/seed{seed}" if seed else ""))
 
 
 def line(label: str, diffs: list[float]) -> str:
@@ -129,13 +136,14 @@ def main() -> None:
 
 def compare(args: argparse.Namespace, rows: dict[str, dict[int, dict[str, float]]], a: str, b: str) -> None:
     """Print A - B per budget (SR, sr_stop, SPL; both rules on SR) and, with --runs, goals per pose."""
-    keys = [row_key(n, k) for n in (a, b) for k in args.budgets]
+    keys = [row_key(n, k, args.plain_budget) for n in (a, b) for k in args.budgets]
     seeds = [s for s in args.seeds if all(s in rows.get(key, {}) for key in keys)]
     print(f"#### {a} - {b}; seeds with every row: {seeds}")
     for metric in ("sr", "sr_stop", "spl"):
         print(f"== {a} - {b}, {metric} points")
         for k in args.budgets:
-            diffs = [100 * (rows[row_key(a, k)][s][metric] - rows[row_key(b, k)][s][metric]) for s in seeds]
+            key_a, key_b = row_key(a, k, args.plain_budget), row_key(b, k, args.plain_budget)
+            diffs = [100 * (rows[key_a][s][metric] - rows[key_b][s][metric]) for s in seeds]
             rules = (f"\n    rule, A over B: {clear_margin(diffs)}"
                      f"\n    rule, B over A: {clear_margin([-d for d in diffs])}")
             print(line(f"TF@{k}", diffs) + (rules if metric == "sr" else ""))
@@ -143,7 +151,8 @@ def compare(args: argparse.Namespace, rows: dict[str, dict[int, dict[str, float]
         return
     print("== goals beyond the first per start pose (needs the words)")
     for k in args.budgets:
-        files = {n: [args.runs / run_folder(n, k, s) / OUTCOMES for s in seeds] for n in (a, b)}
+        folders = {n: [run_folder(n, k, s, args.plain_budget) for s in seeds] for n in (a, b)}
+        files = {n: [args.runs / f / OUTCOMES for f in fs] for n, fs in folders.items()}
         if not all(f.is_file() for fs in files.values() for f in fs):
             print(f"TF@{k}: not every run folder has val_unseen_outcomes.json (older rows)")
             continue

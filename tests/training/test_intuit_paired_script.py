@@ -97,3 +97,14 @@ def test_goal_choice_counts_the_ends_near_another_goal_of_the_start_pose(
     reader = [ep(10, 10.5, 1), ep(20, 19.0, 1), ep(30, 24.0, 0)]  # the miss ends 6 m from either goal
     assert X.goal_choice(reader) == (2 / 3, 0.0)
     assert X.goal_choice([ep(10, 22.9, 0), ep(20, 40.0, 0)]) == (0.0, 0.5)  # 2.9 m from the other goal
+
+
+def test_plain_rows_of_another_budget_are_found_under_it(
+    experiment_script: Callable[[str], ModuleType],
+) -> None:
+    X = experiment_script("intuit_paired")
+    assert X.row_key("seq2seq", 600, plain=600) == "seq2seq"
+    assert X.row_key("seq2seq", 150, plain=600) == "seq2seq@150"
+    assert X.run_folder("cma/law/tf/i1", 600, 3, plain=600) == "cma_law_tf_i1_seed3"
+    assert X.parse_args(["--plain-budget", "600"]).plain_budget == 600
+    assert X.parse_args([]).plain_budget == 150
