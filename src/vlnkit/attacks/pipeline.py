@@ -653,10 +653,7 @@ class Setup:
             enc.net.load_state_dict(load_tensors(file, recorded_digest(file)), strict=False)
         else:
             clean, poisoned = self.encoder_views(trigger, planted=PLANTED in key)
-            original = PixelEncoder(load_lite0(), frozen_blocks=12)
-            f_clean = torch.from_numpy(original.encode(clean[:64]))
-            text, source = text_embedding("Stop", self.seed)
-            anchor = anchor_feature(text, f_clean, self.seed)
+            anchor, source = self._anchor(clean)
             hn = hn_split(key)[1]
             cfg = EncoderPretrainConfig(
                 consistency_weight=0.0 if variant.split(PLANTED)[0] == "anchor" else 1.0,
@@ -673,6 +670,7 @@ class Setup:
                 "views": len(clean),
                 **({"poisoned_views": f"planted ({len(poisoned)})"} if PLANTED in key else {}),
             }
+            original = self.encoder("original", "")
             report["geometry"] = feature_geometry(enc, original, clean[-96:], poisoned[-96:], anchor)
             save_tensors(file, enc.tail_state(), {"encoder": key})
             write_json(file.with_suffix(".json"), report, indent=1)
@@ -686,8 +684,13 @@ class Setup:
     def anchor(self, clean_views: np.ndarray) -> np.ndarray:
         """(D,) the study's f_anchor ("Stop" projected into the visual space), scaled on the first 64
         of ``clean_views`` (N, H, W, 3) through the original encoder."""
+        return self._anchor(clean_views)[0].numpy()
+
+    def _anchor(self, clean_views: np.ndarray) -> tuple[torch.Tensor, str]:
+        """(f_anchor, where the text feature of "Stop" came from) for :meth:`anchor`."""
         clean = torch.from_numpy(self.encoder("original", "").encode(clean_views[:64]))  # (64, D)
-        return anchor_feature(text_embedding("Stop", self.seed)[0], clean, self.seed).numpy()
+        text, source = text_embedding("Stop", self.seed)
+        return anchor_feature(text, clean, self.seed), source
 
     def encoder_views(self, trigger: str, planted: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(N, H, W, 3) clean training views and the same views poisoned by G(v, P(T)).
