@@ -88,7 +88,7 @@ def extra_goals(episodes: list[dict[str, Any]]) -> int:
     reached: dict[tuple[Any, ...], set[tuple[float, ...]]] = defaultdict(set)
     for e in episodes:
         if e["sr"]:
-            reached[_pose(e)].add(tuple(round(x, 3) for x in e["goal_position"]))
+            reached[_pose(e)].add(_goal(e))
     return sum(max(0, len(goals) - 1) for goals in reached.values())
 
 
@@ -101,13 +101,16 @@ def goal_choice(episodes: list[dict[str, Any]]) -> tuple[float, float]:
     K goals has K - 1 wrong ends per right one; one that reads it perfectly has none."""
     goals: dict[tuple[Any, ...], set[tuple[float, ...]]] = defaultdict(set)
     for e in episodes:
-        goals[_pose(e)].add(tuple(round(x, 3) for x in e["goal_position"]))
+        goals[_pose(e)].add(_goal(e))
     wrong = 0
     for e in episodes:
-        own = tuple(round(x, 3) for x in e["goal_position"])
-        others = (g for g in goals[_pose(e)] if g != own)
+        others = (g for g in goals[_pose(e)] if g != _goal(e))
         wrong += not e["sr"] and any(math.dist(e["end_position"], g) <= WRONG_GOAL_RADIUS for g in others)
     return sum(e["sr"] for e in episodes) / len(episodes), wrong / len(episodes)
+
+
+def _goal(e: dict[str, Any]) -> tuple[float, ...]:
+    return tuple(round(x, 3) for x in e["goal_position"])
 
 
 def _pose(e: dict[str, Any]) -> tuple[Any, ...]:
