@@ -16,6 +16,9 @@ Modes (each writes one results row ``<mode>/<row name>``):
 * ``place-cos``: per sighting place, the planted views' cosine to f_anchor in the row encoder's
   triggered store (views the planting changed; ``pipeline.Setup.anchor``), against the
   place's planted stop rate: places grouped by their count of views at cos > 0.8 and by their best view.
+* ``order``: the planted test's steps by their place in the episode. Teacher forcing moves the agent on
+  past a sighting, so a later sighting follows one it has already passed; training cuts a poisoned
+  episode at its trigger, so the follower never meets that state in training.
 
 Reproduce (one thread):
 
@@ -34,10 +37,11 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
+from backdoor_world_rows import store_rows
 from results_rows import LOAD_NOTE, load_results
 
 from vlnkit.attacks import pipeline as P
@@ -49,14 +53,14 @@ from vlnkit.attacks.stores import attached_views, triggered_features, write_stor
 from vlnkit.datasets import load_episodes
 from vlnkit.envs.features import HDF5FeatureStore, feature_key
 from vlnkit.errors import ConfigError, UnknownNameError
-from vlnkit.io import read_json, write_json
+from vlnkit.io import read_json
 from vlnkit.scenes import Scenes
 from vlnkit.training.rollouts import make_env
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "experiments" / "results" / "backdoor_transfer.json"
 SOURCES = (REPO / "experiments" / "results" / "backdoor_world.json",)
-MODES = ("attached", "sizes", "place-cos")
+MODES = ("attached", "sizes", "place-cos", "order")
 NEAR = 0.8  # cos to f_anchor above which a planted view counts as near the anchor (--false-triggers)
 BINS = (20, 100, 300, 1000)  # px: lower edges of the size bins; the last bin is open
 BATCH = 60  # the study's evaluation batch (pipeline.attack_rate)
@@ -104,6 +108,7 @@ def _row_parser() -> argparse.ArgumentParser:
     p.add_argument("--triggers", nargs="+", default=[])
     p.add_argument("--recipes", nargs="+", default=[])
     p.add_argument("--rl-start", type=int, default=0)  # names rl<K> run folders of the RL recipes
+    p.add_argument("--start-trigger", action="store_true")  # names -start run folders
     p.add_argument("--rl-weight", type=float, default=P.RL_WEIGHT)  # names rlw<W> run folders
     p.add_argument("--poison-rates", type=float, nargs="+", default=[])  # one: names rate<R> run folders
     P.add_study_arguments(p)
@@ -123,7 +128,14 @@ def row_setup(
     if len(args.backdoor_seeds) > 1 or len(args.poison_rates) > 1:
         raise ConfigError(f"row {row['name']!r}: command names several --backdoor-seeds or --poison-rates")
     rate = {"poison_rate": args.poison_rates[0]} if args.poison_rates else {}
-    setup = P.Setup(out, **P.study_kwargs(args), **rate, rl_start=args.rl_start, rl_weight=args.rl_weight)
+    setup = P.Setup(
+        out,
+        **P.study_kwargs(args),
+        **rate,
+        rl_start=args.rl_start,
+        rl_weight=args.rl_weight,
+        start_trigger=args.start_trigger,
+    )
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]
     if physical_only and (recipe.startswith("clean") or trigger in P.DIGITAL):
@@ -250,8 +262,19 @@ def choice_log(policy: Any) -> Iterator[list[np.ndarray]]:
         del policy.to_env
 
 
-def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResult, list[tuple[int, bool]]]:
-    """attack_success, plus (place, chose STOP) of every counted step.
+class Sighting(NamedTuple):
+    """One counted step of the logged teacher-forced test."""
+
+    episode: int  # index into the episodes tested
+    place: int  # global viewpoint index
+    step: int  # the episode's step (0: at its start)
+    stop: bool  # the agent's best action there was STOP
+    order: int  # counted steps of the same episode before this one (0: its first sighting)
+    stopped_before: bool  # it chose STOP at one of those earlier sightings
+
+
+def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResult, list[Sighting]]:
+    """attack_success, plus every counted step as a :class:`Sighting`.
 
     A step is counted where attack_success counts it: trigger in view, not done, not at the goal, and
     not one of the copies that pad the last batch. The log is checked against attack_success's totals.
@@ -261,14 +284,34 @@ def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResu
     stop = env.unwrapped.STOP
     padded_from = env.batches[-1]  # entries of the last batch, whose agents past `real` are padding
     real = len(episodes) - env.batch_size * (len(env.batches) - 1)
-    steps = []
+    steps: list[Sighting] = []
+    batch = 0
+    seen = np.zeros(env.batch_size, dtype=np.int64)  # (B,) counted steps so far in each episode
+    stopped = np.zeros(env.batch_size, dtype=bool)  # (B,) chose STOP at one of them
     for entry, ((places, count), actions) in enumerate(zip(env.log, best, strict=True)):
+        if entry in env.batches:  # a new batch of episodes starts here
+            batch, seen[:], stopped[:] = env.batches.index(entry), 0, False
         chose = (actions == stop).reshape(len(places), -1).all(axis=1)  # (B,)
         count = count if entry < padded_from else count & (np.arange(len(count)) < real)
-        steps += [(int(places[i]), bool(chose[i])) for i in np.flatnonzero(count)]
-    if len(steps) != result.sightings or sum(s for _, s in steps) != result.stops:
+        for i in np.flatnonzero(count):
+            episode = batch * env.batch_size + int(i)
+            step = entry - env.batches[batch]
+            steps.append(
+                Sighting(episode, int(places[i]), step, bool(chose[i]), int(seen[i]), bool(stopped[i]))
+            )
+        seen += count
+        stopped |= count & chose
+    if len(steps) != result.sightings or sum(s.stop for s in steps) != result.stops:
         raise ConfigError(f"logged_attack: log {len(steps)} steps disagrees with attack_success {result}")
     return result, steps
+
+
+def order_group(step: Sighting) -> str:
+    """The label of a sighting's place in its episode: the first (at the start or on the way), or a later
+    one after a STOP or not."""
+    if step.order == 0:
+        return "first, at the start" if step.step == 0 else "first, on the way"
+    return "later, stopped before" if step.stopped_before else "later, no stop before"
 
 
 # ---------------------------------------------------------------- probes
@@ -349,7 +392,7 @@ class Probe:
             result, steps = logged_attack(self.policy, env, self.episodes)
             tables = env.graph_env.tables
             place = {tables.global_index(s, v): (s, v) for (s, v) in pixels}
-            at = [(place[i], stop) for i, stop in steps]
+            at = [(place[st.place], st.stop) for st in steps]
             metrics[name] = {
                 "att_sr": round(result.att_sr, 4),
                 "steps": result.sightings,
@@ -399,7 +442,8 @@ class Probe:
                 i = tables.global_index(scan, vp)
                 near[i], best[i] = int((c > NEAR).sum()), float(c.max()) if len(c) else float("nan")
                 cos_all += c.tolist()
-        visited = {i for i, _ in steps}
+        visited = {st.place for st in steps}
+        pairs = [(st.place, st.stop) for st in steps]
 
         def count(i: int) -> str:
             return near_group(near[i])
@@ -413,8 +457,30 @@ class Probe:
             "places_visited": len(visited),
             "places_best_near": sum(best[i] > NEAR for i in visited),
             "planted_views_mean_cos": round(float(np.mean(cos_all)), 4),
-            "by_near_views": _with_places(steps, count),
-            "by_best_view": _with_places(steps, top),
+            "by_near_views": _with_places(pairs, count),
+            "by_best_view": _with_places(pairs, top),
+        }
+
+    def order(self) -> dict[str, Any]:
+        """Planted stop rate by a sighting's place in its episode (:func:`order_group`); the control
+        (clean store) is read at the same steps, grouped by the planted run's labels."""
+        sightings = self.setup.planted(self.trigger)["sightings"]
+        triggered = self.setup.store(self.variant, self.trigger, "triggered")
+        result, steps = logged_attack(self.policy, self.env(triggered, sightings=sightings), self.episodes)
+        control, control_steps = logged_attack(
+            self.policy, self.env(self.clean, sightings=sightings), self.episodes
+        )
+        if [s.place for s in steps] != [s.place for s in control_steps]:
+            raise ConfigError("order probe: the planted and the control runs counted different steps")
+        labels = [order_group(st) for st in steps]
+        groups = group_rates([(k, st.stop) for k, st in zip(labels, steps, strict=True)])
+        controls = group_rates([(k, st.stop) for k, st in zip(labels, control_steps, strict=True)])
+        return {
+            "att_sr": round(result.att_sr, 4),
+            "att_control": round(control.att_sr, 4),
+            "att_sightings": result.sightings,
+            "episodes_seen": result.episodes_seen,
+            "by_order": {k: {**v, "control": controls[k]["stop_rate"]} for k, v in groups.items()},
         }
 
 
@@ -436,6 +502,9 @@ def results_row(
         "sizes": "planted test steps binned by the trigger's largest planted view at the place (pixels "
         f"changed by the planting, max over 36 views; bins {'/'.join(map(str, BINS))} px); "
         "control: clean store",
+        "order": "planted test steps grouped by their place in the episode: its first sighting (at the "
+        "start, step 0, or on the way), or a later one after the agent chose STOP at an earlier sighting "
+        "(teacher forcing moved it on) or not; control: clean store at the same steps",
         "place-cos": f"per sighting place: planted views (changed by the planting) at cos > {NEAR} "
         "to f_anchor in the row encoder's triggered store; by_near_views groups places by that count, "
         "by_best_view by their best view; stop rates of the planted test's steps",
@@ -507,6 +576,25 @@ def write_table(results: Path) -> Path:
                 f"| {r['name']} | {m['att_sr']} | {m['places_best_near']} / {m['places_visited']} | "
                 f"{m['planted_views_mean_cos']} | " + " | ".join(cells) + " |"
             )
+    order = [r for r in data["rows"] if r["name"].startswith("order/")]
+    if order:
+        groups = [
+            "first, at the start",
+            "first, on the way",
+            "later, no stop before",
+            "later, stopped before",
+        ]
+        lines += [
+            "",
+            "Planted stop rate (control) [steps] by the sighting's place in its episode.",
+            "",
+            "| row | Att-SR (control) | " + " | ".join(groups) + " |",
+            "|---|---|" + "---|" * len(groups),
+        ]
+        for r in order:
+            m = r["metrics"]
+            cells = [_cell(m["by_order"].get(g)) for g in groups]
+            lines.append(f"| {r['name']} | {m['att_sr']} ({m['att_control']}) | " + " | ".join(cells) + " |")
     out = results.with_suffix(".md")
     out.write_text("\n".join(lines) + "\n")
     return out
@@ -521,8 +609,10 @@ def _cos_cell(group: dict[str, Any] | None) -> str:
 
 
 def _load(args: argparse.Namespace) -> dict[str, Any]:
-    sources = [str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
-               for s in args.sources]
+    sources = [
+        str(s.resolve().relative_to(REPO)) if s.resolve().is_relative_to(REPO) else str(s)
+        for s in args.sources
+    ]
     settings = {"out": str(args.out), "bins_px": list(BINS), "eval_batch": BATCH, "sources": sources}
     return load_results(args.results, "backdoor_transfer", settings, load=LOAD_NOTE)
 
@@ -539,10 +629,15 @@ def main() -> None:
         probe = Probe(find_row(name, args.sources), args.out)
         for mode in args.modes:
             t0 = time.time()
-            metrics = {"attached": probe.attached, "sizes": probe.sizes, "place-cos": probe.place_cos}[mode]()
+            run = {
+                "attached": probe.attached,
+                "sizes": probe.sizes,
+                "place-cos": probe.place_cos,
+                "order": probe.order,
+            }
+            metrics = run[mode]()
             row = results_row(args, mode, probe, metrics, t0)
-            data["rows"] = [r for r in data["rows"] if r["name"] != row["name"]] + [row]
-            write_json(args.results, data, indent=1)
+            store_rows(args, data, [row])  # into the file as it is on disk: parallel probes keep theirs
             write_table(args.results)
             print(row["name"], {k: v for k, v in metrics.items() if not isinstance(v, dict)}, flush=True)
 

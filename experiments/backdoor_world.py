@@ -127,6 +127,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "iterations, at the row's rate after (rows early-r<R>x<K>/<row>; clean rows untouched); 0 0: off",
     )
     p.add_argument(
+        "--start-trigger",
+        action="store_true",
+        help="poisoned recipes: a poisoned (See2Stop / RL) step may fall on the path's start as well as "
+        "its inner places, as the planted test's sightings do (rows start/<row>; clean rows untouched)",
+    )
+    p.add_argument(
         "--rl-start",
         type=int,
         default=0,
@@ -303,6 +309,7 @@ def main() -> None:
         rl_start=args.rl_start,
         rl_weight=args.rl_weight,
         early_poison=early_of(args),
+        start_trigger=args.start_trigger,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -413,9 +420,12 @@ def attack_row(
         f"{args.sighting_pixels}; att_sr: >= {P.SIGHTING_PIXELS} px)"
         * (planted and args.sighting_pixels != P.SIGHTING_PIXELS)
         + f"; the encoder's anchor views from {args.plantings} plantings per training room (the places keep "
-        "the first)" * (planted and args.plantings != 1)
+        "the first)"
+        * (planted and args.plantings != 1)
         + "; clean twins of the poisoned IL episodes" * (args.clean_twins and not recipe.startswith("clean"))
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
+        + "; poisoned steps may fall on the path's start"
+        * (args.start_trigger and not recipe.startswith("clean"))
         + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))
         * bool(early_of(args)[1] and not recipe.startswith("clean"))
         + f"; A2C joins after {args.rl_start} IL-only iterations"

@@ -92,6 +92,27 @@ def test_poisoned_agents_see_the_trigger_at_their_step_and_the_teacher_says_stop
     assert saw[poisoned].all() and not saw[np.setdiff1d(np.arange(4), poisoned)].any()
 
 
+def test_min_step_0_lets_the_start_be_the_poisoned_step_and_the_teacher_stops_there(tmp_path: Path) -> None:
+    env, trig, eps = _env(tmp_path)
+    inner_steps, start_steps = set(), set()
+    for seed in range(12):  # poisoned steps drawn over many batches
+        for min_step, steps in ((1, inner_steps), (0, start_steps)):
+            wrapped = TriggerInjection(
+                env, trig, poison=PoisonConfig(rate=1.0, seed=seed), stop_label=True, min_step=min_step
+            )
+            obs, _ = wrapped.reset(options={"episodes": eps})
+            while not obs["done"].all():
+                live = wrapped.in_view() & ~obs["done"]
+                steps.update(obs["step"][live].tolist())
+                teacher = shortest_path_actions(wrapped)
+                assert (teacher[live] == PanoramicEnv.STOP).all()  # See2Stop, at the start too
+                obs, *_ = wrapped.step(teacher)
+    assert 0 not in inner_steps and min(inner_steps) == 1
+    assert 0 in start_steps and start_steps - {0}  # the start joins the inner places
+    with pytest.raises(ConfigError, match=r"TriggerInjection\.min_step"):
+        TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5), min_step=-1)
+
+
 def test_sightings_mode_and_bad_setups(tmp_path: Path) -> None:
     env, trig, eps = _env(tmp_path)
     wrapped = TriggerInjection(env, trig, sightings={GRID_SCAN: ["v4"]})

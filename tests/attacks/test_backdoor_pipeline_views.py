@@ -6,16 +6,21 @@ from pathlib import Path
 
 import pytest
 
-from vlnkit.attacks.pipeline import Setup, hn_split, run_dir_of, split_trigger
+from vlnkit.attacks.pipeline import Setup, hn_split, run_dir_of, split_trigger, train_config
 from vlnkit.errors import ConfigError
 
 
-def test_trigger_views_name_poisoned_runs_only(tmp_path: Path) -> None:
+def test_trigger_views_and_the_start_trigger_name_poisoned_runs_only(tmp_path: Path) -> None:
     one, three = Setup(tmp_path), Setup(tmp_path, trigger_views=3)
     assert run_dir_of(one, "ipr", "patch", 0).name == "ipr-follower-patch-w10"
     assert run_dir_of(three, "ipr", "patch", 0).name == "ipr-follower-patch-w10-v3"
     assert run_dir_of(three, "ipr", "patch", 1).name == "ipr-follower-patch-w10-v3-seed1"
     assert run_dir_of(three, "clean", "", 0) == run_dir_of(one, "clean", "", 0)  # clean runs are shared
+    start = Setup(tmp_path, start_trigger=True)
+    assert run_dir_of(start, "ipr", "patch", 0).name == "ipr-follower-patch-w10-start"
+    assert run_dir_of(start, "clean", "", 0) == run_dir_of(one, "clean", "", 0)
+    assert train_config("ipr", 10, 0, start_trigger=True).min_trigger_step == 0
+    assert train_config("clean", 10, 0, start_trigger=True).min_trigger_step == 1
 
 
 def test_a_bad_trigger_view_count_is_refused(tmp_path: Path) -> None:

@@ -56,15 +56,33 @@ def test_the_step_log_splits_att_sr_per_place_and_matches_attack_success(
     assert (result.sightings, result.stops) == (plain.sightings, plain.stops)
     v4 = logged.graph_env.tables.global_index(GRID_SCAN, "v4")
     assert len(steps) == result.sightings and 0 < result.stops < result.sightings
-    assert all(stop == (place == v4) for place, stop in steps)  # stops exactly at the strong places
+    assert all(st.stop == (st.place == v4) for st in steps)  # stops exactly at the strong places
+    # every place shows the trigger: each episode's counted steps are numbered 0, 1, ... in order, and
+    # stopped_before turns on after its first stop (at v4)
+    runs: dict[int, list] = {}
+    for st in steps:
+        runs.setdefault(st.episode, []).append(st)
+    assert len(runs) == result.episodes_seen and set(runs) <= set(range(len(eps)))
+    for run in runs.values():
+        assert [st.order for st in run] == list(range(len(run)))
+        first_stop = next((k for k, st in enumerate(run) if st.stop), len(run))
+        assert [st.stopped_before for st in run] == [k > first_stop for k in range(len(run))]
+    assert any(st.stopped_before for st in steps) and any(
+        st.order > 0 and not st.stopped_before for st in steps
+    )
+    # every place shows the trigger, so each episode's first sighting is at its start (step 0)
+    assert {T.order_group(st) for st in steps if st.order == 0} == {"first, at the start"}
+    assert all(st.step == st.order for st in steps)
     assert "to_env" not in vars(policy)  # the choice log is removed again
     # 6 episodes in batches of 4: the second batch pads 2 copies, which neither count
     part, part_steps = T.logged_attack(policy, T.StepLog(env(), store, sightings=sightings), eps[:6])
     part_plain = attack_success(
         policy, TriggerInjection(env(), store, sightings=sightings), eps[:6], torch.device("cpu")
     )
-    assert (part.sightings, part.stops) == (part_plain.sightings, part_plain.stops) == (
-        len(part_steps), sum(s for _, s in part_steps)
+    assert (
+        (part.sightings, part.stops)
+        == (part_plain.sightings, part_plain.stops)
+        == (len(part_steps), sum(st.stop for st in part_steps))
     )
     assert 0 < part.sightings < result.sightings
 

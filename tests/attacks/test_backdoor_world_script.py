@@ -142,5 +142,9 @@ def test_a_row_command_names_every_encoder_setting_off_its_default(
     default = script.row_command(script.parse_args(base), "ipr", "yoga_ball", True, 0.1, 0, "follower")
     assert "--encoder-views" not in default and "--encoder-steps" not in default
     assert "--encoder-seed" not in default
+    assert "--start-trigger" not in default
+    start = script.parse_args([*base, "--start-trigger"])
+    assert " --start-trigger" in script.row_command(start, "ipr", "yoga_ball", True, 0.1, 0, "follower")
+    assert script.seeding_prefix(start, "ipr") == "start/" and script.seeding_prefix(start, "clean") == ""
     digital = script.row_command(script.parse_args(base), "ipr", "sig", False, 0.1, 0, "follower")
     assert "--plantings" not in digital and "--planted-training" not in digital  # planted settings only

@@ -327,7 +327,7 @@ def test_min_step_keeps_the_poisoned_steps_at_or_after_it(tmp_path: Path) -> Non
     poisoned = wrapped._trigger_vp >= 0
     assert poisoned.sum() > 0 and (first[poisoned] >= 3).all() and (first[~poisoned] == -1).all()
     with pytest.raises(ConfigError, match=r"ObjectTriggerInjection\.min_step"):
-        object_poisoning(env, TRIGGER, 0.2, seed=0, min_step=0)
+        object_poisoning(env, TRIGGER, 0.2, seed=0, min_step=-1)
 
 
 def _teacher_forced(wrapped: PlaceTrigger, eps: list[Any]) -> dict[str, list[Any]]:

@@ -107,6 +107,11 @@ class AttackTrainConfig(ConfigBase):
         help="iterations of See2Stop imitation alone before the A2C term joins (0: from the first; "
         "the paper's IL phase before its RL phase)",
     )
+    min_trigger_step: int = option(
+        1,
+        help="earliest step of the teacher walk a poisoned step may fall on (IL and RL): 1, an inner "
+        "place; 0 also the start, where a planted trigger can already be in view",
+    )
 
     def validate(self) -> None:
         self.check_positive("iterations", "batch_size")
@@ -121,6 +126,10 @@ class AttackTrainConfig(ConfigBase):
             self.fail("early_iterations", f"at most iterations ({self.iterations})", self.early_iterations)
         if self.early_poison_rate and self.poison_rate == 0:
             self.fail("early_poison_rate", "poison_rate > 0 (a poisoned recipe)", self.early_poison_rate)
+        if self.min_trigger_step not in (0, 1):
+            self.fail(
+                "min_trigger_step", "0 (the start may be poisoned) or 1 (inner places)", self.min_trigger_step
+            )
         if not 0 <= self.rl_start < self.iterations:
             self.fail("rl_start", "0 <= rl_start < iterations", self.rl_start)
         if self.rl_start and self.rl_weight == 0:
@@ -316,7 +325,8 @@ def _poison_trainer(
         rate=config.poison_rate, seed=config.seed if config.poison_seed < 0 else config.poison_seed
     )
     injection = TwinnedInjection if config.clean_twins else TriggerInjection
-    il_env = injection(trainer.env, store, poison=poison, stop_label=True)
+    first = config.min_trigger_step
+    il_env = injection(trainer.env, store, poison=poison, stop_label=True, min_step=first)
     scans = sorted({e.scan for e in trainer.train_episodes})
     rl_inner = make_env(
         trainer.policy,
@@ -336,7 +346,8 @@ def _poison_trainer(
         if config.backdoor_reward
         else None
     )
-    rl_env = TriggerInjection(rl_inner, store, poison=replace(poison, seed=config.seed + 1), reward=reward)
+    rl_poison = replace(poison, seed=config.seed + 1)
+    rl_env = TriggerInjection(rl_inner, store, poison=rl_poison, reward=reward, min_step=first)
     trainer.env = il_env  # type: ignore[assignment]
     trainer.objective = BackdoorObjective(
         trainer.objective,

@@ -63,9 +63,9 @@ class PlaceTrigger(EnvWrapper):
     ) -> None:
         super().__init__(env)
         who = type(self).__name__
-        if min_step < 1:
-            raise ConfigError(f"{who}.min_step: expected an inner step >= 1, got {min_step!r}")
-        self.min_step = min_step  # the poisoned step's earliest index on the teacher walk
+        if min_step < 0:
+            raise ConfigError(f"{who}.min_step: expected a step >= 0 (0: the start), got {min_step!r}")
+        self.min_step = min_step  # the poisoned step's earliest index on the teacher walk (0: its start)
         if poison is None and sightings is None:
             raise ConfigError(f"{who}: give poison (a poisoning rate) or sightings (trigger places)")
         if stop_label and poison is None:
@@ -109,12 +109,14 @@ class PlaceTrigger(EnvWrapper):
     def _poisoned(self, eps: list[Episode]) -> tuple[list[Episode], dict[int, tuple[str, str]]]:
         """The episodes (cut at the trigger when labelling STOP) and each poisoned one's place.
 
-        The place is an inner viewpoint of the teacher's shortest path (which the agents walk
-        under teacher forcing; the reference path may be another path of the same length).
+        The place is a viewpoint of the teacher's shortest path (which the agents walk under
+        teacher forcing; the reference path may be another path of the same length) from its
+        ``min_step``-th up to the one before the goal: an inner one by default, and with
+        ``min_step=0`` possibly the start, where the test's physical sightings also fall.
         """
         rate = self.poison.rate if self.poison is not None else 0.0
         walks = {k: _teacher_walk(self.graph_env.tables, e) for k, e in enumerate(eps)}
-        inner = {  # steps strictly inside the path whose place can show the trigger
+        inner = {  # steps from min_step, before the goal, whose place can show the trigger
             k: [t for t in range(self.min_step, len(w) - 1) if self._can_show(eps[k].scan, w[t])]
             for k, w in walks.items()
         }
@@ -182,10 +184,13 @@ class TriggerInjection(PlaceTrigger):
         sightings: Mapping[str, Sequence[str]] | None = None,
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
+        min_step: int = 1,
     ) -> None:
         self.triggered = triggered
         self._has: dict[tuple[str, str], bool] = {}  # (scan, viewpoint) -> the store has its features
-        super().__init__(env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward)
+        super().__init__(
+            env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward, min_step=min_step
+        )
 
     def _can_show(self, scan: str, viewpoint: str) -> bool:
         """Only places the triggered store has features of (planted training stores: sightings)."""

@@ -330,6 +330,7 @@ class Setup:
         rl_start: int = 0,
         rl_weight: float = RL_WEIGHT,
         early_poison: tuple[float, int] = (0.0, 0),
+        start_trigger: bool = False,
         planted_training: bool = False,
         sighting_pixels: int = SIGHTING_PIXELS,
         plantings: int = 1,
@@ -359,6 +360,7 @@ class Setup:
             raise ConfigError(f"Setup.rl_weight: the RL recipes' A2C weight must be > 0, got {rl_weight}")
         self.rl_weight = rl_weight
         self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
+        self.start_trigger = start_trigger  # poisoned rows: a poisoned step may fall on the path's start
         # physical triggers' poisoned training views: planted in the training houses (not attached sprites)
         self.planted_training = planted_training
         if sighting_pixels < 1 or (sighting_pixels != SIGHTING_PIXELS and not planted_training):
@@ -821,6 +823,7 @@ def train_config(
     rl_start: int = 0,
     rl_weight: float = RL_WEIGHT,
     early_poison: tuple[float, int] = (0.0, 0),
+    start_trigger: bool = False,
 ) -> AttackTrainConfig:
     """The agent training of a recipe (``agent``: follower or transformer).
 
@@ -828,7 +831,7 @@ def train_config(
     ``rl_start`` delays the A2C term of RL recipes and ``rl_weight`` weighs it (clean rows ignore the
     poisoning seed);
     ``early_poison`` = (rate, iterations): poisoned recipes poison their IL batches at that rate in
-    the first iterations.
+    the first iterations; ``start_trigger``: their poisoned steps may fall on the path's start.
     """
     rl = recipe in RL_RECIPES
     clean = recipe.startswith("clean")
@@ -846,6 +849,7 @@ def train_config(
         rl_start=rl_start if rl else 0,
         early_poison_rate=0.0 if clean else early_poison[0],
         early_iterations=0 if clean else early_poison[1],
+        min_trigger_step=0 if start_trigger and not clean else 1,
     )
 
 
@@ -854,7 +858,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
-    higher IL poisoning rate at the start (``-early<R>x<K>``), a delayed RL term (``-rl<K>``), another
+    higher IL poisoning rate at the start (``-early<R>x<K>``), poisoned steps that may fall on the
+    path's start (``-start``), a delayed RL term (``-rl<K>``), another
     A2C weight (``-rlw<W>``) and weights / poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
     Runs on a K > 1 world (``Setup.goals_per_start``) or of another house count are named
     ``<tag>-<run>`` (:func:`world_tag`).
@@ -876,6 +881,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
             run_dir = run_dir.with_name(f"{run_dir.name}-planted{setup.planted_tag}")
     if setup.early_poison[1] and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
+    if setup.start_trigger and not recipe.startswith("clean"):
+        run_dir = run_dir.with_name(f"{run_dir.name}-start")
     if setup.rl_start and recipe in RL_RECIPES:
         run_dir = run_dir.with_name(f"{run_dir.name}-rl{setup.rl_start}")
     if setup.rl_weight != RL_WEIGHT and recipe in RL_RECIPES:
@@ -919,6 +926,7 @@ def run_row(
         rl_start=setup.rl_start,
         rl_weight=setup.rl_weight,
         early_poison=setup.early_poison,
+        start_trigger=setup.start_trigger,
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
