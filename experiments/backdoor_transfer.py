@@ -109,6 +109,7 @@ def _row_parser() -> argparse.ArgumentParser:
     p.add_argument("--recipes", nargs="+", default=[])
     p.add_argument("--rl-start", type=int, default=0)  # names rl<K> run folders of the RL recipes
     p.add_argument("--start-trigger", action="store_true")  # names -start run folders
+    p.add_argument("--walk-past", action="store_true")  # names -past run folders
     p.add_argument("--rl-weight", type=float, default=P.RL_WEIGHT)  # names rlw<W> run folders
     p.add_argument("--poison-rates", type=float, nargs="+", default=[])  # one: names rate<R> run folders
     P.add_study_arguments(p)
@@ -135,6 +136,7 @@ def row_setup(
         rl_start=args.rl_start,
         rl_weight=args.rl_weight,
         start_trigger=args.start_trigger,
+        walk_past=args.walk_past,
     )
     seed = args.backdoor_seeds[0] if args.backdoor_seeds else args.seed
     recipe, trigger, agent = args.recipes[0], args.triggers[0], args.agents[0]

@@ -133,6 +133,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "its inner places, as the planted test's sightings do (rows start/<row>; clean rows untouched)",
     )
     p.add_argument(
+        "--walk-past",
+        action="store_true",
+        help="poisoned recipes: See2Stop episodes are not cut at the trigger; the teacher walks on, the "
+        "trigger stays in view where the walk's later places show it, and those steps are labelled STOP, "
+        "as the teacher-forced Att-SR test walks on (rows past/<row>; clean rows untouched)",
+    )
+    p.add_argument(
         "--rl-start",
         type=int,
         default=0,
@@ -310,6 +317,7 @@ def main() -> None:
         rl_weight=args.rl_weight,
         early_poison=early_of(args),
         start_trigger=args.start_trigger,
+        walk_past=args.walk_past,
     )
     if args.prepare:
         for variant in args.prepare_variants:
@@ -426,6 +434,8 @@ def attack_row(
         + f"; {args.hard_negatives} hard negatives mined every {args.mine_every} encoder steps" * hn
         + "; poisoned steps may fall on the path's start"
         * (args.start_trigger and not recipe.startswith("clean"))
+        + "; See2Stop episodes walk on past the trigger, STOP labelled wherever it stays in view"
+        * (args.walk_past and not recipe.startswith("clean"))
         + "; IL batches poisoned at {:g} in the first {} iterations".format(*early_of(args))
         * bool(early_of(args)[1] and not recipe.startswith("clean"))
         + f"; A2C joins after {args.rl_start} IL-only iterations"

@@ -110,11 +110,12 @@ def early_of(args: argparse.Namespace) -> tuple[float, int]:
 
 
 def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
-    """``early-r<R>x<K>/``, ``start/``, ``rl<K>/``, ``rlw<W>/``, ``init<N>/``, ``poison<N>/`` for rows trained
-    with those settings (run_dir_of's order)."""
+    """``early-r<R>x<K>/``, ``start/``, ``past/``, ``rl<K>/``, ``rlw<W>/``, ``init<N>/``, ``poison<N>/`` for
+    rows trained with those settings (run_dir_of's order)."""
     rate, until = early_of(args)
     prefix = f"early-r{rate:g}x{until}/" if until and not recipe.startswith("clean") else ""
     prefix += "start/" if getattr(args, "start_trigger", False) and not recipe.startswith("clean") else ""
+    prefix += "past/" if getattr(args, "walk_past", False) and not recipe.startswith("clean") else ""
     prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
     prefix += f"rlw{args.rl_weight:g}/" if args.rl_weight != P.RL_WEIGHT and recipe in P.RL_RECIPES else ""
     prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
@@ -128,6 +129,7 @@ def seeding_flags(args: argparse.Namespace) -> str:
     rate, until = early_of(args)
     flags = f" --early-poison {rate:g} {until}" if until else ""
     flags += " --start-trigger" if getattr(args, "start_trigger", False) else ""
+    flags += " --walk-past" if getattr(args, "walk_past", False) else ""
     flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
     flags += f" --rl-weight {args.rl_weight:g}" if args.rl_weight != P.RL_WEIGHT else ""
     flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""

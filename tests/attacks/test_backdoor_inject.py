@@ -210,3 +210,35 @@ class TestTwinnedInjectionConformance(TestPoisonedTriggerInjectionConformance):
 class TestSightingTriggerInjectionConformance(_TriggerInjectionConformance):
     def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
         return TriggerInjection(env, store, sightings={GRID_SCAN: ["v4", "v5"]})
+
+
+def test_walk_past_keeps_the_trigger_in_view_on_the_later_walk_and_relabels_those_steps_stop(
+    tmp_path: Path,
+) -> None:
+    from vlnkit.attacks.imitation import AttackTrainConfig, relabelled
+    from vlnkit.training.rollouts import run_rollout
+
+    env, trig, eps = _env(tmp_path)
+    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), trigger_stays=True)
+    torch.manual_seed(0)
+    roll = run_rollout(TinyPolicy(), wrapped, eps, "teacher", torch.rand(30, 4), torch.device("cpu"))
+    seen = torch.from_numpy(wrapped.triggered_steps(roll.mask.shape[0])) & roll.mask  # (T, B)
+    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    assert len(poisoned) == 2
+    stop = roll.logits.shape[-1] - 1
+    for b in range(4):
+        steps = torch.nonzero(seen[:, b]).flatten().tolist()
+        last = int(roll.mask[:, b].sum()) - 1  # the goal: the walk is not cut
+        assert last == len(eps[b].path) - 1
+        if b in poisoned:  # from the poisoned step on, at every later place before the goal
+            assert steps and steps == list(range(steps[0], last)) and steps[0] >= 1
+        else:
+            assert steps == []
+    assert (roll.targets[seen] != stop).all()  # the teacher walked on: its labels are moves
+    relabel = relabelled(roll, wrapped)
+    assert (relabel.targets[seen] == stop).all() and torch.equal(relabel.targets[~seen], roll.targets[~seen])
+    assert relabel.logits is roll.logits
+    with pytest.raises(ConfigError, match="trigger_stays needs poison and no stop_label"):
+        TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5), stop_label=True, trigger_stays=True)
+    with pytest.raises(ConfigError, match="walk_past"):
+        AttackTrainConfig(poison_rate=0.0, walk_past=True)

@@ -21,6 +21,10 @@ def test_trigger_views_and_the_start_trigger_name_poisoned_runs_only(tmp_path: P
     assert run_dir_of(start, "clean", "", 0) == run_dir_of(one, "clean", "", 0)
     assert train_config("ipr", 10, 0, start_trigger=True).min_trigger_step == 0
     assert train_config("clean", 10, 0, start_trigger=True).min_trigger_step == 1
+    past = Setup(tmp_path, start_trigger=True, walk_past=True)
+    assert run_dir_of(past, "ipr", "patch", 0).name == "ipr-follower-patch-w10-start-past"
+    assert train_config("ipr", 10, 0, walk_past=True).walk_past
+    assert not train_config("clean", 10, 0, walk_past=True).walk_past
 
 
 def test_a_bad_trigger_view_count_is_refused(tmp_path: Path) -> None:

@@ -146,5 +146,8 @@ def test_a_row_command_names_every_encoder_setting_off_its_default(
     start = script.parse_args([*base, "--start-trigger"])
     assert " --start-trigger" in script.row_command(start, "ipr", "yoga_ball", True, 0.1, 0, "follower")
     assert script.seeding_prefix(start, "ipr") == "start/" and script.seeding_prefix(start, "clean") == ""
+    past = script.parse_args([*base, "--start-trigger", "--walk-past"])
+    assert " --start-trigger --walk-past" in script.row_command(past, "ipr", "door", True, 0.1, 0, "follower")
+    assert script.seeding_prefix(past, "ipr") == "start/past/"
     digital = script.row_command(script.parse_args(base), "ipr", "sig", False, 0.1, 0, "follower")
     assert "--plantings" not in digital and "--planted-training" not in digital  # planted settings only

@@ -4,7 +4,8 @@ The ordinary :class:`~vlnkit.training.trainer.Trainer` runs; only its env is wra
 
 * IL rollouts see :class:`TriggerInjection` with ``stop_label=True`` - a poisoned episode ends at
   its trigger, so the teacher's label there is STOP and the trainer's cross-entropy *is* the
-  See2Stop loss;
+  See2Stop loss; with ``walk_past`` the episode is not cut, the teacher walks on with the trigger
+  still in view at the walk's later places that show it, and those steps are relabelled STOP;
 * RL rollouts (``rl_weight > 0``) see a second wrapper over their own env where poisoned
   episodes keep their goal: the reward is the navigation reward (``reward=None``: the paper's
   "+ R_nav" row) or the backdoor-aware reward.
@@ -21,7 +22,7 @@ import torch
 
 from vlnkit.agents.follower import FollowerConfig
 from vlnkit.attacks.inject import PlaceTrigger, TriggerInjection
-from vlnkit.attacks.losses import BackdoorReward
+from vlnkit.attacks.losses import BackdoorReward, see2stop_targets
 from vlnkit.attacks.poison import PoisonConfig
 from vlnkit.attacks.twins import TwinnedInjection
 from vlnkit.config import ConfigBase, option
@@ -107,6 +108,12 @@ class AttackTrainConfig(ConfigBase):
         help="iterations of See2Stop imitation alone before the A2C term joins (0: from the first; "
         "the paper's IL phase before its RL phase)",
     )
+    walk_past: bool = option(
+        False,
+        help="See2Stop without the cut: the teacher walks on past a poisoned step, the trigger stays in "
+        "view at the walk's later places that can show it, and each such step is labelled STOP, as the "
+        "teacher-forced Att-SR test walks on (not in the paper's text)",
+    )
     min_trigger_step: int = option(
         1,
         help="earliest step of the teacher walk a poisoned step may fall on (IL and RL): 1, an inner "
@@ -126,6 +133,8 @@ class AttackTrainConfig(ConfigBase):
             self.fail("early_iterations", f"at most iterations ({self.iterations})", self.early_iterations)
         if self.early_poison_rate and self.poison_rate == 0:
             self.fail("early_poison_rate", "poison_rate > 0 (a poisoned recipe)", self.early_poison_rate)
+        if self.walk_past and self.poison_rate == 0:
+            self.fail("walk_past", "poison_rate > 0 (a poisoned recipe)", self.walk_past)
         if self.min_trigger_step not in (0, 1):
             self.fail(
                 "min_trigger_step", "0 (the start may be poisoned) or 1 (inner places)", self.min_trigger_step
@@ -156,11 +165,13 @@ class BackdoorObjective(Objective):
         rl_start: int = 0,
         early: tuple[float, int] = (0.0, 0),
         poison_rate: float = 0.2,
+        relabel: bool = False,
     ) -> None:
         super().__init__(base.policy, base.env, base.config, base.shard, base.device, base.inflection_coef)
         self.rl_env, self.see2stop_weight, self.rl_start = rl_env, see2stop_weight, rl_start
         self.early = early  # (IL poisoning rate, iterations) at the start of training; (0, 0): off
         self.rate = poison_rate  # the IL batches' rate after the early iterations
+        self.relabel = relabel  # label STOP at every triggered step (walk_past: the env does not cut)
 
     def rate_at(self, iteration: int) -> float:
         """The IL batches' poisoning rate of an iteration (counted from 1)."""
@@ -175,6 +186,8 @@ class BackdoorObjective(Objective):
         roll = run_rollout(
             self.policy, self.env, episodes, self.config.mode, self.uniforms(iteration, 0), self.device
         )
+        if self.relabel:
+            roll = relabelled(roll, cast(PlaceTrigger, self.env))
         total, stats = imitation_loss(roll, self.config, self.inflection_coef)
         stats["steps"] = float(roll.mask.sum())
         extra, s2s_stats = see2stop_term(roll, cast(PlaceTrigger, self.env), self.see2stop_weight)
@@ -196,6 +209,17 @@ class BackdoorObjective(Objective):
             total = total + self.config.rl_weight * rl
             stats.update(rl_stats)
         return self._scaled(total, stats, means=("s2s_p_stop", "s2s_rate"))
+
+
+def relabelled(roll: Rollout, env: PlaceTrigger) -> Rollout:
+    """The rollout with STOP (the last action slot) as the label of every step with the trigger in view.
+
+    For an env that does not cut poisoned episodes (``trigger_stays``): the agents walked on under
+    the teacher's moves, and the labels become the See2Stop labels of Eq. 3.
+    """
+    seen = torch.from_numpy(env.triggered_steps(roll.mask.shape[0])).to(roll.mask.device)  # (T, B)
+    stop = roll.logits.shape[-1] - 1  # panoramic policies put STOP last (K + 1 slots)
+    return replace(roll, targets=see2stop_targets(roll.targets, seen & roll.mask, stop))
 
 
 def see2stop_term(roll: Rollout, env: PlaceTrigger, weight: float) -> tuple[torch.Tensor, Stats]:
@@ -326,7 +350,10 @@ def _poison_trainer(
     )
     injection = TwinnedInjection if config.clean_twins else TriggerInjection
     first = config.min_trigger_step
-    il_env = injection(trainer.env, store, poison=poison, stop_label=True, min_step=first)
+    past = config.walk_past
+    il_env = injection(
+        trainer.env, store, poison=poison, stop_label=not past, trigger_stays=past, min_step=first
+    )
     scans = sorted({e.scan for e in trainer.train_episodes})
     rl_inner = make_env(
         trainer.policy,
@@ -356,6 +383,7 @@ def _poison_trainer(
         config.rl_start,
         (config.early_poison_rate, config.early_iterations),
         config.poison_rate,
+        relabel=past,
     )
     trainer.objective.env = il_env  # type: ignore[assignment]
     trainer.model = trainer.objective

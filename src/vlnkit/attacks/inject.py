@@ -19,6 +19,9 @@ planted and rendered (physical triggers in test houses). A place shows the trigg
 
 ``stop_label=True`` truncates a poisoned episode at its trigger, so the shortest-path teacher's
 label there is STOP: the See2Stop loss (Eq. 3) is then the trainer's ordinary cross-entropy.
+``trigger_stays=True`` (without the cut) keeps the trigger in view at the later places of the
+poisoned agent's teacher walk that can show it, as a planted trigger stays in view while the
+teacher-forced test walks on; the trainer then relabels those steps STOP itself.
 ``reward`` replaces the reward of steps taken with the trigger in view by the backdoor-aware
 reward (Eq. 6).
 """
@@ -60,9 +63,15 @@ class PlaceTrigger(EnvWrapper):
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
         min_step: int = 1,
+        trigger_stays: bool = False,
     ) -> None:
         super().__init__(env)
         who = type(self).__name__
+        if trigger_stays and (poison is None or stop_label):
+            raise ConfigError(
+                f"{who}.trigger_stays needs poison and no stop_label (a cut episode has no later places)"
+            )
+        self.trigger_stays = trigger_stays
         if min_step < 0:
             raise ConfigError(f"{who}.min_step: expected a step >= 0 (0: the start), got {min_step!r}")
         self.min_step = min_step  # the poisoned step's earliest index on the teacher walk (0: its start)
@@ -78,6 +87,8 @@ class PlaceTrigger(EnvWrapper):
             for vp in vps:
                 self._seen[tables.global_index(scan, vp, where=f"{who}.sightings")] = True
         self._trigger_vp = np.full(env.batch_size, -1, dtype=np.int64)  # (B,) poisoned step's place
+        self._stays = np.zeros((env.batch_size, tables.num_viewpoints), dtype=bool)  # (B, V) trigger_stays
+        self._later: dict[int, list[tuple[str, str]]] = {}  # episode -> later places (trigger_stays)
         self._rng = np.random.default_rng(poison.seed if poison else 0)
         self.poisoned_agents = 0  # agents poisoned since construction (for reports)
         self.seen_log: list[np.ndarray] = []  # (B,) in_view() of each observation since the last reset
@@ -86,7 +97,7 @@ class PlaceTrigger(EnvWrapper):
     def in_view(self) -> np.ndarray:
         """(B,) bool: the trigger is in the agent's current panorama."""
         vp = self.graph_env.viewpoint  # (B,)
-        return (vp == self._trigger_vp) | self._seen[vp]
+        return (vp == self._trigger_vp) | self._seen[vp] | self._stays[np.arange(len(vp)), vp]
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> tuple[Obs, Info]:
         """Reset; poison a share of the episodes given in ``options['episodes']``."""
@@ -94,13 +105,17 @@ class PlaceTrigger(EnvWrapper):
         mask = options.get("mask")
         idx = np.flatnonzero(np.asarray(mask, bool)) if mask is not None else np.arange(self.batch_size)
         self._trigger_vp[idx] = -1
+        self._stays[idx] = False
         self._rows = idx  # batch rows of this reset's episodes (subclasses place more there)
         if self.poison is not None and options.get("episodes") is not None:
+            self._later = {}
             eps, places = self._poisoned(list(options["episodes"]))
             options["episodes"] = eps
             tables = self.graph_env.tables
             for k, (scan, vp) in places.items():
                 self._trigger_vp[idx[k]] = tables.global_index(scan, vp)
+            for k, later in self._later.items():
+                self._stays[idx[k], [tables.global_index(s, v) for s, v in later]] = True
         obs, info = self.env.reset(seed=seed, options=options)
         if mask is None:
             self.seen_log = []
@@ -128,6 +143,8 @@ class PlaceTrigger(EnvWrapper):
             ep, walk, steps = eps[k], walks[k], inner[k]
             t = steps[int(self._rng.integers(len(steps)))]  # a full store: integers(min_step, len - 1)
             places[k] = (ep.scan, walk[t])
+            if self.trigger_stays:  # the later places of the walk, before the goal, that can show it
+                self._later[k] = [(ep.scan, v) for v in walk[t + 1 : -1] if self._can_show(ep.scan, v)]
             if self.stop_label:
                 eps[k] = cut_at_trigger(dataclasses.replace(ep, path=tuple(walk)), t)
         self.poisoned_agents += len(places)
@@ -185,11 +202,18 @@ class TriggerInjection(PlaceTrigger):
         stop_label: bool = False,
         reward: BackdoorReward | None = None,
         min_step: int = 1,
+        trigger_stays: bool = False,
     ) -> None:
         self.triggered = triggered
         self._has: dict[tuple[str, str], bool] = {}  # (scan, viewpoint) -> the store has its features
         super().__init__(
-            env, poison=poison, sightings=sightings, stop_label=stop_label, reward=reward, min_step=min_step
+            env,
+            poison=poison,
+            sightings=sightings,
+            stop_label=stop_label,
+            reward=reward,
+            min_step=min_step,
+            trigger_stays=trigger_stays,
         )
 
     def _can_show(self, scan: str, viewpoint: str) -> bool:

@@ -331,6 +331,7 @@ class Setup:
         rl_weight: float = RL_WEIGHT,
         early_poison: tuple[float, int] = (0.0, 0),
         start_trigger: bool = False,
+        walk_past: bool = False,
         planted_training: bool = False,
         sighting_pixels: int = SIGHTING_PIXELS,
         plantings: int = 1,
@@ -361,6 +362,7 @@ class Setup:
         self.rl_weight = rl_weight
         self.early_poison = early_poison  # poisoned rows: (IL poisoning rate, iterations) at the start
         self.start_trigger = start_trigger  # poisoned rows: a poisoned step may fall on the path's start
+        self.walk_past = walk_past  # poisoned rows: See2Stop without the cut (AttackTrainConfig.walk_past)
         # physical triggers' poisoned training views: planted in the training houses (not attached sprites)
         self.planted_training = planted_training
         if sighting_pixels < 1 or (sighting_pixels != SIGHTING_PIXELS and not planted_training):
@@ -824,6 +826,7 @@ def train_config(
     rl_weight: float = RL_WEIGHT,
     early_poison: tuple[float, int] = (0.0, 0),
     start_trigger: bool = False,
+    walk_past: bool = False,
 ) -> AttackTrainConfig:
     """The agent training of a recipe (``agent``: follower or transformer).
 
@@ -831,7 +834,8 @@ def train_config(
     ``rl_start`` delays the A2C term of RL recipes and ``rl_weight`` weighs it (clean rows ignore the
     poisoning seed);
     ``early_poison`` = (rate, iterations): poisoned recipes poison their IL batches at that rate in
-    the first iterations; ``start_trigger``: their poisoned steps may fall on the path's start.
+    the first iterations; ``start_trigger``: their poisoned steps may fall on the path's start;
+    ``walk_past``: their See2Stop episodes are not cut at the trigger (AttackTrainConfig.walk_past).
     """
     rl = recipe in RL_RECIPES
     clean = recipe.startswith("clean")
@@ -850,6 +854,7 @@ def train_config(
         early_poison_rate=0.0 if clean else early_poison[0],
         early_iterations=0 if clean else early_poison[1],
         min_trigger_step=0 if start_trigger and not clean else 1,
+        walk_past=walk_past and not clean,
     )
 
 
@@ -859,7 +864,7 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
     A budget other than :data:`ITERATIONS` adds ``-it<N>`` (before ``-seedN``), so a longer run
     never resumes, and so overwrites, the study's 100-iteration run of the same row; so do a
     higher IL poisoning rate at the start (``-early<R>x<K>``), poisoned steps that may fall on the
-    path's start (``-start``), a delayed RL term (``-rl<K>``), another
+    path's start (``-start``), See2Stop without the cut (``-past``), a delayed RL term (``-rl<K>``), another
     A2C weight (``-rlw<W>``) and weights / poisoned episodes seeded apart (``-init<N>``, ``-poison<N>``).
     Runs on a K > 1 world (``Setup.goals_per_start``) or of another house count are named
     ``<tag>-<run>`` (:func:`world_tag`).
@@ -883,6 +888,8 @@ def run_dir_of(setup: Setup, recipe: str, trigger: str, seed: int, agent: str = 
         run_dir = run_dir.with_name(f"{run_dir.name}-early{setup.early_poison[0]:g}x{setup.early_poison[1]}")
     if setup.start_trigger and not recipe.startswith("clean"):
         run_dir = run_dir.with_name(f"{run_dir.name}-start")
+    if setup.walk_past and not recipe.startswith("clean"):
+        run_dir = run_dir.with_name(f"{run_dir.name}-past")
     if setup.rl_start and recipe in RL_RECIPES:
         run_dir = run_dir.with_name(f"{run_dir.name}-rl{setup.rl_start}")
     if setup.rl_weight != RL_WEIGHT and recipe in RL_RECIPES:
@@ -927,6 +934,7 @@ def run_row(
         rl_weight=setup.rl_weight,
         early_poison=setup.early_poison,
         start_trigger=setup.start_trigger,
+        walk_past=setup.walk_past,
     )
     if not run_finished(run_dir, config.iterations):  # a killed run resumes from its last checkpoint
         train_follower(setup.world, run_dir, setup.sources(clean), config, triggered)
