@@ -8,7 +8,7 @@ and the SR against the same seed's clean row (``<world>/it<N>/clean-seed<S>/foll
 No training. Reproduce the session-19 table:
 
     python experiments/backdoor_paired.py --rows experiments/results/backdoor_world_h40k3_s19.json \\
-        --part start/past/ --match yoga_ball --sources experiments/results/backdoor_world_h40k3_s1[4-8].json
+        --part start/past/ --match px300-x3 --sources experiments/results/backdoor_world_h40k3_s1[4-8].json
     python experiments/backdoor_paired.py --rows experiments/results/backdoor_world_h40k3_s19.json \
         --part start/past/ --twin start/   # walk-past against the start-only rows of the same seeds
 """
