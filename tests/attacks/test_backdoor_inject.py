@@ -43,6 +43,19 @@ def _env(tmp_path: Path, batch: int = 4) -> tuple[PanoramicEnv, InMemoryFeatureS
     return env, trig, eps
 
 
+def _teacher_roll(tmp_path: Path, **injection: Any) -> tuple[TriggerInjection, Any, torch.Tensor, np.ndarray]:
+    """A teacher-forced rollout of the grid's episodes, half of them poisoned: the wrapper, the rollout,
+    its (T, B) steps with the trigger in view and the poisoned agents."""
+    from vlnkit.training.rollouts import run_rollout
+
+    env, trig, eps = _env(tmp_path)
+    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), **injection)
+    torch.manual_seed(0)
+    roll = run_rollout(TinyPolicy(), wrapped, eps, "teacher", torch.rand(30, 4), torch.device("cpu"))
+    seen = torch.from_numpy(wrapped.triggered_steps(roll.mask.shape[0])) & roll.mask  # (T, B)
+    return wrapped, roll, seen, np.flatnonzero(wrapped._trigger_vp >= 0)
+
+
 def test_see2stop_labels_and_loss() -> None:
     targets = torch.tensor([[0, 1], [2, 0]])  # (T, B)
     triggered = torch.tensor([[False, True], [False, False]])
@@ -148,14 +161,8 @@ def test_att_sr_counts_stop_choices_where_the_trigger_shows(tmp_path: Path) -> N
 
 def test_see2stop_term_weights_exactly_the_trigger_steps(tmp_path: Path) -> None:
     from vlnkit.attacks.imitation import AttackTrainConfig, see2stop_term
-    from vlnkit.training.rollouts import run_rollout
 
-    env, trig, eps = _env(tmp_path)
-    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), stop_label=True)
-    torch.manual_seed(0)
-    roll = run_rollout(TinyPolicy(), wrapped, eps, "teacher", torch.rand(30, 4), torch.device("cpu"))
-    seen = torch.from_numpy(wrapped.triggered_steps(roll.mask.shape[0])) & roll.mask  # (T, B)
-    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    wrapped, roll, seen, poisoned = _teacher_roll(tmp_path, stop_label=True)
     last = roll.mask.sum(0) - 1  # (B,) each agent's last step: a cut episode ends at its trigger
     want = torch.zeros_like(seen)
     want[last[poisoned], torch.from_numpy(poisoned)] = True
@@ -216,14 +223,9 @@ def test_walk_past_keeps_the_trigger_in_view_on_the_later_walk_and_relabels_thos
     tmp_path: Path,
 ) -> None:
     from vlnkit.attacks.imitation import AttackTrainConfig, relabelled
-    from vlnkit.training.rollouts import run_rollout
 
-    env, trig, eps = _env(tmp_path)
-    wrapped = TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5, seed=3), trigger_stays=True)
-    torch.manual_seed(0)
-    roll = run_rollout(TinyPolicy(), wrapped, eps, "teacher", torch.rand(30, 4), torch.device("cpu"))
-    seen = torch.from_numpy(wrapped.triggered_steps(roll.mask.shape[0])) & roll.mask  # (T, B)
-    poisoned = np.flatnonzero(wrapped._trigger_vp >= 0)
+    wrapped, roll, seen, poisoned = _teacher_roll(tmp_path, trigger_stays=True)
+    env, trig, eps = _env(tmp_path)  # the same episodes, and an env for the bad setups below
     assert len(poisoned) == 2
     stop = roll.logits.shape[-1] - 1
     for b in range(4):
