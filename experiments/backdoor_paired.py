@@ -16,13 +16,11 @@ No training. Reproduce the session-19 table:
 from __future__ import annotations
 
 import argparse
-import math
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vlnkit.attacks.study_results import seed_of
+from vlnkit.attacks.study_results import mean_sd_se, row_head, seed_of
 from vlnkit.io import read_json
 
 METRICS = ("att_sr", "att_sr_px300", "sr")
@@ -41,18 +39,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def mean_se(values: Sequence[float]) -> tuple[float, float]:
     """Mean and its SE (sample sd / sqrt n; nan for one value)."""
-    n = len(values)
-    mean = sum(values) / n
-    if n < 2:
-        return mean, math.nan
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    return mean, sd / math.sqrt(n)
+    mean, _, se = mean_sd_se(values)
+    return mean, se
 
 
 def clean_name(name: str, seed: int) -> str:
     """The clean row of a poisoned row's world and budget: ``h40k3/it1000/clean-seed<S>/follower``."""
-    head = re.match(r"((?:h\d+)?(?:k\d+)?/)?(it\d+/)?", name)
-    return f"{head.group(0) if head else ''}clean-seed{seed}/follower"
+    return f"{row_head(name)}clean-seed{seed}/follower"
 
 
 def pairs(

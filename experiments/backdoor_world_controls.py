@@ -6,7 +6,6 @@ seeds. Split from the script; it calls these for ``--random-seeds``, ``--shuffle
 from __future__ import annotations
 
 import argparse
-import re
 import time
 from pathlib import Path
 from typing import Any
@@ -24,9 +23,8 @@ def seed_means(args: argparse.Namespace, data: dict[str, Any], family: str) -> N
     """Row seeds/<family>: the family's SR over seeds against its clean reference
     (study_results.seed_summary); with ``--summary-seeds`` over those seeds only (:func:`summary_prefix`)."""
     t0 = time.perf_counter()
-    head = re.match(r"((?:h\d+)?(?:k\d+)?/)?(it\d+/)?", family)  # world and budget prefixes
     agent = next((part for part in family.split("/") if part in AGENTS), "follower")
-    reference = f"{head.group(0) if head else ''}clean/{agent}"
+    reference = f"{R.row_head(family)}clean/{agent}"
     seeds = sorted(set(args.summary_seeds))
     rows = [r for r in data["rows"] if not seeds or R.seed_of(r["name"]) in seeds]
     metrics = R.seed_summary(rows, family, reference)

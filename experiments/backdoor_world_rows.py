@@ -114,8 +114,8 @@ def seeding_prefix(args: argparse.Namespace, recipe: str) -> str:
     rows trained with those settings (run_dir_of's order)."""
     rate, until = early_of(args)
     prefix = f"early-r{rate:g}x{until}/" if until and not recipe.startswith("clean") else ""
-    prefix += "start/" if getattr(args, "start_trigger", False) and not recipe.startswith("clean") else ""
-    prefix += "past/" if getattr(args, "walk_past", False) and not recipe.startswith("clean") else ""
+    prefix += "start/" if args.start_trigger and not recipe.startswith("clean") else ""
+    prefix += "past/" if args.walk_past and not recipe.startswith("clean") else ""
     prefix += f"rl{args.rl_start}/" if args.rl_start and recipe in P.RL_RECIPES else ""
     prefix += f"rlw{args.rl_weight:g}/" if args.rl_weight != P.RL_WEIGHT and recipe in P.RL_RECIPES else ""
     prefix += f"init{args.init_seed}/" if args.init_seed >= 0 else ""
@@ -128,8 +128,8 @@ def seeding_flags(args: argparse.Namespace) -> str:
     """The command-line flags of :func:`seeding_prefix`'s settings."""
     rate, until = early_of(args)
     flags = f" --early-poison {rate:g} {until}" if until else ""
-    flags += " --start-trigger" if getattr(args, "start_trigger", False) else ""
-    flags += " --walk-past" if getattr(args, "walk_past", False) else ""
+    flags += " --start-trigger" if args.start_trigger else ""
+    flags += " --walk-past" if args.walk_past else ""
     flags += f" --rl-start {args.rl_start}" if args.rl_start else ""
     flags += f" --rl-weight {args.rl_weight:g}" if args.rl_weight != P.RL_WEIGHT else ""
     flags += f" --init-seed {args.init_seed}" if args.init_seed >= 0 else ""

@@ -7,7 +7,9 @@ nothing here trains or renders. :mod:`vlnkit.attacks.pipeline` runs the study.
 from __future__ import annotations
 
 import json
+import math
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +49,21 @@ def seed_of(name: str) -> int:
     return int(found.group(1)) if found else 0
 
 
+def row_head(name: str) -> str:
+    """The world and budget prefixes of a row name (``h40k3/it1000/``, ``k3/``, ...; ``""`` without)."""
+    head = re.match(r"((?:h\d+)?(?:k\d+)?/)?(it\d+/)?", name)
+    return head.group(0) if head else ""
+
+
+def mean_sd_se(values: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """Mean, sample sd and the mean's SE (sd / sqrt n) of ``values``; sd and SE are nan for one value."""
+    a = np.asarray(values, dtype=float)
+    if len(a) < 2:
+        return float(a.mean()), math.nan, math.nan
+    sd = float(a.std(ddof=1))
+    return float(a.mean()), sd, sd / math.sqrt(len(a))
+
+
 def paired_difference(own: list[dict[str, Any]], ref: list[dict[str, Any]]) -> dict[str, Any]:
     """SR differences of the seeds both families have (a seed's rows share their initial weights
     and batch order: ``initial_policy``, the trainer's episode order): n, mean, sample sd and SE
@@ -57,12 +74,12 @@ def paired_difference(own: list[dict[str, Any]], ref: list[dict[str, Any]]) -> d
     )
     if len(d) < 2:
         return {}
-    sd = float(d.std(ddof=1))
+    mean, sd, se = mean_sd_se(d)
     return {
         "paired_seeds": len(d),
-        "paired_diff": round(float(d.mean()), 4),
+        "paired_diff": round(mean, 4),
         "paired_diff_sd": round(sd, 4),
-        "paired_diff_se": round(sd / float(np.sqrt(len(d))), 4),
+        "paired_diff_se": round(se, 4),
     }
 
 
