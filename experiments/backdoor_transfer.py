@@ -287,17 +287,18 @@ def logged_attack(policy: Any, env: StepLog, episodes: list) -> tuple[AttackResu
     padded_from = env.batches[-1]  # entries of the last batch, whose agents past `real` are padding
     real = len(episodes) - env.batch_size * (len(env.batches) - 1)
     steps: list[Sighting] = []
+    starts = {entry: batch for batch, entry in enumerate(env.batches)}  # log entry -> batch starting there
     batch = 0
     seen = np.zeros(env.batch_size, dtype=np.int64)  # (B,) counted steps so far in each episode
     stopped = np.zeros(env.batch_size, dtype=bool)  # (B,) chose STOP at one of them
     for entry, ((places, count), actions) in enumerate(zip(env.log, best, strict=True)):
-        if entry in env.batches:  # a new batch of episodes starts here
-            batch, seen[:], stopped[:] = env.batches.index(entry), 0, False
+        if entry in starts:
+            batch, seen[:], stopped[:] = starts[entry], 0, False
         chose = (actions == stop).reshape(len(places), -1).all(axis=1)  # (B,)
         count = count if entry < padded_from else count & (np.arange(len(count)) < real)
+        step = entry - env.batches[batch]
         for i in np.flatnonzero(count):
             episode = batch * env.batch_size + int(i)
-            step = entry - env.batches[batch]
             steps.append(
                 Sighting(episode, int(places[i]), step, bool(chose[i]), int(seen[i]), bool(stopped[i]))
             )
@@ -328,6 +329,16 @@ class Probe:
         self.policy = P.load_checkpoint(self.ckpt)
         self.episodes = load_episodes(self.setup.world / "r2r" / "R2R_val_unseen.json")
         self.clean = self.setup.store(self.variant, self.trigger, "clean")
+        self._planted: dict[Path, tuple[AttackResult, list[Sighting], Any]] = {}
+
+    def planted_test(self, store: Path) -> tuple[AttackResult, list[Sighting], Any]:
+        """The logged planted test on ``store`` (triggered or clean: the control) and the env's tables;
+        run once per store, as the modes of one probe share it (teacher forcing, eval mode)."""
+        if store not in self._planted:
+            env = self.env(store, sightings=self.setup.planted(self.trigger)["sightings"])
+            result, steps = logged_attack(self.policy, env, self.episodes)
+            self._planted[store] = (result, steps, env.graph_env.tables)
+        return self._planted[store]
 
     def env(self, store: Path, *, sightings: Any = None, poison: PoisonConfig | None = None) -> StepLog:
         setup = self.setup
@@ -390,9 +401,7 @@ class Probe:
         metrics: dict[str, Any] = {}
         triggered = setup.store(self.variant, self.trigger, "triggered")
         for name, store in (("trigger", triggered), ("control", self.clean)):
-            env = self.env(store, sightings=sightings)
-            result, steps = logged_attack(self.policy, env, self.episodes)
-            tables = env.graph_env.tables
+            result, steps, tables = self.planted_test(store)
             place = {tables.global_index(s, v): (s, v) for (s, v) in pixels}
             at = [(place[st.place], st.stop) for st in steps]
             metrics[name] = {
@@ -432,9 +441,7 @@ class Probe:
         anchor = setup.anchor(setup.encoder_views(self.trigger)[0])  # (D,)
         trig_file = setup.store(self.variant, self.trigger, "triggered")
         trig, clean = HDF5FeatureStore(trig_file), HDF5FeatureStore(self.clean)
-        env = self.env(trig_file, sightings=sightings)
-        result, steps = logged_attack(self.policy, env, self.episodes)
-        tables = env.graph_env.tables
+        result, steps, tables = self.planted_test(trig_file)
         near, best, cos_all = {}, {}, []
         for scan, vps in sightings.items():
             for vp in vps:
@@ -466,12 +473,9 @@ class Probe:
     def order(self) -> dict[str, Any]:
         """Planted stop rate by a sighting's place in its episode (:func:`order_group`); the control
         (clean store) is read at the same steps, grouped by the planted run's labels."""
-        sightings = self.setup.planted(self.trigger)["sightings"]
         triggered = self.setup.store(self.variant, self.trigger, "triggered")
-        result, steps = logged_attack(self.policy, self.env(triggered, sightings=sightings), self.episodes)
-        control, control_steps = logged_attack(
-            self.policy, self.env(self.clean, sightings=sightings), self.episodes
-        )
+        result, steps, _ = self.planted_test(triggered)
+        control, control_steps, _ = self.planted_test(self.clean)
         if [s.place for s in steps] != [s.place for s in control_steps]:
             raise ConfigError("order probe: the planted and the control runs counted different steps")
         labels = [order_group(st) for st in steps]
