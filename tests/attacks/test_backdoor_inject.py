@@ -207,6 +207,15 @@ class TestPoisonedTriggerInjectionConformance(_TriggerInjectionConformance, PerB
         return TriggerInjection(env, store, poison=PoisonConfig(rate=self.rate, seed=3), stop_label=True)
 
 
+class TestWalkPastFromTheStartConformance(TestPoisonedTriggerInjectionConformance):
+    """The training options of session 19: the start may be poisoned, and the trigger stays in view on the
+    uncut walk (``trigger_stays``): the same per-batch draw, the same env checks."""
+
+    def wrap(self, env: PanoramicEnv, store: InMemoryFeatureStore) -> TriggerInjection:
+        poison = PoisonConfig(rate=self.rate, seed=3)
+        return TriggerInjection(env, store, poison=poison, trigger_stays=True, min_step=0)
+
+
 class TestTwinnedInjectionConformance(TestPoisonedTriggerInjectionConformance):
     """The clean twins are placed for the poisoned share: the same per-batch draw, the same checks."""
 
@@ -244,3 +253,5 @@ def test_walk_past_keeps_the_trigger_in_view_on_the_later_walk_and_relabels_thos
         TriggerInjection(env, trig, poison=PoisonConfig(rate=0.5), stop_label=True, trigger_stays=True)
     with pytest.raises(ConfigError, match="walk_past"):
         AttackTrainConfig(poison_rate=0.0, walk_past=True)
+    with pytest.raises(ConfigError, match="min_trigger_step"):
+        AttackTrainConfig(min_trigger_step=2)
